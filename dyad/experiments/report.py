@@ -1,0 +1,222 @@
+"""Write a job's report: ``report.md``, figures, CSV/JSON of every number, config, versions.
+
+Layout of a run directory after :func:`write_report`::
+
+    report.md               the paper's three tables beside its numbers, figures, provenance
+    results.json            RunResults (every fold, metric, training history, durations)
+    metrics.csv             long format: algorithm, fold, test_session, seed, metric, value
+    history.csv             long format: algorithm, fold, epoch, key, value
+    tables/*.csv            each table of report.md as CSV
+    figures/*.png           bellman_residual_vs_epoch, <action>_durations, timeline
+    config.yaml             the resolved config of the job
+    versions.json           dyad version, git commit, Python and package versions
+
+Examples:
+    >>> write_report(results, Path("outputs/run"), config=cfg)   # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.metadata
+import io
+import json
+import math
+import platform
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from dyad.experiments import figures, tables
+from dyad.experiments.cache import to_plain, write_json_atomic, write_text_atomic
+from dyad.experiments.results import BEHAVIOUR, PAPER_ESTIMATOR, RunResults
+from dyad.experiments.tables import fmt, markdown_table, pm
+
+#: Packages whose versions are recorded with every report.
+RECORDED_PACKAGES = (
+    "torch", "torchrl", "tensordict", "numpy", "scipy", "hydra-core", "omegaconf", "pettingzoo",
+    "gymnasium", "librosa", "pynndescent", "soundfile", "soxr", "matplotlib", "filelock", "tqdm",
+    "praat-parselmouth", "pympi-ling", "hydra-joblib-launcher", "hydra-submitit-launcher",
+)
+
+OPE_ESTIMATORS = ("step_wis", "per_decision_is", "ordinary_is")
+
+
+def versions() -> dict[str, Any]:
+    """dyad's version and git commit (with a dirty flag), Python, and the recorded packages."""
+    import dyad
+
+    out: dict[str, Any] = {"dyad": dyad.__version__, "python": sys.version.split()[0], "platform": platform.platform()}
+    repo = Path(dyad.__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if commit.returncode == 0:
+            out["git_commit"] = commit.stdout.strip()
+            dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
+                                   capture_output=True, text=True, timeout=10)
+            out["git_dirty"] = bool(dirty.stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        pass
+    pkgs: dict[str, str | None] = {}
+    for name in RECORDED_PACKAGES:
+        try:
+            pkgs[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            pkgs[name] = None
+    out["packages"] = pkgs
+    return out
+
+
+def write_csv(path: Path, columns: Sequence[str], rows: Iterable[dict[str, Any]]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
+    write_text_atomic(path, buf.getvalue())
+
+
+def _history_rows(results: RunResults) -> Iterable[dict[str, Any]]:
+    for f in results.folds:
+        for row in f.history:
+            epoch = row.get("epoch")
+            for k, v in row.items():
+                if k != "epoch":
+                    yield {"algorithm": f.algorithm, "fold": f.fold, "epoch": epoch, "key": k, "value": v}
+
+
+def render_markdown(results: RunResults, *, title: str = "dyad run report", figure_paths: dict[str, Path | None] | None = None,
+                    config_summary: dict[str, Any] | None = None) -> str:
+    """The report's markdown text (figures referenced relative to the run directory)."""
+    meta = results.meta
+    lines: list[str] = [f"# {title}", ""]
+    if config_summary:
+        lines += ["| setting | value |", "|---|---|"] + [f"| {k} | `{v}` |" for k, v in config_summary.items()] + [""]
+    if meta.get("dataset"):
+        ds = meta["dataset"]
+        lines += [f"Dataset: {fmt(ds.get('n_tuples', float('nan')))} tuples, {ds.get('n_dialogs', '?')} dialogs, "
+                  f"{ds.get('n_sessions', '?')} sessions, actions {ds.get('action_names', '?')}.", ""]
+
+    cols, rows = tables.bellman_table(results)
+    lines += ["## Table 1: Bellman residual on the test folds", "",
+              "Mean ± std over the leave-one-session-out folds (paper eq. 2, computed with each fold's final network).", ""]
+    lines.append(markdown_table(
+        ["Technique", "folds", "Bellman residual (this run)", "Bellman residual (paper)"],
+        [[r["technique"], str(r["folds"]), pm(r["bellman_residual_mean"], r["bellman_residual_std"]),
+          pm(r["paper_mean"], r["paper_std"])] for r in rows]))
+    lines.append("")
+
+    cols, rows = tables.ope_table(results)
+    t = meta.get("ope_horizon", "T")
+    lines += ["## Table 2: off-policy evaluation", "",
+              f"Step-wise WIS estimate of V over {t}-step windows (mean over folds ± std across folds; CI = mean of the "
+              "per-fold 95 % bootstrap bounds over test dialogs). Ground truth: the simulator's Monte Carlo value of the "
+              "same policy from the same windows (simulated corpora only). The behaviour row is the logged policy's "
+              "own mean discounted return.", ""]
+    lines.append(markdown_table(
+        ["Technique", "folds", "V (this run)", "95 % CI", "ground truth", "V (paper)"],
+        [[r["technique"], str(r["folds"]), pm(r["value"], r["value_std"]),
+          f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]" if math.isfinite(r["ci_low"]) else "–",
+          (f"{fmt(r['ground_truth'])} ± {fmt(r['ground_truth_se'])}" if math.isfinite(r["ground_truth_se"])
+           else fmt(r["ground_truth"])),
+          fmt(r["paper_value"])] for r in rows]))
+    lines.append("")
+    ecols, erows = tables.estimator_table(results, OPE_ESTIMATORS)
+    if erows:
+        lines += ["### All estimators", "", markdown_table(
+            ["Technique", "estimator", "V", "95 % CI", "bias vs truth", "RMSE vs truth"],
+            [[r["technique"], r["estimator"], pm(r["value"], r["value_std"]), f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]",
+              fmt(r["bias"]), fmt(r["rmse"])] for r in erows]), ""]
+
+    for action in meta.get("action_names", ["none", "laugh"])[1:]:
+        ncols, nrows = tables.naturalness_table(results, action)
+        if not nrows:
+            continue
+        label = "Table 3: " if action == "laugh" else ""
+        lines += [f"## {label}{action} naturalness", "",
+                  f"Durations (s) of contiguous {action} segments of the greedy policy on the test states, pooled over "
+                  "folds, against the human segments of the same folds; KL = symmetric KL divergence of the duration "
+                  "histograms (mean over folds).", ""]
+        lines.append(markdown_table(
+            ["", "segments", "mean", "max", "std", "IQR", "KL", "paper mean", "paper max", "paper std", "paper KL"],
+            [[r["technique"], str(r["segments"]), fmt(r["mean"]), fmt(r["max"]), fmt(r["std"]), fmt(r["iqr"]),
+              pm(r["kl"], r["kl_std"]) if math.isfinite(r["kl"]) else "–",
+              fmt(r["paper_mean"]), fmt(r["paper_max"]), fmt(r["paper_std"]), fmt(r["paper_kl"])] for r in nrows]))
+        lines.append("")
+
+    if figure_paths:
+        lines += ["## Figures", ""]
+        captions = {"bellman": "Bellman residual vs epoch (paper Figure 2)", "durations": "durations, policy vs human",
+                    "timeline": "one test dialog: partner speech and cues, agent actions, reward"}
+        for key, p in figure_paths.items():
+            if p is not None:
+                cap = captions.get(key.split(":")[0], key)
+                if ":" in key:
+                    cap = f"{key.split(':')[1]} {cap}"
+                lines += [f"![{cap}]({p.as_posix()})", ""]
+
+    timings = meta.get("timings")
+    if timings:
+        lines += ["## Wall time per stage", "", "| stage | seconds |", "|---|---|"]
+        lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()] + [""]
+    lines += ["Every number of this report is in `metrics.csv` / `results.json`; the resolved config is `config.yaml`, "
+              "the code and package versions `versions.json`.", ""]
+    return "\n".join(lines)
+
+
+def write_report(results: RunResults, run_dir: str | Path, *, config: Any = None, title: str = "dyad run report",
+                 config_summary: dict[str, Any] | None = None) -> Path:
+    """Write the whole report of one job into ``run_dir``; returns the path of ``report.md``.
+
+    Args:
+        results: the job's results.
+        run_dir: the job's output directory (created if needed).
+        config: the resolved config (OmegaConf node or plain mapping), written as ``config.yaml``.
+        title: heading of ``report.md``.
+        config_summary: a few ``setting -> value`` lines shown at the top of the report.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(run_dir / "results.json", results.to_dict())
+    write_csv(run_dir / "metrics.csv", ["algorithm", "fold", "test_session", "seed", "metric", "value"], results.records())
+    write_csv(run_dir / "history.csv", ["algorithm", "fold", "epoch", "key", "value"], _history_rows(results))
+    tdir = run_dir / "tables"
+    write_csv(tdir / "bellman_residual.csv", *tables.bellman_table(results))
+    write_csv(tdir / "ope.csv", *tables.ope_table(results))
+    write_csv(tdir / "ope_estimators.csv", *tables.estimator_table(results, OPE_ESTIMATORS))
+    action_names = results.meta.get("action_names", ["none", "laugh"])
+    for action in action_names[1:]:
+        write_csv(tdir / f"naturalness_{action}.csv", *tables.naturalness_table(results, action))
+
+    fig_dir = run_dir / "figures"
+    figs: dict[str, Path | None] = {"bellman": figures.bellman_curve_figure(results, fig_dir / "bellman_residual_vs_epoch.png")}
+    for action in action_names[1:]:
+        figs[f"durations:{action}"] = figures.duration_histogram_figure(results, fig_dir / f"{action}_durations.png", action=action)
+    figs["timeline"] = figures.timeline_figure(results.timeline, fig_dir / "timeline.png")
+    rel = {k: (p.relative_to(run_dir) if p is not None else None) for k, p in figs.items()}
+
+    if config is not None:
+        from omegaconf import OmegaConf
+
+        write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(to_plain(config))))
+    write_json_atomic(run_dir / "versions.json", versions())
+    report = run_dir / "report.md"
+    write_text_atomic(report, render_markdown(results, title=title, figure_paths=rel, config_summary=config_summary))
+    return report
+
+
+def table_numbers(results: RunResults) -> dict[str, list[float]]:
+    """The numeric cells of the three tables (what tests check for finiteness)."""
+    out: dict[str, list[float]] = {}
+    _, rows = tables.bellman_table(results)
+    out["bellman_residual"] = [r["bellman_residual_mean"] for r in rows] + [r["bellman_residual_std"] for r in rows]
+    _, rows = tables.ope_table(results)
+    out["ope"] = [r["value"] for r in rows] + [r["ci_low"] for r in rows if r["algorithm"] != BEHAVIOUR] + \
+                 [r["ci_high"] for r in rows if r["algorithm"] != BEHAVIOUR]
+    _, rows = tables.naturalness_table(results, "laugh")
+    out["naturalness"] = [r["mean"] for r in rows if r["segments"]] + [r["kl"] for r in rows if r["algorithm"] != "human" and r["segments"]]
+    return out
+
+
+__all__ = ["write_report", "render_markdown", "versions", "write_csv", "table_numbers", "PAPER_ESTIMATOR"]

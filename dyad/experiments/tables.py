@@ -1,0 +1,197 @@
+"""The paper's three tables, computed from :class:`RunResults`, beside its published numbers.
+
+Each ``*_table`` function returns ``(columns, rows)``: rows are dicts keyed by column, so the
+same rows feed ``report.md`` (:func:`markdown_table`), the CSV files and ``dyad report``.
+
+Published numbers (Hussain et al.): Table 1 Bellman residual on the test folds, mean +- std
+over 5 folds; Table 2 step-wise WIS estimate of V over 250-step windows; Table 3 laugh
+durations of the greedy policy against the human's, with the symmetric KL divergence.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from dyad.experiments.results import (
+    BEHAVIOUR,
+    HUMAN,
+    METRIC_BELLMAN,
+    PAPER_ESTIMATOR,
+    RunResults,
+    naturalness_metric,
+    ope_metric,
+    truth_metric,
+)
+
+#: Table 1 (test-set Bellman residual, mean, std over 5 folds).
+PAPER_BELLMAN: dict[str, tuple[float, float]] = {"nfq": (0.0571, 0.0097), "batch_dqn": (0.0371, 0.0130)}
+#: Table 2 (step-wise WIS estimate of V, T = 250).
+PAPER_OPE: dict[str, float] = {BEHAVIOUR: 23.15, "nfq": 24.32, "batch_dqn": 27.57}
+#: Table 3 (laugh duration in seconds: mean, max, std; symmetric KL against the human).
+PAPER_LAUGH: dict[str, dict[str, float]] = {
+    HUMAN: {"mean": 0.95, "max": 9.17, "std": 0.89, "kl": float("nan")},
+    "nfq": {"mean": 1.15, "max": 198.45, "std": 3.18, "kl": 0.2890},
+    "batch_dqn": {"mean": 0.76, "max": 46.45, "std": 0.99, "kl": 0.1921},
+}
+
+#: Display names; unknown algorithms are shown by their config name.
+DISPLAY_NAMES: dict[str, str] = {
+    BEHAVIOUR: "Dataset (behaviour policy)",
+    HUMAN: "Human",
+    "nfq": "Neural Fitted Q-Iterations",
+    "dqn": "Offline DQN (ablation)",
+    "batch_dqn": "Batch-DQN",
+    "double_dqn": "Double DQN",
+    "drqn": "DRQN",
+    "cql": "Discrete CQL",
+    "bc": "Behaviour cloning",
+}
+
+Columns = list[str]
+Rows = list[dict[str, Any]]
+
+
+def display(name: str) -> str:
+    return DISPLAY_NAMES.get(name, name)
+
+
+def mean_std(values: Sequence[float]) -> tuple[float, float, int]:
+    """Mean and sample std (ddof=1, as across folds) of the finite values, and their count."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=np.float64)
+    if v.size == 0:
+        return float("nan"), float("nan"), 0
+    std = float(v.std(ddof=1)) if v.size > 1 else 0.0
+    return float(v.mean()), std, int(v.size)
+
+
+def bellman_table(results: RunResults) -> tuple[Columns, Rows]:
+    """Table 1: test-fold Bellman residual per algorithm, mean and std over folds."""
+    cols = ["technique", "algorithm", "folds", "bellman_residual_mean", "bellman_residual_std", "paper_mean", "paper_std"]
+    rows: Rows = []
+    for algo in results.algorithms():
+        m, s, n = mean_std(results.values(algo, METRIC_BELLMAN))
+        pm, ps = PAPER_BELLMAN.get(algo, (float("nan"), float("nan")))
+        rows.append(
+            {"technique": display(algo), "algorithm": algo, "folds": n, "bellman_residual_mean": m,
+             "bellman_residual_std": s, "paper_mean": pm, "paper_std": ps}
+        )
+    return cols, rows
+
+
+def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Columns, Rows]:
+    """Table 2: OPE estimate of V (mean over folds) with its CI and, on simulated data, the truth.
+
+    The CI columns average the per-fold 95 % bootstrap bounds (each fold's interval resamples
+    that fold's test dialogs); ``value_std`` is the spread of the estimate across folds.
+    The behaviour row is the logged policy's own value (mean discounted window return).
+    """
+    cols = ["technique", "algorithm", "folds", "value", "value_std", "ci_low", "ci_high", "ground_truth",
+            "ground_truth_se", "paper_value"]
+    rows: Rows = []
+    for algo in [BEHAVIOUR, *results.algorithms()]:
+        est = "behaviour" if algo == BEHAVIOUR else estimator
+        m, s, n = mean_std(results.values(algo, ope_metric(est)))
+        if n == 0 and algo == BEHAVIOUR:
+            continue
+        lo, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_low")))
+        hi, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_high")))
+        gt, _, _ = mean_std(results.values(algo, truth_metric()))
+        se = _pooled_se(results.values(algo, truth_metric("se")))
+        rows.append(
+            {"technique": display(algo), "algorithm": algo, "folds": n, "value": m, "value_std": s, "ci_low": lo,
+             "ci_high": hi, "ground_truth": gt, "ground_truth_se": se, "paper_value": PAPER_OPE.get(algo, float("nan"))}
+        )
+    return cols, rows
+
+
+def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Columns, Rows]:
+    """Every OPE estimator per algorithm, with bias and RMSE against the truth across folds."""
+    cols = ["technique", "algorithm", "estimator", "value", "value_std", "ci_low", "ci_high", "bias", "rmse"]
+    rows: Rows = []
+    for algo in results.algorithms():
+        truth = {f.fold: f.metrics.get(truth_metric(), float("nan")) for f in results.of(algo)}
+        for est in estimators:
+            vals = results.values(algo, ope_metric(est))
+            if not vals:
+                continue
+            m, s, _ = mean_std(vals)
+            lo, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_low")))
+            hi, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_high")))
+            err = [f.metrics[ope_metric(est)] - truth[f.fold] for f in results.of(algo)
+                   if ope_metric(est) in f.metrics and math.isfinite(truth.get(f.fold, float("nan")))]
+            bias = float(np.mean(err)) if err else float("nan")
+            rmse = float(np.sqrt(np.mean(np.square(err)))) if err else float("nan")
+            rows.append({"technique": display(algo), "algorithm": algo, "estimator": est, "value": m, "value_std": s,
+                         "ci_low": lo, "ci_high": hi, "bias": bias, "rmse": rmse})
+    return cols, rows
+
+
+def naturalness_table(results: RunResults, action: str = "laugh") -> tuple[Columns, Rows]:
+    """Table 3: duration statistics of one backchannel type, policies against the human.
+
+    Durations are pooled over the test folds (so ``max`` is the longest segment anywhere);
+    ``kl`` is the per-fold symmetric KL against that fold's human durations, averaged.
+    """
+    cols = ["technique", "algorithm", "segments", "mean", "max", "std", "iqr", "kl", "kl_std",
+            "paper_mean", "paper_max", "paper_std", "paper_kl"]
+    rows: Rows = []
+    for algo in [HUMAN, *results.algorithms()]:
+        durs: list[float] = []
+        for f in results.of(algo):
+            durs.extend(f.durations.get(action, []))
+        if algo == HUMAN and not results.of(HUMAN):
+            continue
+        d = np.asarray(durs, dtype=np.float64)
+        kl_m, kl_s, _ = mean_std(results.values(algo, naturalness_metric(action, "kl")))
+        paper = PAPER_LAUGH.get(algo, {}) if action == "laugh" else {}
+        rows.append(
+            {"technique": display(algo), "algorithm": algo, "segments": int(d.size),
+             "mean": float(d.mean()) if d.size else float("nan"),
+             "max": float(d.max()) if d.size else float("nan"),
+             "std": float(d.std(ddof=0)) if d.size else float("nan"),
+             "iqr": float(np.subtract(*np.percentile(d, [75, 25]))) if d.size else float("nan"),
+             "kl": kl_m if algo != HUMAN else float("nan"), "kl_std": kl_s if algo != HUMAN else float("nan"),
+             "paper_mean": paper.get("mean", float("nan")), "paper_max": paper.get("max", float("nan")),
+             "paper_std": paper.get("std", float("nan")), "paper_kl": paper.get("kl", float("nan"))}
+        )
+    return cols, rows
+
+
+def _pooled_se(ses: Sequence[float]) -> float:
+    # SE of a mean of independent per-fold estimates: sqrt(sum se_k^2) / K.
+    v = [x for x in ses if x is not None and math.isfinite(x)]
+    if not v:
+        return float("nan")
+    return float(math.sqrt(sum(x * x for x in v)) / len(v))
+
+
+def fmt(x: Any, digits: int = 4) -> str:
+    """Format a cell: floats to ``digits`` significant decimals, NaN as an en dash."""
+    if x is None:
+        return "–"
+    if isinstance(x, (float, np.floating)):
+        if not math.isfinite(float(x)):
+            return "–"
+        ax = abs(float(x))
+        if ax != 0 and (ax < 10 ** -(digits - 1) or ax >= 10**6):
+            return f"{float(x):.{digits - 1}e}"
+        return f"{float(x):.{digits}f}" if ax < 1 else f"{float(x):.{max(digits - 2, 2)}f}"
+    return str(x)
+
+
+def pm(mean: float, std: float, digits: int = 4) -> str:
+    """``mean ± std`` (an en dash when undefined)."""
+    if not (isinstance(mean, float) and math.isfinite(mean)):
+        return "–"
+    return f"{fmt(mean, digits)} ± {fmt(std, digits)}"
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub-flavoured markdown table from display strings."""
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    for r in rows:
+        out.append("| " + " | ".join(fmt(c) if not isinstance(c, str) else c for c in r) + " |")
+    return "\n".join(out)
