@@ -1,0 +1,148 @@
+"""Configuration of the evaluation stage (``conf/eval/default.yaml`` mirrors these fields).
+
+Every threshold, window and default the evaluators use lives here, so a run is fully
+described by its config. The experiments engineer binds :class:`EvalConfig` into Hydra's
+ConfigStore; the YAML keys are exactly the dataclass fields.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+
+@dataclass
+class BehaviourConfig:
+    """Nearest-neighbour behaviour policy pi_b (paper Sec. IV-B, after Raghu et al. 2018).
+
+    Attributes:
+        k: number of nearest training-fold states whose logged actions are counted.
+        smoothing: additive (Laplace) pseudo-count per action: pi_b(a|s) =
+            (count_a + smoothing) / (k + smoothing * n_actions). Must be > 0 unless
+            ``min_prob`` > 0, so pi_b is never 0 on a logged action (IS needs that).
+        min_prob: floor applied after smoothing (then renormalised); a second guard.
+        standardise: z-score features with the training fold's mean/std before indexing.
+        std_floor: lower bound on a feature's std when standardising (constant features).
+        exact_threshold: below this many training states the index is exact brute-force
+            search (torch), behind the same interface; at or above it, pynndescent.
+        n_neighbors: pynndescent graph degree (index build parameter).
+        query_epsilon: pynndescent search epsilon (higher = better recall, slower).
+        n_trees: pynndescent RP-trees for initialisation (None = its default).
+        low_memory: pynndescent ``low_memory`` build mode.
+        n_jobs: pynndescent build threads (-1 = all cores).
+        seed: random state of the index build and of the recall sample.
+        recall_sample: number of query states checked against exact search for recall@k.
+        exact_batch_size: query rows per block in exact search (bounds memory).
+        cache_dir: where fitted indices are cached (keyed by a hash of the training states and
+            this config); None disables caching.
+        calibration_bins: equal-width probability bins of the calibration table.
+    """
+
+    k: int = 20
+    smoothing: float = 0.5
+    min_prob: float = 1e-3
+    standardise: bool = True
+    std_floor: float = 1e-6
+    exact_threshold: int = 50_000
+    n_neighbors: int = 30
+    query_epsilon: float = 0.25
+    n_trees: Optional[int] = None
+    low_memory: bool = True
+    n_jobs: int = -1
+    seed: int = 0
+    recall_sample: int = 1000
+    exact_batch_size: int = 2048
+    cache_dir: Optional[str] = None
+    calibration_bins: int = 10
+
+
+@dataclass
+class OPEConfig:
+    """Off-policy evaluation (paper eq. 3 and the estimators around it).
+
+    Attributes:
+        gamma: discount factor (the paper uses 0.99 everywhere).
+        horizon: window length T. The paper defines T = 100 and reports its table with 250.
+        greedy_prob: probability the evaluation policy puts on the greedy action; the rest,
+            1 - greedy_prob, is spread evenly over the other N - 1 actions (paper: 0.9).
+        weight_quantiles: quantiles reported for the final-step importance weights.
+        q_batch_size: rows per forward pass of the Q-network.
+    """
+
+    gamma: float = 0.99
+    horizon: int = 250
+    greedy_prob: float = 0.9
+    weight_quantiles: list[float] = field(
+        default_factory=lambda: [0.0, 0.01, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99, 1.0]
+    )
+    q_batch_size: int = 65536
+
+
+@dataclass
+class BootstrapConfig:
+    """Bootstrap confidence intervals that resample whole dialogs (windows stay together).
+
+    Attributes:
+        n_resamples: bootstrap replicates.
+        level: two-sided confidence level of the percentile interval.
+        seed: generator seed of the resampling.
+    """
+
+    n_resamples: int = 1000
+    level: float = 0.95
+    seed: int = 0
+
+
+@dataclass
+class NaturalnessConfig:
+    """Backchannel naturalness (paper Table III) per backchannel type of the action space.
+
+    Attributes:
+        bin_width_s: width of the duration histogram bins in seconds, starting at 0.
+        max_duration_s: upper edge of the last regular bin; longer segments go to one
+            overflow bin, so the two histograms always share the same support.
+        smoothing: pseudo-count added to every bin of both histograms before normalising,
+            so KL is finite when one side has an empty bin.
+        symmetric: "sum" = KL(p||q) + KL(q||p) (Jeffreys divergence); "mean" = half of it.
+    """
+
+    bin_width_s: float = 0.25
+    max_duration_s: float = 10.0
+    smoothing: float = 0.5
+    symmetric: str = "sum"
+
+
+@dataclass
+class GroundTruthConfig:
+    """True value of the evaluation policy on the simulated partner (beyond the paper).
+
+    Attributes:
+        n_windows: number of OPE window starts to roll out (sampled without replacement,
+            uniformly over all OPE windows); None = every window.
+        n_rollouts: Monte-Carlo rollouts per window start (the evaluation policy is
+            stochastic; the simulator's exogenous noise is common-random-number keyed).
+        seed: seed of the window sample and of the evaluation policy's action draws.
+    """
+
+    n_windows: Optional[int] = 64
+    n_rollouts: int = 8
+    seed: int = 0
+
+
+@dataclass
+class EvalConfig:
+    """The evaluation stage: Bellman residual, behaviour policy, OPE, naturalness, truth.
+
+    Attributes:
+        behaviour: nearest-neighbour behaviour policy.
+        ope: off-policy evaluation windows and estimators.
+        bootstrap: confidence intervals.
+        naturalness: backchannel duration statistics.
+        ground_truth: simulator rollouts.
+    """
+
+    behaviour: BehaviourConfig = field(default_factory=BehaviourConfig)
+    ope: OPEConfig = field(default_factory=OPEConfig)
+    bootstrap: BootstrapConfig = field(default_factory=BootstrapConfig)
+    naturalness: NaturalnessConfig = field(default_factory=NaturalnessConfig)
+    ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
