@@ -1,0 +1,83 @@
+"""Configuration of the MDP stage: tuples, dataset cache, folds, the two-agent env, collection."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class MdpConfig:
+    """How recorded (or simulated) dyads become ``<s, a, r, s'>`` tuples.
+
+    Every field has a YAML twin in ``conf/mdp/default.yaml`` with the same name.
+
+    Attributes:
+        own_action_state: append the agent's own recent actions to the state, under the
+            separate key ``own_action_state`` (see :mod:`dyad.mdp.schema`). Off by default,
+            which is paper-faithful: the paper's agents did not know they were already
+            laughing. When on, the state carries a one-hot of the agent's previous action and
+            the time it has spent in its current non-"none" action.
+        own_action_max_run_s: the run-length feature of ``own_action_state`` is
+            ``min(run_seconds, own_action_max_run_s) / own_action_max_run_s`` so it lies in
+            [0, 1]; longer runs saturate.
+        allow_agents_without_events: a speaker with no events at all (no laugh, smile, nod,
+            gaze...) usually means its annotations are missing, so by default building tuples
+            for it is an error naming the dialog. Set true to accept such agents (their
+            actions are then all "none").
+        cache_dir: directory under which datasets are stored, one sub-directory per config
+            hash. Relative paths are relative to the working directory.
+        n_folds: number of leave-one-session-out folds. With exactly ``n_folds`` sessions each
+            fold holds out one session; with more, the sorted sessions are dealt round-robin
+            into ``n_folds`` groups.
+        normalize: fit a per-feature standardisation on the training part of each fold (never
+            on the test part) and expose it with the fold.
+        normalize_eps: floor on the standard deviation used by that standardisation, so
+            constant features do not divide by zero.
+        view: which per-agent learning view the experiment uses: ``"pooled"`` (one symmetric
+            policy for both speakers), ``"role"`` (one policy per role, e.g. female/male in
+            IEMOCAP) or ``"speaker"`` (one policy per speaker id).
+        env_mode: mode of ``dyad/Backchannel-v0``: ``"replay"`` steps through recorded
+            dialogs (partners do not react); ``"simulated"`` drives the simulator's
+            interactive partner so actions change what happens next.
+        env_max_steps: optional cap on the steps of one env episode (``None``: the whole
+            dialog). Hitting it is truncation, like the end of a recording.
+        collector_frames_per_batch: number of tuples per batch yielded by the offline
+            collector (both agents counted).
+        build_chunk_frames: dataset rows written per chunk while building; bounds the
+            builder's working memory independently of the corpus size.
+    """
+
+    own_action_state: bool = False
+    own_action_max_run_s: float = 10.0
+    allow_agents_without_events: bool = False
+    cache_dir: str = ".cache/dyad/mdp"
+    n_folds: int = 5
+    normalize: bool = True
+    normalize_eps: float = 1e-6
+    view: str = "pooled"
+    env_mode: str = "replay"
+    env_max_steps: int | None = None
+    collector_frames_per_batch: int = 65536
+    build_chunk_frames: int = 262144
+
+    def __post_init__(self) -> None:
+        if self.own_action_max_run_s <= 0:
+            raise ValueError(f"mdp.own_action_max_run_s must be > 0, got {self.own_action_max_run_s}")
+        if self.n_folds < 2:
+            raise ValueError(f"mdp.n_folds must be >= 2, got {self.n_folds}")
+        if self.view not in VIEW_KINDS:
+            raise ValueError(f"mdp.view must be one of {VIEW_KINDS}, got {self.view!r}")
+        if self.env_mode not in ENV_MODES:
+            raise ValueError(f"mdp.env_mode must be one of {ENV_MODES}, got {self.env_mode!r}")
+        if self.env_max_steps is not None and self.env_max_steps < 1:
+            raise ValueError(f"mdp.env_max_steps must be >= 1 or null, got {self.env_max_steps}")
+        if self.collector_frames_per_batch < 1 or self.build_chunk_frames < 1:
+            raise ValueError("mdp.collector_frames_per_batch and mdp.build_chunk_frames must be >= 1")
+
+
+VIEW_KINDS = ("pooled", "role", "speaker")
+ENV_MODES = ("replay", "simulated")
+
+#: Fields that change the tuples themselves (and so the dataset hash). The others (cache
+#: location, fold count, env and collector settings) do not change a stored dataset.
+DATASET_FIELDS = ("own_action_state", "own_action_max_run_s", "allow_agents_without_events")
