@@ -261,6 +261,8 @@ class Corpus:
     dialogs: list[Dialog]
     skipped: list[Skip] = field(default_factory=list)
     provenance: dict[str, Any] = field(default_factory=dict)
+    #: input repaired while reading (intervals clipped to the audio end, ambiguous channel maps)
+    warnings: list[Skip] = field(default_factory=list)
 
     def __iter__(self) -> Iterator[Dialog]:
         return iter(self.dialogs)
@@ -280,7 +282,10 @@ class Corpus:
 
     def select(self, sessions: Iterable[str]) -> "Corpus":
         keep = set(sessions)
-        return Corpus(self.name, [d for d in self.dialogs if d.session in keep], list(self.skipped), dict(self.provenance))
+        return Corpus(
+            self.name, [d for d in self.dialogs if d.session in keep], list(self.skipped),
+            dict(self.provenance), list(self.warnings),
+        )
 
 
 def clip_events(

@@ -45,5 +45,6 @@ def _load_builtin() -> None:
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as exc:  # a reader still being written must not break the others
-            if exc.name != mod:
+            # Missing = the module or one of its parent packages (dyad.simulate) is absent.
+            if exc.name is None or not (mod == exc.name or mod.startswith(exc.name + ".")):
                 raise

@@ -1,0 +1,323 @@
+"""Annotation import: events tables, ELAN ``.eaf`` and Praat ``.TextGrid`` tiers.
+
+Researchers annotate smiles, nods and gaze in ELAN or Praat. Both formats are parsed with
+maintained parsers (``pympi-ling`` for ELAN and TextGrid; Praat itself, through
+``praat-parselmouth``, to locate the line of a malformed TextGrid). A tier becomes events of one
+speaker and one type through :class:`~dyad.corpus.config.AnnotationConfig`:
+
+- ``tiers={"Smile (A)": "0:smile", "Gaze B": "Ses01_M:gaze_at_partner", "F": "F:*"}``;
+  ``*`` takes each annotation's value as its type;
+- ``auto_map`` maps tiers named ``<speaker><sep><type>`` (``F_smile``, ``Ses01_M gaze_at_partner``);
+- any other tier is reported as a skip (never silently dropped).
+
+Examples:
+    >>> events = read_annotation_file(Path("annotations/d1.eaf"), dialog.speakers,  # doctest: +SKIP
+    ...                               AnnotationConfig(tiers={"Smile A": "0:smile"}), SkipLog())
+    >>> events[0]                                                                    # doctest: +SKIP
+    (0, Event(type='smile', start=1.2, end=2.05, source='elan:Smile A', precision=0.001))
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Callable, Sequence
+
+from dyad.corpus.config import AnnotationConfig
+from dyad.corpus.errors import CorpusError, ParseError
+from dyad.corpus.model import Dialog, Event, Speaker, clip_events
+from dyad.corpus.skiplog import SkipLog
+from dyad.corpus.tables import Row, read_table
+
+__all__ = [
+    "add_event",
+    "merge_annotations",
+    "EVENT_COLUMNS",
+    "EVENT_OPTIONAL",
+    "annotation_files",
+    "event_from_row",
+    "read_annotation_file",
+    "read_eaf",
+    "read_events_table",
+    "read_textgrid",
+    "resolve_speaker",
+    "tier_target",
+]
+
+EVENT_COLUMNS = ("dialog", "speaker", "type", "start", "end")
+EVENT_OPTIONAL = ("source", "precision")
+ANNOTATION_SUFFIXES = (".eaf", ".textgrid")
+
+#: (speaker index, event, line) of an annotation; line is ``None`` for XML/TextGrid tiers.
+Located = tuple[int, Event, int | None]
+
+
+def resolve_speaker(key: str, speakers: Sequence[Speaker]) -> int | None:
+    """Index of the speaker named by an id, a role (if unique) or ``"0"``/``"1"``."""
+    key = key.strip()
+    for i, s in enumerate(speakers):
+        if s.id == key:
+            return i
+    by_role = [i for i, s in enumerate(speakers) if s.role == key]
+    if len(by_role) == 1:
+        return by_role[0]
+    if key in ("0", "1"):
+        return int(key)
+    return None
+
+
+def tier_target(tier: str, speakers: Sequence[Speaker], cfg: AnnotationConfig) -> tuple[int, str] | None:
+    """``(speaker index, type or "*")`` a tier maps to, or ``None`` if it is not mapped.
+
+    Raises:
+        CorpusError: an explicit ``tiers`` entry is malformed or names an unknown speaker.
+    """
+    if tier in cfg.tiers:
+        spec = cfg.tiers[tier]
+        who, sep, typ = spec.rpartition(":")
+        if not sep or not who or not typ:
+            raise CorpusError(f"annotations.tiers[{tier!r}] = {spec!r}: expected 'SPEAKER:TYPE'")
+        idx = resolve_speaker(who, speakers)
+        if idx is None:
+            names = [s.id for s in speakers] + [s.role for s in speakers] + ["0", "1"]
+            raise CorpusError(f"annotations.tiers[{tier!r}] = {spec!r}: unknown speaker {who!r}; expected one of {names}")
+        return idx, typ.strip()
+    if not cfg.auto_map:
+        return None
+    keys = sorted({s.id for s in speakers} | {s.role for s in speakers}, key=len, reverse=True)
+    for key in keys:
+        if len(tier) > len(key) + 1 and tier.startswith(key) and tier[len(key)] in cfg.separators:
+            typ = tier[len(key) + 1 :].strip().lower().replace(" ", "_")
+            idx = resolve_speaker(key, speakers)
+            if idx is not None and typ in cfg.event_types:
+                return idx, typ
+    return None
+
+
+def _label_type(value: str) -> str:
+    return value.strip().lower().replace(" ", "_")
+
+
+def _emit(
+    out: list[Located],
+    path: Path,
+    tier: str,
+    target: tuple[int, str],
+    start: float,
+    end: float,
+    value: str,
+    source: str,
+    cfg: AnnotationConfig,
+    log: SkipLog,
+) -> None:
+    idx, typ = target
+    if typ == "*":
+        typ = _label_type(value)
+        if not typ:
+            log.skip(path, None, f"tier {tier!r}: empty annotation at [{start:.3f}, {end:.3f}] in a '*' tier (no type)")
+            return
+        if typ not in cfg.event_types:
+            log.skip(path, None, f"tier {tier!r}: annotation value {value!r} is not an event type in annotations.event_types")
+            return
+    if start < 0 or end < start:
+        log.bad(ParseError(path, None, f"tier {tier!r}: annotations with 0 <= start <= end", f"[{start}, {end}]"))
+        return
+    out.append((idx, Event(typ, start, end, source, cfg.precision_s), None))
+
+
+def read_eaf(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log: SkipLog) -> list[Located]:
+    """Events from the mapped tiers of an ELAN file (times in ms in the file)."""
+    from pympi.Elan import Eaf
+
+    try:
+        eaf = Eaf(str(path))
+    except ET.ParseError as exc:
+        line = exc.position[0] if getattr(exc, "position", None) else None
+        log.bad(ParseError(path, line, "well-formed ELAN (.eaf) XML", str(exc)))
+        return []
+    except Exception as exc:  # pympi raises plain exceptions on schema problems
+        log.bad(ParseError(path, None, "an ELAN (.eaf) annotation document", f"{type(exc).__name__}: {exc}"))
+        return []
+    out: list[Located] = []
+    for tier in eaf.get_tier_names():
+        target = tier_target(tier, speakers, cfg)
+        if target is None:
+            log.skip(path, None, f"tier {tier!r} is not mapped to (speaker, event type); see annotations.tiers")
+            continue
+        try:
+            rows = eaf.get_annotation_data_for_tier(tier)
+        except Exception as exc:
+            log.bad(ParseError(path, None, f"readable annotations in tier {tier!r}", f"{type(exc).__name__}: {exc}"))
+            continue
+        for row in sorted(rows, key=lambda r: (r[0], r[1])):
+            start_ms, end_ms, value = row[0], row[1], (row[2] or "")
+            if cfg.skip_empty_values and not value.strip():
+                continue
+            _emit(out, path, tier, target, start_ms / 1000.0, end_ms / 1000.0, value, f"elan:{tier}", cfg, log)
+    return out
+
+
+_PRAAT_LINE = re.compile(r"\(line (\d+)\)")
+
+
+def _textgrid_error(path: Path, exc: Exception, log: SkipLog) -> None:
+    # pympi's TextGrid parser does not say where it failed; Praat itself does ("(line 22)").
+    line, detail = None, f"{type(exc).__name__}: {exc}"
+    try:
+        import parselmouth
+
+        parselmouth.read(str(path))
+    except Exception as praat_exc:
+        msg = str(praat_exc)
+        m = _PRAAT_LINE.search(msg)
+        if m:
+            line = int(m.group(1))
+        detail = msg.splitlines()[0] if msg else detail
+    log.bad(ParseError(path, line, "a Praat TextGrid (text or binary)", detail))
+
+
+def read_textgrid(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log: SkipLog) -> list[Located]:
+    """Events from the mapped tiers of a Praat TextGrid.
+
+    Empty intervals are the gaps Praat stores between labels and are never events; a point
+    tier gives point events (``start == end``).
+    """
+    from pympi.Praat import TextGrid
+
+    try:
+        tg = TextGrid(str(path))
+    except Exception as exc:
+        _textgrid_error(path, exc, log)
+        return []
+    out: list[Located] = []
+    for tier in tg.get_tiers():
+        target = tier_target(tier.name, speakers, cfg)
+        if target is None:
+            log.skip(path, None, f"tier {tier.name!r} is not mapped to (speaker, event type); see annotations.tiers")
+            continue
+        if tier.tier_type == "IntervalTier":
+            for start, end, text in tier.get_all_intervals():
+                if not (text or "").strip():
+                    continue
+                _emit(out, path, tier.name, target, float(start), float(end), text, f"textgrid:{tier.name}", cfg, log)
+        else:
+            for t, mark in tier.get_all_intervals():
+                _emit(out, path, tier.name, target, float(t), float(t), mark or "", f"textgrid:{tier.name}", cfg, log)
+    return out
+
+
+def read_annotation_file(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log: SkipLog) -> list[Located]:
+    """Dispatch on the suffix: ``.eaf`` to :func:`read_eaf`, ``.TextGrid`` to :func:`read_textgrid`."""
+    suffix = path.suffix.lower()
+    if suffix == ".eaf":
+        return read_eaf(path, speakers, cfg, log)
+    if suffix == ".textgrid":
+        return read_textgrid(path, speakers, cfg, log)
+    raise CorpusError(f"{path}: not an annotation file (expected .eaf or .TextGrid)")
+
+
+def annotation_files(folders: Sequence[Path], dialog_id: str) -> list[Path]:
+    """The ``<dialog>.eaf`` / ``<dialog>.TextGrid`` files of a dialog in ``folders``."""
+    out: list[Path] = []
+    for folder in folders:
+        if not folder.is_dir():
+            continue
+        for p in sorted(folder.iterdir()):
+            if p.is_file() and p.stem == dialog_id and p.suffix.lower() in ANNOTATION_SUFFIXES:
+                out.append(p)
+    return out
+
+
+def event_from_row(row: Row, *, default_source: str, default_precision: float) -> Event:
+    """An :class:`Event` from an events-table row (raises :class:`ParseError`)."""
+    start, end = row.interval()
+    precision = row.number("precision", default_precision)
+    if precision < 0:
+        raise ParseError(row.file, row.line, "a non-negative 'precision' (seconds)", str(precision))
+    typ = row.require("type").strip().lower()
+    return Event(typ, start, end, row.get("source", default_source), precision)
+
+
+def read_events_table(
+    path: Path,
+    lookup: Callable[[str], Sequence[Speaker] | None],
+    log: SkipLog,
+    *,
+    default_source: str,
+    default_precision: float,
+) -> list[tuple[str, int, Event, int]]:
+    """Rows of an events table as ``(dialog id, speaker index, event, line)``.
+
+    Args:
+        path: the table (columns dialog, speaker, type, start, end, [source], [precision]).
+        lookup: dialog id -> its speakers, or ``None`` for a dialog the corpus does not have.
+        log: skip policy.
+        default_source: ``source`` of rows that have none.
+        default_precision: ``precision`` of rows that have none.
+    """
+    out: list[tuple[str, int, Event, int]] = []
+    for row in read_table(path, EVENT_COLUMNS, EVENT_OPTIONAL, log=log):
+        try:
+            dialog = row.require("dialog")
+            speakers = lookup(dialog)
+            if speakers is None:
+                raise ParseError(row.file, row.line, "a dialog listed in the corpus", dialog)
+            idx = resolve_speaker(row.require("speaker"), speakers)
+            if idx is None:
+                names = ", ".join(s.id for s in speakers)
+                raise ParseError(row.file, row.line, f"a speaker of dialog {dialog} ({names}, a role or 0/1)", row.get("speaker"))
+            ev = event_from_row(row, default_source=default_source, default_precision=default_precision)
+        except CorpusError as exc:
+            log.bad(exc, file=row.file, line=row.line)
+            continue
+        out.append((dialog, idx, ev, row.line))
+    return out
+
+
+def add_event(dialog: Dialog, idx: int, ev: Event, file: Path | str, line: int | None, log: SkipLog) -> None:
+    """Append ``ev`` to speaker ``idx``, clipped to the dialog (a clip is warned and recorded)."""
+    kept = clip_events([ev], dialog.duration, where=dialog.id, warn=log.warner(file, line))
+    dialog.speakers[idx].events.extend(kept)
+
+
+def merge_annotations(
+    dialogs: Sequence[Dialog], folders: Sequence[Path], cfg: AnnotationConfig, log: SkipLog
+) -> int:
+    """Merge annotation files into ``dialogs``; return the number of events added.
+
+    Args:
+        dialogs: the dialogs read so far (events are appended to their speakers).
+        folders: annotation folders, each holding ``<dialog>.eaf`` / ``<dialog>.TextGrid``
+            files and, optionally, events tables (``*.tsv`` / ``*.csv``).
+        cfg: tier mapping.
+        log: skip policy.
+    """
+    by_id = {d.id: d for d in dialogs}
+    n = 0
+    for folder in folders:
+        if not folder.is_dir():
+            log.bad(CorpusError(f"{folder}: annotation folder not found"), file=folder)
+            continue
+        for table in sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in (".tsv", ".csv")):
+            rows = read_events_table(
+                table,
+                lambda d: by_id[d].speakers if d in by_id else None,
+                log,
+                default_source=f"annotation:{table.name}",
+                default_precision=cfg.precision_s,
+            )
+            for dialog_id, idx, ev, line in rows:
+                add_event(by_id[dialog_id], idx, ev, table, line, log)
+                n += 1
+    for d in dialogs:
+        for f in annotation_files(list(folders), d.id):
+            try:
+                located = read_annotation_file(f, d.speakers, cfg, log)
+            except CorpusError as exc:
+                log.bad(exc, file=f)
+                continue
+            for idx, ev, line in located:
+                add_event(d, idx, ev, f, line, log)
+                n += 1
+    return n
