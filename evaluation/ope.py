@@ -72,7 +72,7 @@ def evaluation_policy_probs(q: Tensor, greedy_prob: float = 0.9, dtype: torch.dt
         ``[N, A]`` probabilities (rows sum to 1).
 
     Examples:
-        >>> evaluation_policy_probs(torch.tensor([[0.0, 1.0, 0.5]]), 0.9).tolist()
+        >>> evaluation_policy_probs(torch.tensor([[0.0, 1.0, 0.5]]), 0.9).round(decimals=6).tolist()
         [[0.05, 0.9, 0.05]]
     """
     if q.ndim != 2 or q.shape[1] < 2:

@@ -1,0 +1,104 @@
+"""Nearest-neighbour behaviour policy: exact path (fast) and pynndescent (slow tier)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from evaluation.behaviour import NearestNeighbourBehaviour, exact_knn, smoothed_action_probs
+from evaluation.config import BehaviourConfig
+
+
+def _td(x: np.ndarray, a: np.ndarray) -> TensorDict:
+    return TensorDict({"observation": torch.from_numpy(x.astype(np.float32)), "action": torch.from_numpy(a)}, batch_size=[len(a)])
+
+
+def _clustered(n: int, seed: int, d: int = 8):
+    # Two clusters; in cluster 1 the listener backchannels 80 % of the time, in cluster 0 10 %.
+    rng = np.random.default_rng(seed)
+    c = rng.integers(0, 2, n)
+    x = rng.standard_normal((n, d)) * 0.5 + c[:, None] * 3.0
+    a = (rng.random(n) < np.where(c == 1, 0.8, 0.1)).astype(np.int64)
+    return x, a, c
+
+
+def test_exact_knn_matches_brute_force():
+    rng = np.random.default_rng(0)
+    x, q = rng.standard_normal((300, 5)), rng.standard_normal((40, 5))
+    d = ((q[:, None, :] - x[None]) ** 2).sum(-1)
+    want = np.argsort(d, axis=1)[:, :7]
+    assert (exact_knn(x, q, 7) == want).all()
+    # tiny blocks force query blocking and train chunking: same answer
+    assert (exact_knn(x, q, 7, block_elems=50) == want).all()
+
+
+def test_smoothing_golden_and_never_zero():
+    # k = 4 neighbours with actions [0, 0, 0, 0], A = 3, alpha = 0.5: (4.5, 0.5, 0.5) / 5.5
+    p = smoothed_action_probs(torch.tensor([[0, 0, 0, 0]]), 3, 0.5, 0.0)
+    assert p[0].tolist() == pytest.approx([4.5 / 5.5, 0.5 / 5.5, 0.5 / 5.5])
+    # no smoothing, floor 0.01 then renormalise: (1, .01, .01) / 1.02
+    p = smoothed_action_probs(torch.tensor([[0, 0, 0, 0]]), 3, 0.0, 0.01)
+    assert p[0].tolist() == pytest.approx([1 / 1.02, 0.01 / 1.02, 0.01 / 1.02])
+    with pytest.raises(ValueError, match="never be 0"):
+        NearestNeighbourBehaviour(BehaviourConfig(smoothing=0.0, min_prob=0.0))
+
+
+def test_behaviour_fit_probs_calibration_and_loglik():
+    x, a, _ = _clustered(2000, 1)
+    xt, at, ct = _clustered(500, 2)
+    nn = NearestNeighbourBehaviour(BehaviourConfig(k=25, exact_threshold=10**9)).fit(_td(x, a), 2)
+    assert nn.index.method == "exact"
+    test = _td(xt, at)
+    p = nn.probs(test)
+    assert p.shape == (500, 2) and torch.allclose(p.sum(1), torch.ones(500, dtype=torch.float64))
+    assert (p > 0).all()
+    # cluster rates recovered: 0.8 and 0.1 (+- sampling noise of 25 neighbours)
+    assert float(p[torch.from_numpy(ct == 1), 1].mean()) == pytest.approx(0.8, abs=0.05)
+    assert float(p[torch.from_numpy(ct == 0), 1].mean()) == pytest.approx(0.1, abs=0.05)
+    ll = nn.log_likelihood(test, p)
+    # the state carries information about the action: beats the constant rate clearly
+    assert ll["loglik_gain"] > 0.1
+    cal = nn.calibration(test, p)
+    assert cal["1"]["ece"] < 0.08
+    assert sum(b["count"] for b in cal["1"]["bins"]) == 500
+    rec = nn.recall(test, 100)
+    assert rec["recall_at_k"] == 1.0 and rec["method"] == "exact"
+
+
+def test_constant_state_gives_no_gain():
+    # Uninformative state: pi_b ~ constant rate, log-likelihood gain ~ 0 (not > 0.05).
+    rng = np.random.default_rng(3)
+    x, a = rng.standard_normal((3000, 4)), (rng.random(3000) < 0.3).astype(np.int64)
+    xt, at = rng.standard_normal((1000, 4)), (rng.random(1000) < 0.3).astype(np.int64)
+    nn = NearestNeighbourBehaviour(BehaviourConfig(k=50)).fit(_td(x, a), 2)
+    assert nn.log_likelihood(_td(xt, at))["loglik_gain"] < 0.05
+
+
+def test_fit_rejects_bad_input():
+    x, a, _ = _clustered(50, 0)
+    with pytest.raises(ValueError, match="exceeds"):
+        NearestNeighbourBehaviour(BehaviourConfig(k=100)).fit(_td(x, a), 2)
+    with pytest.raises(ValueError, match="training actions"):
+        NearestNeighbourBehaviour(BehaviourConfig(k=5)).fit(_td(x, a + 1), 2)
+    with pytest.raises(RuntimeError, match="fit"):
+        NearestNeighbourBehaviour().probs(_td(x, a))
+
+
+@pytest.mark.slow
+def test_pynndescent_backend_recall_and_cache(tmp_path):
+    # Bounded: 6000 x 16 points; includes numba compilation on a fresh machine.
+    x, a, _ = _clustered(6000, 5, d=16)
+    xt, at, _ = _clustered(300, 6, d=16)
+    cfg = BehaviourConfig(k=10, exact_threshold=1000, cache_dir=str(tmp_path), n_jobs=1)
+    nn = NearestNeighbourBehaviour(cfg).fit(_td(x, a), 2)
+    assert nn.index.method == "pynndescent" and not nn.from_cache
+    rec = nn.recall(_td(xt, at), 200)
+    assert rec["recall_at_k"] >= 0.9
+    p = nn.probs(_td(xt, at))
+    exact = NearestNeighbourBehaviour(BehaviourConfig(k=10)).fit(_td(x, a), 2).probs(_td(xt, at))
+    assert float((p - exact).abs().mean()) < 0.02
+    again = NearestNeighbourBehaviour(cfg).fit(_td(x, a), 2)
+    assert again.from_cache and torch.equal(again.probs(_td(xt, at)), p)
+    assert len(list(tmp_path.glob("*.pkl"))) == 1 and not list(tmp_path.glob("*.tmp"))
