@@ -1,0 +1,42 @@
+# `dyad run`: the main job. On a fresh install with no data it runs the whole chain:
+#   simulated corpus (generated once, cached) -> features -> rewards -> dataset
+#   -> batch-DQN and its baselines NFQ and offline DQN on every leave-one-session-out fold
+#   -> every evaluator -> report.md in the run directory (outputs/<date>/<time>/).
+# Every key is checked against dyad.config.RunConfig (unknown keys and wrong types fail at once).
+# Experiments (conf/experiment/): smoke (< 1 min, tests), quick, paper (~10 h of audio, 3 M tuples).
+defaults:
+  - run_schema
+  - optional corpus: simulated
+  - optional features: default
+  - optional reward: default
+  - optional action_space: laugh
+  - optional mdp: default
+  - optional algorithm: batch_dqn
+  - optional algorithm@baselines.nfq: nfq
+  - optional algorithm@baselines.dqn: dqn
+  - optional policy: symmetric
+  - optional eval: default
+  - _self_
+  - experiment: null
+
+name: default
+seed: 0
+# null: train the baselines unless algorithm=... is given on the command line.
+train_baselines: null
+folds: null
+cache_dir: ${oc.env:DYAD_CACHE_DIR,'~/.cache/dyad'}
+overwrite: false
+progress: true
+torch_threads: null
+timeline_fold: 0
+timeline_seconds: 60.0
+
+hydra:
+  job:
+    # Sweep output directories are named after the swept keys, minus the noise.
+    config:
+      override_dirname:
+        exclude_keys: [overwrite, progress, cache_dir, torch_threads]
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}

@@ -1,0 +1,50 @@
+"""`dyad run`: the main job as a Hydra app (``conf/run.yaml``).
+
+Examples::
+
+    dyad run                                   # the default: simulated corpus, 5 folds, report
+    dyad run experiment=smoke                  # < 1 minute
+    dyad run action_space=multi policy=asymmetric
+    dyad run -m algorithm=batch_dqn,nfq policy=symmetric,asymmetric seed=0,1,2
+    dyad run -m hydra/launcher=joblib seed=0,1  # local parallel jobs
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from omegaconf import DictConfig
+
+import dyad.config  # noqa: F401  (registers run_schema in the ConfigStore before Hydra composes)
+
+
+def _override_key(override: str) -> str:
+    key = override.split("=", 1)[0]
+    return key.lstrip("+~").split("@", 1)[0]
+
+
+@hydra.main(version_base="1.3", config_path="pkg://dyad.conf", config_name="run")
+def main(cfg: DictConfig) -> float | None:
+    """Run one job; returns the primary algorithm's mean test Bellman residual (for sweepers)."""
+    from pathlib import Path
+
+    from hydra.core.hydra_config import HydraConfig
+
+    from dyad.config import ConfigError
+    from dyad.experiments.pipeline import JobExists, run_experiment
+
+    hc = HydraConfig.get()
+    on_cli = any(_override_key(o) == "algorithm" for o in hc.overrides.task)
+    try:
+        return run_experiment(cfg, Path(hc.runtime.output_dir), algorithm_on_command_line=on_cli)
+    except ConfigError as exc:
+        print(f"dyad run: invalid config: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except JobExists as exc:
+        print(f"dyad run: {exc}", file=sys.stderr)
+        sys.exit(3)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
