@@ -1,0 +1,203 @@
+"""Nod and head-shake detection from a head rotation series.
+
+A nod is an up/down oscillation of the head pitch, a shake a left/right oscillation of the yaw.
+The detector (after the recipe in ``shared/reference/engagement.md``):
+
+1. put the angles on a uniform grid at ``HeadMotion.rate``; interpolate marker dropouts up
+   to ``max_gap_interp_s``, split the series at longer ones;
+2. low-pass each angle (Butterworth, ``lowpass_hz``; zero-phase offline or causal online);
+3. subtract a moving median of ``median_window_s`` (posture and drift);
+4. find the extrema of the detrended angle that stand out by ``min_prominence_deg`` within
+   ``2 * max_interval_s``; keep them alternating (max, min, max, ...);
+5. chain consecutive extrema that are ``min_interval_s``..``max_interval_s`` apart and swing by
+   at least ``min_swing_deg``; a chain of ``min_extrema`` or more extrema, at most
+   ``max_duration_s`` long, is a gesture when its axis dominates the other axis by
+   ``dominance_ratio`` in RMS.
+
+A gesture becomes an :class:`~dyad.corpus.model.Event` from its first to its last extremum
+(the connection event it yields completes at the last one; for the minimal two-extremum
+gesture that is the second extremum). Sign conventions of the mocap angles are unknown, so
+only absolute swings are used.
+
+Example:
+    >>> import numpy as np
+    >>> from dyad.corpus.model import HeadMotion
+    >>> t = np.arange(0, 10, 1 / 120)
+    >>> pitch = np.where((t > 4) & (t < 4.8), 6 * np.sin(2 * np.pi * 2.5 * (t - 4)), 0.0)
+    >>> head = HeadMotion(t, np.c_[pitch, 0 * t, 0 * t])
+    >>> [(e.type, round(e.start, 1)) for e in detect_head_gestures(head)]
+    [('nod', 4.1)]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage, signal
+
+from dyad.corpus.model import Event, HeadMotion
+from dyad.rewards.config import HeadGestureConfig, RewardConfig
+
+GESTURE_TYPES: tuple[str, ...] = ("nod", "shake")
+
+
+def _detector_config(cfg: HeadGestureConfig | RewardConfig | None) -> HeadGestureConfig:
+    if cfg is None:
+        return HeadGestureConfig()
+    return cfg.detector if hasattr(cfg, "detector") else cfg  # type: ignore[return-value]
+
+
+def uniform_segments(head: HeadMotion, columns: tuple[str, ...], max_gap_s: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Resample ``columns`` of ``head`` on a uniform grid at ``head.rate``, split at long dropouts.
+
+    Args:
+        head: the head rotation series (NaN = dropout).
+        columns: angle names to return, in this order.
+        max_gap_s: gaps between valid samples up to this length are linearly interpolated.
+
+    Returns:
+        list of ``(times (m,), angles (m, len(columns)))`` per contiguous valid segment.
+    """
+    times = head.times
+    where = str(head.source) if head.source is not None else "head motion"
+    if times.size == 0:
+        return []
+    if not np.all(np.isfinite(times)):
+        raise ValueError(f"{where}: head motion times contain NaN/inf")
+    if times.size > 1 and np.any(np.diff(times) <= 0):
+        bad = int(np.argmax(np.diff(times) <= 0)) + 1
+        raise ValueError(f"{where}: head motion times must increase strictly (sample {bad}: {times[bad - 1]} -> {times[bad]})")
+    if not head.rate > 0:
+        raise ValueError(f"{where}: head motion rate must be positive, got {head.rate}")
+    values = np.column_stack([head.column(c) for c in columns])
+    valid = np.all(np.isfinite(values), axis=1)
+    tv, xv = times[valid], values[valid]
+    if tv.size < 2:
+        return []
+    dt = 1.0 / head.rate
+    grid = tv[0] + np.arange(int(np.floor((tv[-1] - tv[0]) / dt + 1e-9)) + 1) * dt
+    right = np.clip(np.searchsorted(tv, grid, side="left"), 1, tv.size - 1)
+    # a grid point is usable when the valid samples around it are close enough to bridge
+    gap = tv[right] - tv[right - 1]
+    exact = np.isclose(tv[right - 1], grid) | np.isclose(tv[right], grid)
+    usable = exact | (gap <= max_gap_s + 0.5 * dt)
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    edges = np.flatnonzero(np.diff(np.r_[0, usable.astype(np.int8), 0]))
+    for a, b in zip(edges[::2], edges[1::2]):
+        g = grid[a:b]
+        out.append((g, np.column_stack([np.interp(g, tv, xv[:, k]) for k in range(len(columns))])))
+    return out
+
+
+def detrended_angles(x: np.ndarray, rate: float, cfg: HeadGestureConfig) -> np.ndarray:
+    """Low-pass and median-detrend the columns of ``x`` (m, k) sampled at ``rate`` Hz.
+
+    Returns an array of the same shape; with ``cfg.causal`` row ``i`` depends only on rows
+    ``<= i``.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if cfg.lowpass_hz < rate / 2:
+        sos = signal.butter(cfg.filter_order, cfg.lowpass_hz, btype="low", fs=rate, output="sos")
+        if cfg.causal:
+            zi = signal.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :]
+            x, _ = signal.sosfilt(sos, x, axis=0, zi=zi)
+        else:
+            padlen = min(3 * (2 * len(sos) + 1), x.shape[0] - 1)
+            x = signal.sosfiltfilt(sos, x, axis=0, padlen=padlen)
+    w = max(1, int(round(cfg.median_window_s * rate)))
+    if cfg.causal:
+        # trailing window [i - w + 1, i]: scipy's origin shifts the footprint to the past
+        med = ndimage.median_filter(x, size=(w, 1), origin=((w - 1) // 2, 0), mode="nearest")
+    else:
+        w += 1 - w % 2  # odd, so the window is centred
+        med = ndimage.median_filter(x, size=(w, 1), mode="nearest")
+    return x - med
+
+
+def _prominent_extrema(d: np.ndarray, prominence: float, wlen: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Indices, signs (+1 max, -1 min) and prominences of the prominent extrema of ``d``, by time."""
+    kw = {"prominence": prominence, "wlen": max(3, wlen)}
+    hi, phi = signal.find_peaks(d, **kw)
+    lo, plo = signal.find_peaks(-d, **kw)
+    idx = np.r_[hi, lo]
+    sgn = np.r_[np.ones(hi.size, np.int8), -np.ones(lo.size, np.int8)]
+    prom = np.r_[phi["prominences"], plo["prominences"]]
+    order = np.argsort(idx, kind="stable")
+    return idx[order], sgn[order], prom[order]
+
+
+def _gesture_chains(t: np.ndarray, v: np.ndarray, sgn: np.ndarray, prom: np.ndarray, cfg: HeadGestureConfig) -> list[tuple[int, int]]:
+    """``(first, last)`` indices of each gesture among extrema at times ``t``, values ``v``.
+
+    Consecutive extrema are linked when they alternate in sign, lie ``min_interval_s`` ..
+    ``max_interval_s`` apart and swing by ``min_swing_deg``. A chain's end extrema must stand
+    out by ``min_relative_prominence`` of the chain's median swing, which trims a slow posture
+    wiggle that happens to sit next to a real gesture. Chains longer than ``max_duration_s``
+    are split.
+    """
+    if t.size < cfg.min_extrema:
+        return []
+    dt = np.diff(t)
+    swing = np.abs(np.diff(v))
+    link = (sgn[1:] != sgn[:-1]) & (dt >= cfg.min_interval_s) & (dt <= cfg.max_interval_s) & (swing >= cfg.min_swing_deg)
+    edges = np.flatnonzero(np.diff(np.r_[0, link.astype(np.int8), 0]))
+    chains: list[tuple[int, int]] = []
+    for a, b in zip(edges[::2], edges[1::2]):  # links a..b-1 join extrema a..b
+        typical = float(np.median(swing[a:b]))
+        while b - a + 1 > cfg.min_extrema and prom[a] < cfg.min_relative_prominence * typical:
+            a += 1
+        while b - a + 1 > cfg.min_extrema and prom[b] < cfg.min_relative_prominence * typical:
+            b -= 1
+        if min(prom[a], prom[b]) < cfg.min_relative_prominence * float(np.median(swing[a:b])):
+            continue
+        first = a
+        while b - first + 1 >= cfg.min_extrema:
+            # the longest piece from `first` that fits in max_duration_s
+            last = first + int(np.searchsorted(t[first : b + 1], t[first] + cfg.max_duration_s + 1e-9, side="right")) - 1
+            if last - first + 1 >= cfg.min_extrema:
+                chains.append((first, last))
+            first = max(last + 1, first + 1)
+    return chains
+
+
+def detect_head_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | RewardConfig | None = None) -> list[Event]:
+    """Detect nods and head shakes in a head rotation series.
+
+    Args:
+        head: the speaker's head motion (``None`` gives no events).
+        cfg: a :class:`HeadGestureConfig`, or a :class:`RewardConfig` (its ``detector``).
+
+    Returns:
+        ``Event``\\ s of type ``"nod"`` and ``"shake"``, sorted by start, from the first to the
+        last extremum of each gesture, ``source = cfg.source``.
+
+    Example:
+        >>> detect_head_gestures(None)
+        []
+    """
+    if head is None:
+        return []
+    c = _detector_config(cfg)
+    axes = (c.nod_axis, c.shake_axis)
+    for a in axes:
+        if a not in head.names:
+            raise ValueError(f"{head.source}: head motion has no {a!r} column (columns {head.names})")
+    rate = float(head.rate)
+    wlen = int(round(2 * c.max_interval_s * rate)) + 1
+    events: list[Event] = []
+    min_len = max(8, int(round(c.min_interval_s * rate)))
+    for g, x in uniform_segments(head, axes, c.max_gap_interp_s):
+        if g.size < min_len:
+            continue
+        d = detrended_angles(x, rate, c)
+        for k, kind in enumerate(GESTURE_TYPES):
+            idx, sgn, prom = _prominent_extrema(d[:, k], c.min_prominence_deg, wlen)
+            for first, last in _gesture_chains(g[idx], d[idx, k], sgn, prom, c):
+                a, b = idx[first], idx[last] + 1
+                # RMS about the span mean: a slow drift of the other axis is not an oscillation
+                own = float(np.std(d[a:b, k]))
+                other = float(np.std(d[a:b, 1 - k]))
+                if own < c.dominance_ratio * other:
+                    continue
+                events.append(Event(kind, float(g[idx[first]]), float(g[idx[last]]), c.source, 1.0 / rate))
+    events.sort(key=lambda e: (e.start, e.type))
+    return events
