@@ -1,0 +1,30 @@
+# Feature config (dyad.features.config.FeatureConfig); keys are exactly its fields.
+# See docs/features.md for what each choice means.
+sample_rate: 16000
+hop_s: 0.025
+win_s: 0.04
+summary_s: 1.0
+n_mfcc: 13
+include_c0: false
+n_mels: 40
+n_fft: 640
+mel_fmin: 20.0
+mel_fmax: 8000.0
+preemphasis: 0.97
+remove_dc: true
+power_floor_db: -100.0
+pitch_backend: "yin"
+f0_min_hz: 75.0
+f0_max_hz: 600.0
+yin_trough_threshold: 0.15
+yin_voicing_threshold: 0.6
+praat_voicing_threshold: 0.45
+praat_octave_cost: 0.01
+pyin_voicing_threshold: 0.5
+silence_db: -70.0
+pitch_scale: "semitone"
+pitch_ref_hz: 27.5
+min_valid_frames: 3
+empty_value: 0.0
+nonfinite: "zero"
+block_frames: 4096

@@ -1,0 +1,173 @@
+"""Configuration of the 209-dim causal speech state (paper section "Speech Features").
+
+Every threshold, window and default of :mod:`dyad.features` lives here; the YAML twin is
+``conf/features/default.yaml`` (same keys). :func:`config_hash` keys the feature cache.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Mapping
+
+#: Bump when the numbers produced for an unchanged config change (invalidates caches).
+FEATURES_VERSION = 1
+
+PITCH_BACKENDS = ("yin", "praat", "pyin")
+PITCH_SCALES = ("semitone", "log", "hz")
+NONFINITE_POLICIES = ("zero", "error")
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """How the per-frame speech state is computed.
+
+    Framing (the paper's values):
+        sample_rate: audio rate in Hz; input must already be at this rate.
+        hop_s: frame period (25 ms, 40 Hz). Frame ``t`` is stamped at ``(t + 1) * hop_s``.
+        win_s: analysis window (40 ms Hamming) = the samples *ending* at the frame stamp.
+            Before time 0 the signal is zero (causal padding).
+        summary_s: the functionals' window: the current frame and the ones before it
+            (1 s = 40 frames).
+
+    MFCC:
+        n_mfcc: number of cepstral coefficients kept (13).
+        include_c0: keep c0 (log energy) as the first coefficient. Default ``False``: the
+            13 coefficients are c1..c13, since intensity already carries the frame energy.
+        n_mels: mel bands of the filterbank the cepstrum is taken from.
+        n_fft: FFT size (>= window samples; the window is zero-padded to it).
+        mel_fmin, mel_fmax: filterbank edges in Hz (``mel_fmax <= sample_rate / 2``).
+        preemphasis: first-order pre-emphasis coefficient for the MFCC path (0 disables);
+            uses the sample just before the window, so it stays causal.
+        remove_dc: subtract each window's own mean before analysis (robust to DC offset;
+            local, hence causal).
+        power_floor_db: floor of every dB value (mel bands, intensity): the ``amin`` of
+            ``librosa.power_to_db``. Absolute, never relative to the signal's maximum.
+
+    Pitch:
+        pitch_backend: ``"yin"`` (default: vectorised YIN, confidence from the trough of
+            the cumulative-mean-normalised difference), ``"praat"`` (Praat autocorrelation
+            via parselmouth, confidence = candidate strength) or ``"pyin"`` (librosa.pyin,
+            confidence = voiced probability; its Viterbi smoothing looks ahead, so it is
+            *not causal* and is refused by the streaming extractor).
+        f0_min_hz, f0_max_hz: pitch search range.
+        yin_trough_threshold: YIN picks the first trough of the normalised difference
+            below this value (else the global minimum).
+        yin_voicing_threshold: YIN frames with confidence ``1 - trough`` at or above this
+            are voiced.
+        praat_voicing_threshold: Praat strength at or above which a frame is voiced.
+        praat_octave_cost: Praat's per-frame octave cost (favours higher candidates).
+        pyin_voicing_threshold: pyin voiced probability at or above which a frame is voiced.
+        silence_db: frames whose intensity is below this (dBFS) are unvoiced with
+            confidence 0, whatever the backend (a trough of near-digital silence is noise).
+        pitch_scale: ``"semitone"`` (re ``pitch_ref_hz``, as openSMILE's
+            F0semitoneFrom27.5Hz), ``"log"`` (natural log of Hz) or ``"hz"``.
+        pitch_ref_hz: reference of the semitone scale.
+
+    Functionals:
+        min_valid_frames: a descriptor's 11 functionals need at least this many valid
+            frames in the window (pitch and its delta are valid on voiced frames only);
+            with fewer, all 11 are ``empty_value``.
+        empty_value: the defined value of functionals over too few valid frames.
+
+    Input handling and engineering:
+        nonfinite: ``"zero"`` replaces NaN/inf samples by 0 (and warns with their count),
+            ``"error"`` raises :class:`ValueError`.
+        block_frames: frames processed per vectorised block (memory knob; results do not
+            depend on it).
+    """
+
+    sample_rate: int = 16_000
+    hop_s: float = 0.025
+    win_s: float = 0.040
+    summary_s: float = 1.0
+    n_mfcc: int = 13
+    include_c0: bool = False
+    n_mels: int = 40
+    n_fft: int = 640
+    mel_fmin: float = 20.0
+    mel_fmax: float = 8000.0
+    preemphasis: float = 0.97
+    remove_dc: bool = True
+    power_floor_db: float = -100.0
+    pitch_backend: str = "yin"
+    f0_min_hz: float = 75.0
+    f0_max_hz: float = 600.0
+    yin_trough_threshold: float = 0.15
+    yin_voicing_threshold: float = 0.6
+    praat_voicing_threshold: float = 0.45
+    praat_octave_cost: float = 0.01
+    pyin_voicing_threshold: float = 0.5
+    silence_db: float = -70.0
+    pitch_scale: str = "semitone"
+    pitch_ref_hz: float = 27.5
+    min_valid_frames: int = 3
+    empty_value: float = 0.0
+    nonfinite: str = "zero"
+    block_frames: int = 4096
+
+    def __post_init__(self) -> None:
+        if self.pitch_backend not in PITCH_BACKENDS:
+            raise ValueError(f"features.pitch_backend must be one of {PITCH_BACKENDS}, got {self.pitch_backend!r}")
+        if self.pitch_scale not in PITCH_SCALES:
+            raise ValueError(f"features.pitch_scale must be one of {PITCH_SCALES}, got {self.pitch_scale!r}")
+        if self.nonfinite not in NONFINITE_POLICIES:
+            raise ValueError(f"features.nonfinite must be one of {NONFINITE_POLICIES}, got {self.nonfinite!r}")
+        if self.hop_samples < 1 or abs(self.hop_samples - self.hop_s * self.sample_rate) > 1e-6:
+            raise ValueError(f"features.hop_s={self.hop_s} is not a whole number of samples at {self.sample_rate} Hz")
+        if abs(self.win_samples - self.win_s * self.sample_rate) > 1e-6:
+            raise ValueError(f"features.win_s={self.win_s} is not a whole number of samples at {self.sample_rate} Hz")
+        if self.win_samples < self.hop_samples:
+            raise ValueError(f"features.win_s={self.win_s} is shorter than hop_s={self.hop_s}")
+        if self.n_fft < self.win_samples:
+            raise ValueError(f"features.n_fft={self.n_fft} is smaller than the window ({self.win_samples} samples)")
+        if not 0 < self.f0_min_hz < self.f0_max_hz <= self.sample_rate / 2:
+            raise ValueError(f"features: need 0 < f0_min_hz < f0_max_hz <= Nyquist, got {self.f0_min_hz}, {self.f0_max_hz}")
+        if self.sample_rate / self.f0_min_hz + 2 >= self.win_samples:
+            raise ValueError(
+                f"features.f0_min_hz={self.f0_min_hz}: one period ({self.sample_rate / self.f0_min_hz:.0f} samples) "
+                f"must fit well inside the {self.win_samples}-sample window"
+            )
+        if not 0 <= self.mel_fmin < self.mel_fmax <= self.sample_rate / 2:
+            raise ValueError(f"features: need 0 <= mel_fmin < mel_fmax <= Nyquist, got {self.mel_fmin}, {self.mel_fmax}")
+        if self.summary_frames < 1 or abs(self.summary_frames - self.summary_s / self.hop_s) > 1e-6:
+            raise ValueError(f"features.summary_s={self.summary_s} is not a whole number of hops")
+        if self.n_mfcc < 1 or self.n_mfcc + (0 if self.include_c0 else 1) > self.n_mels:
+            raise ValueError(f"features.n_mfcc={self.n_mfcc} needs at most n_mels={self.n_mels} bands")
+        if self.min_valid_frames < 1 or self.block_frames < 1:
+            raise ValueError("features.min_valid_frames and features.block_frames must be >= 1")
+
+    @property
+    def hop_samples(self) -> int:
+        return int(round(self.hop_s * self.sample_rate))
+
+    @property
+    def win_samples(self) -> int:
+        return int(round(self.win_s * self.sample_rate))
+
+    @property
+    def summary_frames(self) -> int:
+        return int(round(self.summary_s / self.hop_s))
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None) -> "FeatureConfig":
+        """Build from a mapping (e.g. a Hydra/OmegaConf node); unknown keys are an error."""
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown feature config keys {unknown}; known: {sorted(known)}")
+        return cls(**d)
+
+
+def config_hash(cfg: FeatureConfig) -> str:
+    """Stable 16-hex-digit hash of everything that changes the numbers.
+
+    ``block_frames`` is excluded (results do not depend on it).
+    """
+    d = asdict(cfg)
+    d.pop("block_frames")
+    d["_version"] = FEATURES_VERSION
+    blob = json.dumps(d, sort_keys=True, default=str).encode()
+    return hashlib.sha1(blob).hexdigest()[:16]

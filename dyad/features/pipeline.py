@@ -1,0 +1,98 @@
+"""One definition of the state for batch and streaming: frames -> descriptors -> functionals.
+
+:class:`FramePipeline` turns consecutive blocks of frames into state rows and carries the only
+state that crosses a block boundary: the previous frame's descriptors (for the backward
+deltas) and the last ``L - 1`` descriptor rows (for the 1-s window). Batch extraction feeds it
+big blocks, the streaming extractor whatever is complete; both give the same rows.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from dyad.features.config import FeatureConfig
+from dyad.features.descriptors import FrameDescriptors, with_backward_deltas
+from dyad.features.functionals import causal_functionals
+
+
+def prepare_samples(samples: np.ndarray, cfg: FeatureConfig, *, where: str = "audio") -> np.ndarray:
+    """Validate mono float audio and apply the non-finite policy; returns float64 ``(n,)``.
+
+    Raises:
+        ValueError: not 1-D, not floating point, or non-finite samples with
+            ``nonfinite="error"``.
+    """
+    x = np.asarray(samples)
+    if x.ndim != 1:
+        raise ValueError(f"{where}: expected mono samples of shape (n,), got shape {x.shape}")
+    if not np.issubdtype(x.dtype, np.floating):
+        raise ValueError(
+            f"{where}: expected float samples in [-1, 1], got dtype {x.dtype} "
+            "(scale integer PCM first, e.g. int16 / 32768)"
+        )
+    # Audio is float32 by contract; values beyond float32 become inf and follow the policy.
+    with np.errstate(over="ignore"):
+        x = x.astype(np.float32).astype(np.float64)
+    bad = ~np.isfinite(x)
+    if bad.any():
+        count = int(bad.sum())
+        first = int(np.argmax(bad))
+        if cfg.nonfinite == "error":
+            raise ValueError(f"{where}: {count} non-finite (NaN/inf) samples, first at sample {first}")
+        warnings.warn(f"{where}: {count} non-finite (NaN/inf) samples replaced by 0, first at sample {first}", RuntimeWarning, stacklevel=3)
+        x[bad] = 0.0
+    return x
+
+
+class FramePipeline:
+    """Stateful block processor: ``process(segment, n)`` -> ``(n, 209)`` float64 rows.
+
+    Args:
+        cfg: the feature config.
+
+    Examples:
+        >>> cfg = FeatureConfig()
+        >>> pipe = FramePipeline(cfg)
+        >>> seg = np.zeros(cfg.win_samples + 1 + 9 * cfg.hop_samples)
+        >>> pipe.process(seg, 10).shape
+        (10, 209)
+    """
+
+    def __init__(self, cfg: FeatureConfig) -> None:
+        self.cfg = cfg
+        self.descriptors = FrameDescriptors(cfg)
+        self.length = cfg.summary_frames
+        self.reset()
+
+    def reset(self) -> None:
+        self._previous: np.ndarray | None = None
+        self._history = np.zeros((0, self.descriptors.n_base + 3), dtype=np.float64)
+
+    @property
+    def segment_samples_per_block(self) -> int:
+        """Extra samples a block of ``n`` frames needs beyond ``(n - 1) * hop``."""
+        return self.cfg.win_samples + 1
+
+    def process(
+        self, segment: np.ndarray, n: int, pitch: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> np.ndarray:
+        """State rows of the next ``n`` frames.
+
+        Args:
+            segment: samples, frame ``k`` of the block uses ``segment[k*hop : k*hop+win+1]``.
+            n: frames in the block.
+            pitch: optional precomputed ``(f0_hz, confidence)`` of these frames.
+        """
+        cfg = self.cfg
+        base = self.descriptors.base(segment, n, pitch)
+        desc = with_backward_deltas(base, self._previous, cfg.n_mfcc)
+        rows = np.concatenate([self._history, desc], axis=0)
+        out = causal_functionals(
+            rows, n, self.length, min_valid=cfg.min_valid_frames, empty_value=cfg.empty_value
+        )
+        if n:
+            self._previous = base[-1].copy()
+            self._history = rows[-(self.length - 1) :].copy() if self.length > 1 else rows[:0]
+        return out
