@@ -217,3 +217,181 @@ def _write_annotation(folder: Path, dialog: str, kind: str, tiers: dict[str, lis
         tg.to_file(str(path))
         return path
     raise ValueError(f"annotation kind must be 'eaf' or 'textgrid', got {kind!r}")
+
+
+# --------------------------------------------------------------------------- IEMOCAP layout
+@dataclass
+class MiniIemocap:
+    """The written miniature IEMOCAP tree and what the reader must return.
+
+    Args:
+        root: the ``IEMOCAP_full_release`` folder.
+        dialogs: dialog id -> :class:`ExpectedDialog` (turns and laughs keyed by role
+            ``"F"``/``"M"``; ``channel_map`` role -> channel; ``head`` speaker id -> rows).
+        unmatched_lines: transcription lines that are not utterances, per dialog.
+        no_mocap: dialogs without motion capture.
+    """
+
+    root: Path
+    dialogs: dict[str, ExpectedDialog]
+    unmatched_lines: dict[str, int]
+    no_mocap: list[str]
+
+
+@dataclass
+class _Utt:
+    num: str  # "000", "XX0"
+    who: str
+    start: float
+    end: float
+    text: str
+    # wdseg rows (SFrm, EFrm, word); None = no alignment file
+    align: list[tuple[int, int, str]] | None
+
+
+def _fa(words: Sequence[tuple[int, int, str]]) -> str:
+    rows = ["\t SFrm  EFrm    SegAScr Word"]
+    rows += [f"\t{s:5d} {e:5d} {-1000 * (e - s + 1):10d} {w}" for s, e, w in words]
+    rows.append(" Total score:    -12345678")
+    return "\n".join(rows) + "\n"
+
+
+def _mini_dialogs() -> dict[str, dict]:
+    """The hand-written content of the miniature tree (hand-checkable 10 ms arithmetic)."""
+    return {
+        "Ses01F_impro01": dict(session="Session1", order="FM", duration=8.0, mocap="named", utts=[
+            # aligned laugh in two touching rows -> one laugh [0.5 + 0.30, 0.5 + 0.60)
+            _Utt("000", "F", 0.5, 2.0, "Hello there [LAUGHTER] yes.",
+                 [(0, 9, "<s>"), (10, 29, "HELLO"), (30, 44, "++LAUGHTER++"), (45, 59, "++LAUGHTER++"), (60, 99, "YES"), (100, 149, "</s>")]),
+            _Utt("000", "M", 2.2, 3.6, "Oh really.", [(0, 20, "<s>"), (21, 80, "OH"), (81, 139, "REALLY(2)")]),
+            # XX line tagged [LAUGHTER]: no alignment exists -> coarse [3.6, 4.0)
+            _Utt("XX0", "M", 3.6, 4.0, "[LAUGHTER]", None),
+            # tagged line whose alignment file is missing -> coarse [4.1, 5.7)
+            _Utt("001", "F", 4.1, 5.7, "[LAUGHTER] That's funny.", None),
+            # untagged line whose alignment has a laugh -> fine [5.8 + 1.00, 5.8 + 1.30)
+            _Utt("001", "M", 5.8, 7.3, "Yeah right.", [(0, 9, "<sil>"), (10, 99, "YEAH"), (100, 129, "++LAUGHTER++"), (130, 149, "RIGHT")]),
+        ]),
+        "Ses01M_script01_1": dict(session="Session1", order="MF", duration=6.0, mocap="positional", utts=[
+            _Utt("000", "M", 0.3, 2.1, "I came [LAUGHTER] back.", [(0, 49, "I"), (50, 69, "++LAUGHTER++"), (70, 179, "BACK")]),
+            _Utt("000", "F", 2.4, 4.2, "Did you? [BREATHING]", [(0, 179, "DID")]),
+            _Utt("001", "M", 4.4, 5.6, "Yes.", [(0, 119, "YES")]),
+        ]),
+        "Ses02F_impro02": dict(session="Session2", order="FM", duration=5.0, mocap=None, utts=[
+            _Utt("000", "F", 0.2, 1.9, "No motion capture here [LAUGHTER].",
+                 [(0, 99, "NO"), (100, 119, "++LAUGHTER++"), (125, 139, "++LAUGHTER++"), (140, 169, "</s>")]),
+            _Utt("000", "M", 2.1, 4.5, "Fine.", [(0, 239, "FINE")]),
+        ]),
+        "Ses05M_script01_1b": dict(session="Session5", order="MF", duration=5.0, mocap="alias", utts=[
+            _Utt("000", "M", 0.4, 2.0, "The b part.", [(0, 159, "PART")]),
+            _Utt("000", "F", 2.3, 4.6, "[LAUGHTER] okay.", [(0, 229, "OKAY")]),
+        ]),
+    }
+
+
+def make_mini_iemocap(root: str | Path, *, seed: int = 0, leak: float = 0.15) -> MiniIemocap:
+    """Write a miniature IEMOCAP release covering every quirk of the real layout.
+
+    Quirks covered: transcription lines that are not utterances (skipped, counted), an ``XX``
+    out-of-turn utterance tagged ``[LAUGHTER]``, a tagged utterance whose alignment is missing,
+    laughs found only in the alignment, touching ``++LAUGHTER++`` rows (merged), pronunciation
+    variants, stereo wavs in both channel orders, a dialog without motion capture, motion capture
+    with and without column names and with NaN dropouts, and ``Ses05M_script01_1b`` whose motion
+    capture is stored as ``Ses05M_script01_1``. Also writes EmoEvaluation and lab files.
+
+    Args:
+        root: the ``IEMOCAP_full_release`` folder to create.
+        seed: audio noise seed.
+        leak: partner's voice amplitude in an actor's channel.
+
+    Returns:
+        :class:`MiniIemocap` with the exact expected intervals.
+    """
+    base = Path(root)
+    spec = _mini_dialogs()
+    expected: dict[str, ExpectedDialog] = {}
+    unmatched: dict[str, int] = {}
+    no_mocap: list[str] = []
+    for k, (did, d) in enumerate(spec.items()):
+        sdir = base / d["session"]
+        ddir = sdir / "dialog"
+        for sub in ("wav", "transcriptions", "EmoEvaluation/Categorical", "MOCAP_head", "MOCAP_hand"):
+            (ddir / sub).mkdir(parents=True, exist_ok=True)
+        sess = did[3:5]
+        utts: list[_Utt] = d["utts"]
+        uid = lambda u: f"{did}_{u.who}{u.num}"  # noqa: E731
+        # transcription: utterances in time order, plus lines the reader must skip
+        lines = [f"{uid(u)} [{u.start:07.4f}-{u.end:07.4f}]: {u.text}" for u in sorted(utts, key=lambda u: u.start)]
+        extra = ["M: [BREATHING] (an annotator's note)", "", "F: no timestamp here"] if k % 2 == 0 else ["% comment line"]
+        lines[1:1] = extra
+        unmatched[did] = sum(1 for x in extra if x.strip())
+        (ddir / "transcriptions" / f"{did}.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        # EmoEvaluation (header, blank-line separated blocks)
+        emo = ["% [START_TIME - END_TIME] TURN_NAME EMOTION [V, A, D]", ""]
+        for u in utts:
+            if u.num.startswith("XX"):
+                continue
+            emo += [f"[{u.start:.4f} - {u.end:.4f}]\t{uid(u)}\tneu\t[2.5000, 2.5000, 2.5000]", "C-E2:\tNeutral;\t()", ""]
+        (ddir / "EmoEvaluation" / f"{did}.txt").write_text("\n".join(emo), encoding="utf-8")
+        # lab files (not needed by the reader; present in the release)
+        for who in "FM":
+            lab = ddir / "lab" / f"Ses{sess}_{who}"
+            lab.mkdir(parents=True, exist_ok=True)
+            rows = [f"{u.start:.4f} {u.end:.4f} {uid(u)}" for u in utts if u.who == who]
+            (lab / f"{did}.lab").write_text("\n".join([f"Ses{sess}_{who}"] + rows) + "\n", encoding="utf-8")
+        # forced alignment
+        fa = sdir / "sentences" / "ForcedAlignment" / did
+        fa.mkdir(parents=True, exist_ok=True)
+        for u in utts:
+            if u.align is not None:
+                (fa / f"{uid(u)}.wdseg").write_text(_fa(u.align), encoding="utf-8")
+        # stereo wav in the dialog's channel order
+        turns = {w: [(u.start, u.end) for u in utts if u.who == w] for w in "FM"}
+        order = d["order"]
+        sig = speech_like(d["duration"], [turns[order[0]], turns[order[1]]], leak=leak, seed=seed + k)
+        write_wav(ddir / "wav" / f"{did}.wav", sig)
+        # expected laughs (the reader's documented arithmetic: start + frame * 0.01, EFrm inclusive)
+        laughs: dict[str, list[tuple[float, float, str, float]]] = {"F": [], "M": []}
+        for u in utts:
+            fine = []
+            if u.align is not None:
+                rows = sorted((s, e) for s, e, w in u.align if w.upper().startswith("++LAUGHTER++"))
+                merged: list[list[int]] = []
+                for s, e in rows:
+                    if merged and s == merged[-1][1] + 1:
+                        merged[-1][1] = e
+                    else:
+                        merged.append([s, e])
+                fine = [(round(u.start + s * 0.01, 6), round(u.start + (e + 1) * 0.01, 6), "forced_alignment", 0.01) for s, e in merged]
+            if fine:
+                laughs[u.who] += fine
+            elif "[LAUGHTER]" in u.text:
+                laughs[u.who].append((u.start, u.end, "transcription", round(u.end - u.start, 6)))
+        exp = ExpectedDialog(
+            did, d["session"], d["duration"], (f"Ses{sess}_F", f"Ses{sess}_M"), ("F", "M"),
+            turns={w: sorted(turns[w]) for w in "FM"},
+            laughs={w: sorted(v) for w, v in laughs.items()},
+            channel_map={order[0]: 0, order[1]: 1},
+        )
+        # motion capture of the marker wearer (6th character)
+        wearer = did[5]
+        if d["mocap"] is None:
+            no_mocap.append(did)
+        else:
+            name = "Ses05M_script01_1" if d["mocap"] == "alias" else did
+            rate = 120.0
+            n = int(d["duration"] * rate)
+            t = (np.arange(n) + 1) / rate
+            ang = np.stack([10 * np.sin(2 * np.pi * t), 5 * np.cos(t), t], axis=1)
+            header = "Frame# Time pitch roll yaw tra_x tra_y tra_z" if d["mocap"] != "positional" else "Frame# Time H1 H2 H3 T1 T2 T3"
+            rows = [header, "  (units) deg deg deg mm mm mm"]
+            for i in range(n):
+                a = ["NaN", "NaN", "NaN"] if 20 <= i < 26 else [f"{v:.4f}" for v in ang[i]]
+                rows.append(" ".join([str(i + 1), f"{t[i]:.5f}", *a, "1.0", "2.0", "3.0"]))
+            (ddir / "MOCAP_head" / f"{name}.txt").write_text("\n".join(rows) + "\n", encoding="utf-8")
+            exp.head = {f"Ses{sess}_{wearer}": n}
+            exp.extra["mocap_nan_rows"] = 6
+            exp.extra["mocap_first_pitch"] = float(f"{ang[0, 0]:.4f}")
+        expected[did] = exp
+    (base / "README.txt").write_text("Miniature IEMOCAP tree written by dyad.corpus.testing\n", encoding="utf-8")
+    (base / "Documentation").mkdir(exist_ok=True)
+    return MiniIemocap(base, expected, unmatched, no_mocap)
