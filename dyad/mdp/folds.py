@@ -1,0 +1,317 @@
+"""Leave-one-session-out folds, per-agent views and train-only normalisation.
+
+Sessions (sorted) are split into ``n_folds`` contiguous groups; fold ``k`` tests on group
+``k`` and trains on the rest. With as many sessions as folds (IEMOCAP's 5 sessions, the
+simulated default) each fold holds out exactly one session. Because the dataset stores rows
+in session order, the test part is one slice of the memmap and the training part one or two
+slices: nothing is copied when a fold is loaded. ``Fold.train`` is a single zero-copy view
+when the training sessions are contiguous (first and last fold); for a middle fold the two
+slices are concatenated on first access (a copy of the training rows) — use
+``Fold.train_parts`` or ``Fold.replay_buffer`` to stay zero-copy there.
+
+The standardisation of observations is fitted on the training rows only (streamed over the
+slices in float64) and exposed as ``Fold.normalizer`` and as a torchrl ``ObservationNorm``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+
+from dyad.mdp import schema
+from dyad.mdp.config import VIEW_KINDS
+from dyad.mdp.dataset import DyadDataset
+
+
+@dataclass
+class FeatureNorm:
+    """Per-feature standardisation ``(x - mean) / std`` fitted on training rows.
+
+    Examples:
+        >>> norm = FeatureNorm.fit([torch.tensor([[0.0], [2.0]])])
+        >>> norm.transform(torch.tensor([[2.0]]))
+        tensor([[1.]])
+    """
+
+    mean: torch.Tensor
+    std: torch.Tensor
+    count: int = 0
+
+    @classmethod
+    def fit(cls, parts: Sequence[torch.Tensor], *, eps: float = 1e-6, chunk: int = 65536) -> "FeatureNorm":
+        """Fit over row blocks without concatenating them (float64 sums, chunked)."""
+        total = 0
+        s1 = s2 = None
+        for x in parts:
+            for lo in range(0, x.shape[0], chunk):
+                block = x[lo : lo + chunk].to(torch.float64)
+                b1, b2 = block.sum(0), (block * block).sum(0)
+                s1 = b1 if s1 is None else s1 + b1
+                s2 = b2 if s2 is None else s2 + b2
+                total += block.shape[0]
+        if total == 0 or s1 is None or s2 is None:
+            raise ValueError("cannot fit a normalisation on zero rows")
+        mean = s1 / total
+        var = (s2 / total - mean * mean).clamp_min(0.0)
+        std = var.sqrt().clamp_min(eps)
+        return cls(mean=mean.to(torch.float32), std=std.to(torch.float32), count=total)
+
+    def transform(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+    def apply(self, td: TensorDict) -> TensorDict:
+        """Return a shallow copy of ``td`` with both observations standardised."""
+        out = td.copy()
+        out.set(schema.OBSERVATION, self.transform(td.get(schema.OBSERVATION)))
+        out.set(schema.NEXT_OBSERVATION, self.transform(td.get(schema.NEXT_OBSERVATION)))
+        return out
+
+    def observation_norm(self) -> Any:
+        """A torchrl ``ObservationNorm`` for ``observation`` and ``("next", "observation")``."""
+        from torchrl.envs.transforms import ObservationNorm
+
+        return ObservationNorm(
+            loc=self.mean.clone(), scale=self.std.clone(), in_keys=[schema.OBSERVATION, schema.NEXT_OBSERVATION],
+            standard_normal=True,
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"mean": self.mean.tolist(), "std": self.std.tolist(), "count": self.count}
+
+    @classmethod
+    def from_state_dict(cls, d: Mapping[str, Any]) -> "FeatureNorm":
+        return cls(torch.tensor(d["mean"], dtype=torch.float32), torch.tensor(d["std"], dtype=torch.float32), int(d.get("count", 0)))
+
+
+@dataclass
+class Fold:
+    """One leave-one-session-out split of a :class:`DyadDataset`.
+
+    Attributes:
+        fold: fold index ``k``.
+        n_folds: number of folds.
+        test_sessions: the held-out sessions (one when sessions == folds).
+        train_sessions: the others.
+        test: zero-copy view [N_test] of the memmap.
+        train_parts: zero-copy views whose concatenation is the training set.
+        train_index / test_index: row ids into ``dataset.td``.
+        normalizer: standardisation fitted on the training observations (or ``None``).
+        dataset: the dataset the fold views.
+    """
+
+    fold: int
+    n_folds: int
+    test_sessions: tuple[str, ...]
+    train_sessions: tuple[str, ...]
+    test: TensorDict
+    train_parts: tuple[TensorDict, ...]
+    train_index: torch.Tensor
+    test_index: torch.Tensor
+    dataset: DyadDataset
+    normalizer: FeatureNorm | None = None
+    _train: TensorDict | None = field(default=None, repr=False)
+
+    @property
+    def test_session(self) -> str:
+        """The held-out session (sessions joined with ``+`` when a fold holds out several)."""
+        return "+".join(self.test_sessions)
+
+    @property
+    def train(self) -> TensorDict:
+        """The training rows: a zero-copy view when contiguous, else concatenated once."""
+        if self._train is None:
+            self._train = self.train_parts[0] if len(self.train_parts) == 1 else torch.cat(list(self.train_parts), 0)
+        return self._train
+
+    @property
+    def train_is_view(self) -> bool:
+        return len(self.train_parts) == 1
+
+    def replay_buffer(self, batch_size: int, *, shuffle: bool = True, drop_last: bool = False,
+                      normalize: bool = True, split: str = "train") -> Any:
+        """A torchrl replay buffer over this fold's rows of the memmap, without copying them.
+
+        Each ``sample()`` gathers only its batch. Sampling is without replacement, so one
+        pass over ``len(fold.train_index) / batch_size`` samples is exactly one epoch.
+
+        Args:
+            batch_size: rows per sample.
+            shuffle: random order (else dataset order).
+            drop_last: drop the last incomplete batch of an epoch.
+            normalize: apply the fold's train-fitted ``ObservationNorm`` to samples.
+            split: ``"train"`` or ``"test"``.
+        """
+        from torchrl.data import TensorDictReplayBuffer, TensorStorage
+
+        index = {"train": self.train_index, "test": self.test_index}[split]
+        transform = self.normalizer.observation_norm() if (normalize and self.normalizer is not None) else None
+        return TensorDictReplayBuffer(
+            storage=TensorStorage(self.dataset.td),
+            sampler=SubsetSampler(index, shuffle=shuffle, drop_last=drop_last),
+            batch_size=batch_size,
+            transform=transform,
+        )
+
+
+def fold_sessions(sessions: Sequence[str], n_folds: int) -> list[tuple[str, ...]]:
+    """Split sorted sessions into ``n_folds`` contiguous groups (the held-out group per fold).
+
+    Examples:
+        >>> fold_sessions(["s1", "s0", "s2"], 3)
+        [('s0',), ('s1',), ('s2',)]
+        >>> fold_sessions(["a", "b", "c", "d", "e", "f"], 4)
+        [('a', 'b'), ('c', 'd'), ('e',), ('f',)]
+    """
+    ordered = sorted(sessions)
+    if len(ordered) < n_folds:
+        raise ValueError(f"{n_folds} leave-one-session-out folds need at least {n_folds} sessions, got {len(ordered)}: {ordered}")
+    return [tuple(g.tolist()) for g in np.array_split(np.array(ordered, dtype=object), n_folds)]
+
+
+def loso_fold(ds: DyadDataset, fold: int, *, n_folds: int = 5, normalize: bool = True, eps: float = 1e-6) -> Fold:
+    """Leave-one-session-out fold ``fold`` of ``n_folds``.
+
+    Args:
+        ds: the dataset.
+        fold: which fold, ``0 <= fold < n_folds``.
+        n_folds: number of folds (sessions are grouped contiguously when there are more).
+        normalize: fit the observation standardisation on the training rows.
+        eps: floor on the fitted standard deviation.
+
+    Examples:
+        >>> f = loso_fold(ds, 0)                                             # doctest: +SKIP
+        >>> f.test_session, len(f.train), len(f.test)                        # doctest: +SKIP
+        ('Ses01', 2412880, 587120)
+    """
+    groups = fold_sessions(ds.sessions, n_folds)
+    if not 0 <= fold < n_folds:
+        raise ValueError(f"fold must be in [0, {n_folds}), got {fold}")
+    test_sessions = groups[fold]
+    train_sessions = tuple(s for g in groups for s in g if s not in test_sessions)
+    test_rows = _merge([ds.session_rows(s) for s in test_sessions])
+    train_rows = _merge([ds.session_rows(s) for s in train_sessions])
+    if len(test_rows) != 1:
+        raise AssertionError("test sessions must be contiguous in the dataset")  # by construction
+    td = ds.td
+    train_parts = tuple(td[r] for r in train_rows)
+    norm = None
+    if normalize:
+        norm = FeatureNorm.fit([p.get(schema.OBSERVATION) for p in train_parts], eps=eps)
+    return Fold(
+        fold=fold,
+        n_folds=n_folds,
+        test_sessions=test_sessions,
+        train_sessions=train_sessions,
+        test=td[test_rows[0]],
+        train_parts=train_parts,
+        train_index=torch.cat([torch.arange(r.start, r.stop) for r in train_rows]),
+        test_index=torch.arange(test_rows[0].start, test_rows[0].stop),
+        dataset=ds,
+        normalizer=norm,
+    )
+
+
+def _merge(rows: Sequence[slice]) -> list[slice]:
+    """Merge touching slices (sessions adjacent in the dataset become one slice)."""
+    out: list[slice] = []
+    for r in sorted(rows, key=lambda r: r.start):
+        if out and out[-1].stop == r.start:
+            out[-1] = slice(out[-1].start, r.stop)
+        else:
+            out.append(r)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# views for per-agent learning
+
+
+def view_mask(td: TensorDict, kind: str = "pooled", key: int | str | None = None, *,
+              tables: Mapping[str, Sequence[str]] | None = None) -> torch.Tensor | None:
+    """Boolean row mask of a view (``None`` for the pooled view: every row)."""
+    if kind not in VIEW_KINDS:
+        raise ValueError(f"view kind must be one of {VIEW_KINDS}, got {kind!r}")
+    if kind == "pooled":
+        return None
+    if key is None:
+        raise ValueError(f"a {kind!r} view needs key= (a {kind} name or index)")
+    column = schema.ROLE if kind == "role" else schema.SPEAKER
+    if isinstance(key, str):
+        if tables is None:
+            raise ValueError(f"key {key!r} is a name: pass tables= (dataset.tables) to resolve it")
+        names = list(tables[kind])
+        if key not in names:
+            raise KeyError(f"no {kind} {key!r}; known: {names}")
+        key = names.index(key)
+    return td.get(column) == int(key)
+
+
+def view(td: TensorDict, kind: str = "pooled", key: int | str | None = None, *,
+         tables: Mapping[str, Sequence[str]] | None = None) -> TensorDict:
+    """Rows of ``td`` one policy learns from.
+
+    - ``"pooled"``: every row (one symmetric policy for both speakers; the role swap);
+      returned as is, no copy.
+    - ``"role"``: rows whose acting agent has role ``key`` (asymmetric policies, e.g. "F").
+    - ``"speaker"``: rows whose acting agent is speaker ``key``.
+
+    Role and speaker views gather their rows (a copy); ``key`` is an index or, with
+    ``tables=dataset.tables``, a name.
+
+    Examples:
+        >>> female = view(fold.train, "role", "F", tables=ds.tables)        # doctest: +SKIP
+    """
+    mask = view_mask(td, kind, key, tables=tables)
+    return td if mask is None else td[mask]
+
+
+def views(td: TensorDict, kind: str, *, tables: Mapping[str, Sequence[str]]) -> dict[str, TensorDict]:
+    """Every non-empty view of one kind, by name (``{"pooled": td}`` for the pooled kind)."""
+    if kind == "pooled":
+        return {"pooled": td}
+    out = {}
+    for i, name in enumerate(tables[kind]):
+        part = view(td, kind, i)
+        if part.shape[0]:
+            out[name] = part
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# a torchrl sampler over a fixed subset of a storage
+
+
+class SubsetSampler(SamplerWithoutReplacement):
+    """torchrl's ``SamplerWithoutReplacement`` restricted to ``indices`` of the storage.
+
+    One pass of ``ceil(len(indices) / batch_size)`` samples visits every index once (an
+    exact epoch); the storage itself (the dataset memmap) is never copied.
+
+    Examples:
+        >>> from torchrl.data import TensorStorage
+        >>> s = SubsetSampler(torch.tensor([3, 5, 7]), shuffle=False)
+        >>> s.sample(TensorStorage(torch.arange(10)), 2)[0].tolist()
+        [3, 5]
+    """
+
+    def __init__(self, indices: torch.Tensor, *, shuffle: bool = True, drop_last: bool = False) -> None:
+        super().__init__(drop_last=drop_last, shuffle=shuffle)
+        self.indices = torch.as_tensor(indices, dtype=torch.int64)
+        if self.indices.numel() == 0:
+            raise ValueError("SubsetSampler needs at least one index")
+
+    def _storage_len(self, storage: Any) -> int:
+        return int(self.indices.numel())
+
+    def can_sample(self, storage: Any, batch_size: int) -> bool:
+        n = int(self.indices.numel())
+        return n >= batch_size if self.drop_last else n > 0
+
+    def sample(self, storage: Any, batch_size: int) -> tuple[Any, dict]:
+        index, info = super().sample(storage, batch_size)
+        return self.indices[index], info

@@ -1,0 +1,26 @@
+"""Fixtures for the MDP tests: small synthetic dyads and a dataset built from them."""
+
+from __future__ import annotations
+
+import pytest
+
+from dyad.mdp.config import MdpConfig
+from dyad.mdp.dataset import build_dataset_from_arrays
+from dyad.mdp.synthetic import synthetic_corpus_arrays
+
+N_FEATURES = 7
+ACTIONS = ("none", "laugh", "smile")
+FEATURE_NAMES = tuple(f"f{i}" for i in range(N_FEATURES))
+
+
+@pytest.fixture(scope="module")
+def arrays():
+    return synthetic_corpus_arrays(5, 2, n_frames=300, n_features=N_FEATURES, n_actions=len(ACTIONS), seed=1)
+
+
+@pytest.fixture(scope="module")
+def dataset(arrays, tmp_path_factory):
+    return build_dataset_from_arrays(
+        arrays, feature_names=FEATURE_NAMES, action_names=ACTIONS, mdp=MdpConfig(),
+        cache_dir=tmp_path_factory.mktemp("mdp"), config={"test": 1},
+    )

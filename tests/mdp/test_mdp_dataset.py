@@ -1,0 +1,199 @@
+"""The tuple dataset: alignment, schema, ordering, caching, atomicity, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from dyad.mdp import schema
+from dyad.mdp.config import MdpConfig
+from dyad.mdp.dataset import META_FILE, DyadDataset, build_dataset_from_arrays
+from dyad.mdp.synthetic import synthetic_corpus_arrays, synthetic_dialog
+from dyad.mdp.tuples import DialogArrays, MdpError, own_action_features
+
+from conftest import ACTIONS, FEATURE_NAMES, N_FEATURES
+
+
+def _build(arrays, path, **kw):
+    return build_dataset_from_arrays(arrays, feature_names=FEATURE_NAMES, action_names=ACTIONS,
+                                     cache_dir=path, config={"test": 1}, **kw)
+
+
+def test_alignment_and_role_swap(dataset, arrays):
+    td = dataset.td
+    by_id = {a.dialog: a for a in arrays}
+    for ep in dataset.episodes():
+        a = by_id[ep["dialog"]]
+        i = ep["agent"]
+        rows = td[ep["start"] : ep["stop"]]
+        T = a.n_frames
+        assert rows.shape[0] == T - 1
+        # agent i observes its partner's features; reward is its own row (partner's pace) at t+1
+        np.testing.assert_array_equal(rows[schema.OBSERVATION].numpy(), a.features[1 - i][:-1])
+        np.testing.assert_array_equal(rows[schema.NEXT_OBSERVATION].numpy(), a.features[1 - i][1:])
+        np.testing.assert_array_equal(rows[schema.ACTION].numpy(), a.actions[i][:-1])
+        np.testing.assert_array_equal(rows[schema.REWARD][:, 0].numpy(), a.rewards[i][1:])
+        np.testing.assert_array_equal(rows[schema.FRAME].numpy(), np.arange(T - 1))
+        np.testing.assert_allclose(rows[schema.TIME].numpy(), (np.arange(T - 1) + 1) * a.hop_s, rtol=1e-6)
+        assert (rows[schema.AGENT] == i).all()
+        assert dataset.tables["speaker"][int(rows[schema.SPEAKER][0])] == a.speakers[i]
+        assert dataset.tables["role"][int(rows[schema.ROLE][0])] == a.roles[i]
+        assert dataset.tables["dialog"][int(rows[schema.DIALOG][0])] == a.dialog
+        assert dataset.tables["session"][int(rows[schema.SESSION][0])] == a.session
+        assert (rows[schema.EPISODE] == ep["episode"]).all()
+        # only the last transition of the recording is truncated; nothing terminates
+        trunc = rows[schema.TRUNCATED][:, 0]
+        assert trunc[-1] and not trunc[:-1].any()
+        assert not rows[schema.TERMINATED].any()
+        assert torch.equal(rows[schema.DONE], rows[schema.TRUNCATED])
+
+
+def test_both_agents_of_every_dyad(dataset, arrays):
+    assert len(dataset) == sum(a.n_transitions for a in arrays)
+    assert dataset.meta["counts"]["episodes"] == 2 * len(arrays)
+    eps = dataset.episodes()
+    assert sorted((e["dialog"], e["agent"]) for e in eps) == sorted((a.dialog, i) for a in arrays for i in (0, 1))
+
+
+def test_schema_shapes_and_dtypes(dataset):
+    td = dataset.td
+    assert td[schema.OBSERVATION].dtype == torch.float32 and td[schema.OBSERVATION].shape[1:] == (N_FEATURES,)
+    assert td[schema.ACTION].dtype == torch.int64 and td[schema.ACTION].shape == td.batch_size
+    for key in (schema.REWARD, schema.DONE, schema.TERMINATED, schema.TRUNCATED):
+        assert td[key].shape == (*td.batch_size, 1)
+    for key in schema.ID_KEYS:
+        assert td[key].dtype == torch.int64
+    assert schema.OWN_ACTION_STATE not in td.keys(True)
+
+
+def test_rows_sorted_by_session_and_contiguous(dataset):
+    sess = dataset.td[schema.SESSION]
+    assert torch.all(sess[1:] >= sess[:-1])
+    for s in dataset.sessions:
+        r = dataset.session_rows(s)
+        k = dataset.index_of("session", s)
+        assert (sess[r] == k).all() and int((sess == k).sum()) == r.stop - r.start
+
+
+def test_metadata(dataset, arrays):
+    m = dataset.meta
+    assert m["feature_names"] == list(FEATURE_NAMES) and m["action_names"] == list(ACTIONS)
+    assert len(m["config_hash"]) == 16 and dataset.path.name == m["config_hash"]
+    counts = m["counts"]
+    assert counts["tuples"] == len(dataset) and counts["dialogs"] == len(arrays)
+    assert sum(counts["actions"].values()) == len(dataset)
+    assert counts["actions"]["laugh"] == int((dataset.td[schema.ACTION] == 1).sum())
+    assert counts["tuples_per_session"] == {s: dataset.session_rows(s).stop - dataset.session_rows(s).start for s in dataset.sessions}
+    assert m["hop_s"] == pytest.approx(0.025)
+
+
+def test_reused_when_hash_matches_and_zero_copy(dataset, arrays):
+    again = _build(arrays, dataset.path.parent)
+    assert again.reused and again.path == dataset.path
+    obs = again.td[schema.OBSERVATION]
+    assert type(obs).__name__ == "MemoryMappedTensor"
+    sl = again.td[10:20][schema.OBSERVATION]
+    assert sl.untyped_storage().data_ptr() == obs.untyped_storage().data_ptr()
+
+
+def test_different_config_gives_different_dataset(dataset, arrays):
+    other = build_dataset_from_arrays(arrays, feature_names=FEATURE_NAMES, action_names=ACTIONS,
+                                      cache_dir=dataset.path.parent, config={"test": 2})
+    assert not other.reused and other.path != dataset.path
+
+
+def test_mismatching_metadata_is_rebuilt(arrays, tmp_path):
+    ds = _build(arrays, tmp_path)
+    meta_path = ds.path / META_FILE
+    meta = json.loads(meta_path.read_text())
+    meta["feature_names"][0] = "tampered"
+    meta_path.write_text(json.dumps(meta))
+    again = _build(arrays, tmp_path)
+    assert not again.reused
+    assert again.meta["feature_names"] == list(FEATURE_NAMES)
+    # a directory with no metadata at all is rebuilt too
+    (again.path / META_FILE).unlink()
+    third = _build(arrays, tmp_path)
+    assert not third.reused and (third.path / META_FILE).exists()
+    assert not [p for p in os.listdir(tmp_path) if p.startswith((".tmp-", ".stale-"))]
+
+
+def test_failed_build_leaves_nothing(arrays, tmp_path):
+    def load(i):
+        if i == 3:
+            raise RuntimeError("upstream failed")
+        return arrays[i]
+
+    from dyad.mdp.dataset import DialogHeader
+
+    headers = [DialogHeader(a.dialog, a.session, a.speakers, a.roles, a.n_frames) for a in arrays]
+    with pytest.raises(RuntimeError, match="upstream failed"):
+        build_dataset_from_arrays(headers=headers, load=load, feature_names=FEATURE_NAMES,
+                                  action_names=ACTIONS, cache_dir=tmp_path)
+    assert [p.name for p in tmp_path.iterdir() if not p.name.endswith(".lock")] == []
+
+
+def test_chunked_build_equals_single_chunk(arrays, tmp_path):
+    a = _build(arrays, tmp_path / "a", mdp=MdpConfig(build_chunk_frames=37))
+    b = _build(arrays, tmp_path / "b", mdp=MdpConfig(build_chunk_frames=10**6))
+    assert (a.td == b.td).all()
+
+
+def test_own_action_state_option(arrays, tmp_path):
+    ds = _build(arrays, tmp_path, mdp=MdpConfig(own_action_state=True, own_action_max_run_s=0.5))
+    td = ds.td
+    ep = ds.episodes()[1]
+    rows = td[ep["start"] : ep["stop"]]
+    a = next(x for x in arrays if x.dialog == ep["dialog"]).actions[ep["agent"]]
+    own = rows[schema.OWN_ACTION_STATE]
+    assert own.shape == (rows.shape[0], len(ACTIONS) + 1)
+    # the one-hot is the previous action, never the current one
+    np.testing.assert_array_equal(own[1:, : len(ACTIONS)].argmax(1).numpy(), a[: len(a) - 2])
+    assert own[0, 0] == 1.0
+    torch.testing.assert_close(rows[schema.NEXT_OWN_ACTION_STATE][:-1], own[1:])
+    # the observation itself is unchanged (paper-faithful key)
+    np.testing.assert_array_equal(rows[schema.OBSERVATION].numpy(),
+                                  next(x for x in arrays if x.dialog == ep["dialog"]).features[1 - ep["agent"]][:-1])
+
+
+def test_own_action_run_length():
+    acts = np.array([0, 1, 1, 1, 0, 2, 2, 1])
+    f = own_action_features(acts, 3, hop_s=0.1, max_run_s=0.25)
+    # run length (s) of the action at t-1: [0, 0, .1, .2, .3->cap, 0, .1, .2] / .25
+    np.testing.assert_allclose(f[:, 3], [0, 0, 0.4, 0.8, 1.0, 0, 0.4, 0.8], atol=1e-6)
+    np.testing.assert_array_equal(f[:, :3].argmax(1), [0, 0, 1, 1, 1, 0, 2, 2])
+
+
+def _arrays(T=10, F=3, **over):
+    base = dict(dialog="bad_dialog", session="s0", speakers=("A", "B"), roles=("F", "M"),
+                features=(np.zeros((T, F), np.float32), np.zeros((T, F), np.float32)),
+                actions=np.zeros((2, T), np.int64), rewards=np.zeros((2, T), np.float32))
+    base.update(over)
+    return DialogArrays(**base)
+
+
+def test_bad_input_names_the_dialog():
+    with pytest.raises(MdpError, match="bad_dialog.*no frames"):
+        _arrays(T=0)
+    with pytest.raises(MdpError, match="bad_dialog.*rewards must be \\(2, 10\\)"):
+        _arrays(rewards=np.zeros((2, 9), np.float32))
+    with pytest.raises(MdpError, match="bad_dialog.*actions must be"):
+        _arrays(actions=np.zeros((2, 11), np.int64))
+    with pytest.raises(MdpError, match="bad_dialog.*differ in shape"):
+        _arrays(features=(np.zeros((10, 3), np.float32), np.zeros((9, 3), np.float32)))
+    with pytest.raises(MdpError, match="bad_dialog.*at least 2 frames"):
+        _arrays(T=1)
+    with pytest.raises(MdpError, match="bad_dialog.*NaN"):
+        _arrays(rewards=np.full((2, 10), np.nan, np.float32))
+
+
+def test_builder_rejects_label_outside_action_space(tmp_path):
+    a = synthetic_dialog("d_big", "s0", n_frames=20, n_features=N_FEATURES, n_actions=5)
+    a.actions[0, 3] = 4
+    with pytest.raises(MdpError, match="d_big.*outside the 3-action space"):
+        _build([a], tmp_path)
+    assert [p.name for p in tmp_path.iterdir() if not p.name.endswith(".lock")] == []
