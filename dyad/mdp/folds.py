@@ -10,7 +10,8 @@ slices are concatenated on first access (a copy of the training rows) — use
 ``Fold.train_parts`` or ``Fold.replay_buffer`` to stay zero-copy there.
 
 The standardisation of observations is fitted on the training rows only (streamed over the
-slices in float64) and exposed as ``Fold.normalizer`` and as a torchrl ``ObservationNorm``.
+slices with ``dyad.features.Standardizer.partial_fit``) and exposed as ``Fold.normalizer``;
+``observation_norm`` turns it into a torchrl ``ObservationNorm`` for replay buffers.
 """
 
 from __future__ import annotations
@@ -23,69 +24,45 @@ import torch
 from tensordict import TensorDict
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 
+from dyad.features import Standardizer
 from dyad.mdp import schema
 from dyad.mdp.config import VIEW_KINDS
 from dyad.mdp.dataset import DyadDataset
 
 
-@dataclass
-class FeatureNorm:
-    """Per-feature standardisation ``(x - mean) / std`` fitted on training rows.
+def fit_normalizer(parts: Sequence[torch.Tensor], *, eps: float = 1e-6) -> Standardizer:
+    """Fit ``dyad.features.Standardizer`` over row blocks without concatenating them.
 
     Examples:
-        >>> norm = FeatureNorm.fit([torch.tensor([[0.0], [2.0]])])
-        >>> norm.transform(torch.tensor([[2.0]]))
+        >>> fit_normalizer([torch.tensor([[0.0], [2.0]])]).transform(torch.tensor([[2.0]]))
         tensor([[1.]])
     """
+    std = Standardizer(min_std=eps)
+    for x in parts:
+        std.partial_fit(x)
+    if std.n_samples == 0:
+        raise ValueError("cannot fit a normalisation on zero rows")
+    return std
 
-    mean: torch.Tensor
-    std: torch.Tensor
-    count: int = 0
 
-    @classmethod
-    def fit(cls, parts: Sequence[torch.Tensor], *, eps: float = 1e-6, chunk: int = 65536) -> "FeatureNorm":
-        """Fit over row blocks without concatenating them (float64 sums, chunked)."""
-        total = 0
-        s1 = s2 = None
-        for x in parts:
-            for lo in range(0, x.shape[0], chunk):
-                block = x[lo : lo + chunk].to(torch.float64)
-                b1, b2 = block.sum(0), (block * block).sum(0)
-                s1 = b1 if s1 is None else s1 + b1
-                s2 = b2 if s2 is None else s2 + b2
-                total += block.shape[0]
-        if total == 0 or s1 is None or s2 is None:
-            raise ValueError("cannot fit a normalisation on zero rows")
-        mean = s1 / total
-        var = (s2 / total - mean * mean).clamp_min(0.0)
-        std = var.sqrt().clamp_min(eps)
-        return cls(mean=mean.to(torch.float32), std=std.to(torch.float32), count=total)
+def normalize_td(norm: Standardizer, td: TensorDict) -> TensorDict:
+    """A shallow copy of ``td`` with both observations standardised (the memmap is untouched)."""
+    out = td.copy()
+    out.set(schema.OBSERVATION, norm.transform(td.get(schema.OBSERVATION)))
+    out.set(schema.NEXT_OBSERVATION, norm.transform(td.get(schema.NEXT_OBSERVATION)))
+    return out
 
-    def transform(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self.mean) / self.std
 
-    def apply(self, td: TensorDict) -> TensorDict:
-        """Return a shallow copy of ``td`` with both observations standardised."""
-        out = td.copy()
-        out.set(schema.OBSERVATION, self.transform(td.get(schema.OBSERVATION)))
-        out.set(schema.NEXT_OBSERVATION, self.transform(td.get(schema.NEXT_OBSERVATION)))
-        return out
+def observation_norm(norm: Standardizer) -> Any:
+    """The same standardisation as a torchrl ``ObservationNorm`` on both observation keys."""
+    from torchrl.envs.transforms import ObservationNorm
 
-    def observation_norm(self) -> Any:
-        """A torchrl ``ObservationNorm`` for ``observation`` and ``("next", "observation")``."""
-        from torchrl.envs.transforms import ObservationNorm
-
-        return ObservationNorm(
-            loc=self.mean.clone(), scale=self.std.clone(), in_keys=[schema.OBSERVATION, schema.NEXT_OBSERVATION],
-            standard_normal=True,
-        )
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"mean": self.mean.tolist(), "std": self.std.tolist(), "count": self.count}
-
-    @classmethod
-    def from_state_dict(cls, d: Mapping[str, Any]) -> "FeatureNorm":
-        return cls(torch.tensor(d["mean"], dtype=torch.float32), torch.tensor(d["std"], dtype=torch.float32), int(d.get("count", 0)))
+    return ObservationNorm(
+        loc=torch.as_tensor(norm.mean, dtype=torch.float32),
+        scale=torch.as_tensor(norm.scale, dtype=torch.float32),
+        in_keys=[schema.OBSERVATION, schema.NEXT_OBSERVATION],
+        standard_normal=True,
+    )
 
 
 @dataclass
@@ -100,7 +77,8 @@ class Fold:
         test: zero-copy view [N_test] of the memmap.
         train_parts: zero-copy views whose concatenation is the training set.
         train_index / test_index: row ids into ``dataset.td``.
-        normalizer: standardisation fitted on the training observations (or ``None``).
+        normalizer: ``dyad.features.Standardizer`` fitted on the training observations only
+            (``None`` with ``normalize=False``); save its ``state_dict()`` with a model.
         dataset: the dataset the fold views.
     """
 
@@ -113,7 +91,7 @@ class Fold:
     train_index: torch.Tensor
     test_index: torch.Tensor
     dataset: DyadDataset
-    normalizer: FeatureNorm | None = None
+    normalizer: Standardizer | None = None
     _train: TensorDict | None = field(default=None, repr=False)
 
     @property
@@ -149,7 +127,7 @@ class Fold:
         from torchrl.data import TensorDictReplayBuffer, TensorStorage
 
         index = {"train": self.train_index, "test": self.test_index}[split]
-        transform = self.normalizer.observation_norm() if (normalize and self.normalizer is not None) else None
+        transform = observation_norm(self.normalizer) if (normalize and self.normalizer is not None) else None
         return TensorDictReplayBuffer(
             storage=TensorStorage(self.dataset.td),
             sampler=SubsetSampler(index, shuffle=shuffle, drop_last=drop_last),
@@ -201,7 +179,7 @@ def loso_fold(ds: DyadDataset, fold: int, *, n_folds: int = 5, normalize: bool =
     train_parts = tuple(td[r] for r in train_rows)
     norm = None
     if normalize:
-        norm = FeatureNorm.fit([p.get(schema.OBSERVATION) for p in train_parts], eps=eps)
+        norm = fit_normalizer([p.get(schema.OBSERVATION) for p in train_parts], eps=eps)
     return Fold(
         fold=fold,
         n_folds=n_folds,

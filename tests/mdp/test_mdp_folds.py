@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
 from dyad.mdp import schema
-from dyad.mdp.folds import FeatureNorm, fold_sessions, loso_fold, view, views
+from dyad.features import Standardizer
+from dyad.mdp.folds import fold_sessions, normalize_td, loso_fold, view, views
 
 
 def _storage_ptr(t):
@@ -51,17 +53,18 @@ def test_loading_a_fold_is_zero_copy(dataset):
 
 def test_normalisation_fitted_on_train_only(dataset):
     fold = loso_fold(dataset, 1)
+    norm = fold.normalizer
+    assert isinstance(norm, Standardizer) and norm.n_samples == len(fold.train)
     train_obs = fold.train[schema.OBSERVATION].double()
-    torch.testing.assert_close(fold.normalizer.mean.double(), train_obs.mean(0), rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(fold.normalizer.std.double(), train_obs.std(0, unbiased=False), rtol=1e-4, atol=1e-6)
-    all_mean = dataset.td[schema.OBSERVATION].double().mean(0)
-    assert not torch.allclose(fold.normalizer.mean.double(), all_mean, atol=1e-7)
-    normed = fold.normalizer.apply(fold.train)
+    torch.testing.assert_close(torch.as_tensor(norm.mean), train_obs.mean(0), rtol=1e-6, atol=1e-8)
+    torch.testing.assert_close(torch.as_tensor(norm.std), train_obs.std(0, unbiased=False), rtol=1e-6, atol=1e-8)
+    # fitted on train rows only: differs from a fit on everything, equals a fit on train alone
+    everything = Standardizer().fit(dataset.td[schema.OBSERVATION])
+    assert not np.allclose(norm.mean, everything.mean, atol=1e-7)
+    normed = normalize_td(norm, fold.train)
     torch.testing.assert_close(normed[schema.OBSERVATION].mean(0), torch.zeros(train_obs.shape[1]), atol=1e-4, rtol=0)
     # the memmap itself is untouched
     assert not torch.equal(normed[schema.OBSERVATION], fold.train[schema.OBSERVATION])
-    rt = FeatureNorm.from_state_dict(fold.normalizer.state_dict())
-    torch.testing.assert_close(rt.mean, fold.normalizer.mean)
 
 
 def test_replay_buffer_epoch_covers_train_rows_once(dataset):
