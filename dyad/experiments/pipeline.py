@@ -1,0 +1,374 @@
+"""The main job of ``dyad run``: corpus -> features -> rewards -> dataset -> training -> evaluation -> report.
+
+Stages, each with its progress bar and its wall time recorded in the report:
+
+1. **corpus**: read by the configured reader; the simulated corpus is generated once per
+   simulator config and cached (``<cache_dir>/corpus/<hash>/``).
+2. **dataset**: features, rewards and action labels become the memmapped tuple dataset
+   (``dyad.mdp.build_dataset``), cached by config hash (``<cache_dir>/datasets/``; the
+   feature cache is inside it), built under a lock so parallel jobs build it once.
+3. **folds**: for every leave-one-session-out fold, the behaviour policy (nearest neighbours
+   on the training fold, cached by dataset hash, fold and config) and the human backchannel
+   durations of the test fold.
+4. **training and evaluation**: every algorithm of the job (``algorithm`` plus
+   ``baselines``) on every fold, then every evaluator on the test fold. Each finished
+   (algorithm, fold) is saved at once (``folds/<algorithm>/fold_<k>.json``), so an
+   interrupted job rerun in the same directory resumes there.
+5. **report**: ``report.md``, figures, CSV/JSON, config, versions; then ``DONE.json``.
+
+A directory holding ``DONE.json`` is a finished job: rerunning into it raises
+:class:`JobExists` unless ``overwrite=true``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from dyad.config import ConfigError, RunConfig, algorithms_to_train, to_run_config
+from dyad.experiments.cache import ArtifactCache, config_hash, to_plain, write_json_atomic
+from dyad.experiments.results import BEHAVIOUR, HUMAN, METRIC_BELLMAN, FoldResult, RunResults, ope_metric
+from dyad.mdp import schema
+
+log = logging.getLogger(__name__)
+
+DONE_FILE = "DONE.json"
+FOLDS_DIR = "folds"
+CHECKPOINT_DIR = "checkpoints"
+
+
+class JobExists(RuntimeError):
+    """The run directory holds a finished job and ``overwrite`` is false."""
+
+
+# ------------------------------------------------------------------------------------------
+# run directory guard
+
+
+def guard_run_dir(run_dir: Path, overwrite: bool) -> None:
+    """Refuse to overwrite a finished job; with ``overwrite`` clear its previous results."""
+    done = run_dir / DONE_FILE
+    if done.is_file():
+        if not overwrite:
+            raise JobExists(
+                f"{run_dir} holds a finished job ({DONE_FILE} present): its results are kept. "
+                "Pass overwrite=true to rerun it there, or choose another hydra.run.dir."
+            )
+        log.warning("overwrite=true: removing the previous results in %s", run_dir)
+        for name in (FOLDS_DIR, CHECKPOINT_DIR):
+            shutil.rmtree(run_dir / name, ignore_errors=True)
+        done.unlink()
+
+
+@contextmanager
+def stage(timings: dict[str, float], name: str) -> Iterator[None]:
+    t0 = time.perf_counter()
+    log.info("stage %s ...", name)
+    try:
+        yield
+    finally:
+        timings[name] = timings.get(name, 0.0) + time.perf_counter() - t0
+        log.info("stage %s done in %.1f s", name, timings[name])
+
+
+def _bar(iterable: Any = None, **kw: Any) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(iterable, **kw)
+
+
+# ------------------------------------------------------------------------------------------
+# stages
+
+
+def load_corpus(rc: RunConfig, cache: ArtifactCache, *, progress: bool) -> tuple[Any, dict[str, Any]]:
+    """Read the configured corpus; generate-and-cache it first when it is simulated.
+
+    Returns:
+        ``(corpus, info)`` with ``info`` describing where it came from (for the report).
+    """
+    from dyad.corpus.config import read_corpus_from_config
+
+    corpus_cfg = OmegaConf.to_container(rc.corpus, resolve=True)
+    reader = corpus_cfg["reader"]
+    if reader == "simulated":
+        from dyad.simulate import corpus_root_for  # noqa: F401  (fails clearly if the simulator is absent)
+    info: dict[str, Any] = {"reader": reader}
+    if reader == "simulated":
+        from dyad.simulate import simulated_corpus_options
+
+        sim_cfg, read_options = simulated_corpus_options(corpus_cfg)
+        key = config_hash("simulated-corpus", sim_cfg)
+
+        def build(tmp: Path) -> None:
+            from dyad.simulate import simulate_corpus
+
+            simulate_corpus(sim_cfg, tmp / "corpus", progress=progress)
+
+        root = cache.get_or_build("corpus", key, build, meta=sim_cfg) / "corpus"
+        info.update(root=str(root), cache_key=key)
+        from dyad.corpus.registry import read_corpus
+
+        return read_corpus("simulated", root=str(root), **read_options), info
+    return read_corpus_from_config(corpus_cfg), info
+
+
+def build_tuples(rc: RunConfig, corpus: Any, cache: ArtifactCache) -> Any:
+    """The memmapped tuple dataset (built once per config; see ``dyad.mdp.build_dataset``)."""
+    from dyad.mdp.dataset import build_dataset
+
+    root = cache.dir("datasets")
+    return build_dataset(corpus, features=rc.features, reward=rc.reward, action_space=rc.action_space,
+                         mdp=rc.mdp, cache_dir=root)
+
+
+def behaviour_probs(rc: RunConfig, fold: Any, train_obs: torch.Tensor, test_obs: torch.Tensor, n_actions: int,
+                    dataset_hash: str, cache: ArtifactCache, seed: int) -> tuple[torch.Tensor, dict[str, float]]:
+    """pi_b(.|s) on the test states from the training fold's nearest neighbours, cached.
+
+    The cache key is the dataset hash, the fold, the behaviour config and the seed, so every
+    algorithm and every job of a sweep that shares them reuses one computation.
+    """
+    import dataclasses
+
+    from tensordict import TensorDict
+
+    from evaluation.behaviour import NearestNeighbourBehaviour
+
+    bcfg = dataclasses.replace(rc.eval.behaviour, seed=seed, cache_dir=str(cache.dir("behaviour_index")))
+    key = config_hash("behaviour", dataset_hash, fold.fold, fold.n_folds, bcfg.__dict__ | {"cache_dir": None})
+
+    def compute() -> dict[str, Any]:
+        train_td = TensorDict({schema.OBSERVATION: train_obs, schema.ACTION: fold_actions(fold, "train")},
+                              batch_size=[train_obs.shape[0]])
+        model = NearestNeighbourBehaviour(bcfg).fit(train_td, n_actions)
+        probs = model.probs(TensorDict({schema.OBSERVATION: test_obs}, batch_size=[test_obs.shape[0]]))
+        return {"probs": probs.to(torch.float64), "build_seconds": float(getattr(model, "build_seconds", 0.0))}
+
+    value = cache.get_or_compute("behaviour", key, compute, save=lambda v, p: torch.save(v, p),
+                                 load=lambda p: torch.load(p, weights_only=True), suffix=".pt")
+    return value["probs"], {"behaviour.build_seconds": value["build_seconds"]}
+
+
+def fold_actions(fold: Any, split: str) -> torch.Tensor:
+    if split == "train":
+        return torch.cat([p.get(schema.ACTION).reshape(-1) for p in fold.train_parts])
+    return fold.test.get(schema.ACTION).reshape(-1)
+
+
+def standardised(td: Any, norm: Any) -> Any:
+    """A materialised copy of ``td`` (observations standardised with the training-fold norm)."""
+    out = td.to_tensordict() if hasattr(td, "to_tensordict") else td.clone()
+    if norm is not None:
+        out = norm.apply(out)
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# the job
+
+
+def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command_line: bool = False) -> float | None:
+    """Run one ``dyad run`` job into ``run_dir``; returns the primary algorithm's mean test Bellman residual.
+
+    Args:
+        cfg: the composed config (``conf/run.yaml`` plus overrides).
+        run_dir: the job's output directory (Hydra's ``runtime.output_dir``).
+        algorithm_on_command_line: ``algorithm=...`` was an override (decides whether the
+            baselines are trained when ``train_baselines`` is null).
+
+    Raises:
+        ConfigError: an invalid config (before any work).
+        JobExists: ``run_dir`` holds a finished job and ``overwrite`` is false.
+    """
+    run_dir = Path(run_dir)
+    rc = to_run_config(cfg)
+    algos = algorithms_to_train(rc, algorithm_on_command_line=algorithm_on_command_line)
+    guard_run_dir(run_dir, rc.overwrite)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if rc.torch_threads:
+        torch.set_num_threads(int(rc.torch_threads))
+    torch.manual_seed(rc.seed)
+    np.random.seed(rc.seed % (2**32))
+    cache = ArtifactCache(os.path.expanduser(rc.cache_dir))
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+
+    with stage(timings, "corpus"):
+        corpus, corpus_info = load_corpus(rc, cache, progress=rc.progress)
+    with stage(timings, "dataset"):
+        with cache.lock("datasets", config_hash(corpus_info, rc.features, rc.reward, rc.action_space)):
+            ds = build_tuples(rc, corpus, cache)
+    from dyad.actions import get_action_space
+
+    action_space = get_action_space(rc.action_space)
+    action_names = list(ds.action_names)
+    n_actions = len(action_names)
+    if tuple(action_space.action_names) != tuple(action_names):
+        raise ConfigError(f"dataset actions {action_names} differ from action_space {list(action_space.action_names)}")
+    hop_s = float(getattr(rc.features, "hop_s", 0.025))
+    dataset_hash = ds.meta.get("config_hash", "")
+    n_folds = int(rc.mdp.n_folds)
+    folds = list(rc.folds) if rc.folds is not None else list(range(n_folds))
+    bad = [k for k in folds if not 0 <= k < n_folds]
+    if bad:
+        raise ConfigError(f"folds={folds}: fold indices must be in [0, {n_folds}) (mdp.n_folds={n_folds})")
+
+    results = RunResults(meta={
+        "name": rc.name, "seed": rc.seed, "action_names": action_names, "ope_horizon": rc.eval.ope.horizon,
+        "algorithms": list(algos), "folds": folds, "corpus": corpus_info, "dataset": _dataset_summary(ds),
+    })
+    from dyad.experiments.evaluate import evaluate_policy, human_durations, ope_inputs
+
+    fold_dir = run_dir / FOLDS_DIR
+    units = [(k, name) for k in folds for name in algos]
+    bar = _bar(total=len(units), desc="train+evaluate (algorithm x fold)", disable=not rc.progress)
+    timeline_src: dict[str, Any] = {}
+    for k in folds:
+        with stage(timings, "folds"):
+            from dyad.mdp.folds import loso_fold
+
+            fold = loso_fold(ds, k, n_folds=n_folds, normalize=rc.mdp.normalize, eps=rc.mdp.normalize_eps)
+            norm = fold.normalizer
+            test = standardised(fold.test, norm)
+        with stage(timings, "behaviour policy"):
+            train = standardised(fold.train, norm)
+            pi_b, bmeta = behaviour_probs(rc, fold, train.get(schema.OBSERVATION), test.get(schema.OBSERVATION),
+                                          n_actions, dataset_hash, cache, rc.seed)
+            ope = ope_inputs(test, pi_b, horizon=rc.eval.ope.horizon, gamma=rc.eval.ope.gamma)
+            beh = FoldResult(algorithm=BEHAVIOUR, fold=k, test_session=fold.test_session, seed=rc.seed)
+            from evaluation.ope import taken_probs
+
+            # The behaviour policy evaluated against itself: all weights are 1, so every
+            # estimator equals the mean discounted window return (a check of the pipeline).
+            from dyad.experiments.evaluate import ope_estimates
+
+            beh.metrics.update(ope_estimates(ope, ope.pi_b_taken, n_resamples=rc.eval.bootstrap.n_resamples,
+                                             level=rc.eval.bootstrap.level, seed=rc.eval.bootstrap.seed + k))
+            beh.metrics.update(bmeta)
+            results.add(beh)
+            hum = FoldResult(algorithm=HUMAN, fold=k, test_session=fold.test_session, seed=rc.seed)
+            hum.durations, hum.metrics = human_durations(test, action_names, rc.eval, hop_s=hop_s, action_space=action_space)
+            results.add(hum)
+        for name, algo_cfg in algos.items():
+            saved = fold_dir / name / f"fold_{k}.json"
+            if saved.is_file():
+                import json
+
+                results.add(FoldResult.from_dict(json.loads(saved.read_text())))
+                bar.update(1)
+                continue
+            t0 = time.perf_counter()
+            with stage(timings, f"train {name}"):
+                from algorithms.train import train as train_algorithm
+
+                ckpt = run_dir / CHECKPOINT_DIR / name / f"fold_{k}"
+                res = train_algorithm(train, algo_cfg, rc.policy, n_actions=n_actions, eval_td=test,
+                                      ckpt_dir=ckpt, seed=rc.seed)
+                if norm is not None:
+                    write_json_atomic(ckpt / "normalizer.json", norm.state_dict())
+            with stage(timings, f"evaluate {name}"):
+                fr = FoldResult(algorithm=name, fold=k, test_session=fold.test_session, seed=rc.seed)
+                fr.history = [_history_row(h) for h in res.history]
+                greedy = evaluate_policy(fr, res.qnet.q_values, test, eval_cfg=rc.eval, gamma=algo_cfg.gamma,
+                                         n_actions=n_actions, action_names=action_names, ope=ope, hop_s=hop_s,
+                                         action_space=action_space, seed=rc.eval.bootstrap.seed + k)
+                if res.history and "train_bellman_residual" in res.history[-1]:
+                    fr.metrics["bellman_residual_train"] = float(res.history[-1]["train_bellman_residual"])
+                fr.seconds = time.perf_counter() - t0
+            write_json_atomic(saved, fr.to_dict())
+            results.add(fr)
+            if k == rc.timeline_fold:
+                timeline_src[name] = greedy
+            bar.update(1)
+        if k == rc.timeline_fold or (rc.timeline_fold not in folds and k == folds[0]):
+            results.timeline = _timeline(corpus, ds, fold, test, timeline_src, action_names, rc.timeline_seconds, hop_s)
+    bar.close()
+
+    with stage(timings, "report"):
+        from dyad.experiments.report import write_report
+
+        timings_total = time.perf_counter() - t_start
+        results.meta["timings"] = {**timings, "total": timings_total}
+        results.meta["summary"] = {
+            "experiment": rc.name, "corpus": corpus_info.get("reader"), "action_space": getattr(rc.action_space, "name", "?"),
+            "algorithms": ", ".join(algos), "policy": getattr(rc.policy, "kind", "?"), "folds": len(folds), "seed": rc.seed,
+        }
+        write_report(results, run_dir, config=cfg, title=f"dyad run report: {rc.name}", config_summary=results.meta["summary"])
+    write_json_atomic(run_dir / DONE_FILE, {"finished_at": time.time(), "seconds": time.perf_counter() - t_start})
+    primary = next(iter(algos))
+    vals = results.values(primary, METRIC_BELLMAN)
+    return float(np.mean(vals)) if vals else None
+
+
+def _history_row(h: dict[str, Any]) -> dict[str, float]:
+    return {k: float(v) for k, v in h.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+
+
+def _dataset_summary(ds: Any) -> dict[str, Any]:
+    tables = ds.tables
+    return {"n_tuples": len(ds), "n_dialogs": len(tables.get("dialog", [])), "n_sessions": len(tables.get("session", [])),
+            "action_names": list(ds.action_names), "n_features": len(ds.feature_names), "path": str(ds.path),
+            "config_hash": ds.meta.get("config_hash")}
+
+
+def _timeline(corpus: Any, ds: Any, fold: Any, test: Any, policy_actions: dict[str, torch.Tensor],
+              action_names: list[str], seconds: float, hop_s: float) -> dict[str, Any]:
+    """Data of the timeline figure: the first test episode, its first ``seconds``."""
+    episode = test.get(schema.EPISODE).reshape(-1)
+    first = episode[0]
+    rows = torch.nonzero(episode == first).squeeze(1)
+    rows = rows[: max(1, int(seconds / hop_s))]
+    dialog_id = ds.tables["dialog"][int(test.get(schema.DIALOG)[rows[0]])]
+    agent = int(test.get(schema.AGENT)[rows[0]])
+    t = test.get(schema.TIME)[rows].double()
+    t_end = float(t.max()) if t.numel() else 0.0
+    out: dict[str, Any] = {
+        "dialog": dialog_id, "agent": agent, "time": t.tolist(),
+        "reward": test.get(schema.REWARD)[rows].reshape(-1).tolist(),
+        "recorded_action": test.get(schema.ACTION)[rows].reshape(-1).tolist(),
+        "policy_action": {name: a[rows].reshape(-1).tolist() for name, a in policy_actions.items()},
+        "action_names": action_names, "partner_turns": [], "partner_events": {}, "cues": [],
+    }
+    dialog = next((d for d in getattr(corpus, "dialogs", []) if getattr(d, "id", None) == dialog_id), None)
+    if dialog is not None:
+        partner = dialog.speakers[1 - agent]
+        out["partner_turns"] = [[tr.start, tr.end] for tr in partner.turns if tr.start < t_end]
+        ev: dict[str, list[list[float]]] = {}
+        for e in partner.events:
+            if e.start < t_end:
+                ev.setdefault(e.type, []).append([e.start, e.end])
+        out["partner_events"] = ev
+        out["cues"] = _cues(dialog, 1 - agent, t_end)
+    return out
+
+
+def _cues(dialog: Any, speaker_index: int, t_end: float) -> list[float]:
+    """Laughable-cue times of a simulated speaker (from its latent state file), if any."""
+    path = (getattr(dialog, "metadata", {}) or {}).get("sim_state")
+    if not path or not Path(path).is_file():
+        return []
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            for key in ("cue_times", f"cue_times_{speaker_index}", "cues"):
+                if key in z.files:
+                    arr = np.asarray(z[key])
+                    if arr.ndim == 2 and arr.shape[0] == 2:
+                        arr = arr[speaker_index]
+                    return [float(x) for x in arr.reshape(-1) if np.isfinite(x) and x < t_end]
+    except (OSError, ValueError):
+        return []
+    return []
+
+
+__all__ = ["run_experiment", "JobExists", "guard_run_dir", "load_corpus", "build_tuples", "behaviour_probs",
+           "DONE_FILE", "to_plain", "ope_metric"]
