@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage, signal
 
-from dyad.corpus.model import Event, HeadMotion
+from dyad.corpus.model import Event, HeadMotion, Speaker
 from dyad.rewards.config import HeadGestureConfig, RewardConfig
 
 GESTURE_TYPES: tuple[str, ...] = ("nod", "shake")
@@ -201,3 +201,52 @@ def detect_head_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | Rewar
                 events.append(Event(kind, float(g[idx[first]]), float(g[idx[last]]), c.source, 1.0 / rate))
     events.sort(key=lambda e: (e.start, e.type))
     return events
+
+
+def speaker_gestures(
+    speaker: Speaker,
+    mode: str = "auto",
+    cfg: HeadGestureConfig | RewardConfig | None = None,
+    types: tuple[str, ...] = GESTURE_TYPES,
+) -> tuple[list[Event], dict[str, str]]:
+    """The nod/shake events of a speaker, from annotations or from the detector.
+
+    This is the one place that decides between annotated and detected gestures, so the
+    connection events and the action labels always agree.
+
+    Args:
+        speaker: the speaker.
+        mode: ``"auto"``: per gesture type, the annotated events when the speaker has any of
+            that type, else the detector's when the speaker has head motion;
+            ``"annotations"``: annotated only; ``"detector"``: detected only.
+        cfg: detector settings (:class:`HeadGestureConfig` or a :class:`RewardConfig`).
+        types: the gesture types wanted (a subset of ``("nod", "shake")``).
+
+    Returns:
+        ``(events, sources)``: the events sorted by start, and per type where they came from
+        (``"annotations"``, ``"detector"`` or ``"none"``).
+
+    Example:
+        >>> from dyad.corpus.model import Speaker
+        >>> speaker_gestures(Speaker("a", "F", events=[Event("nod", 1.0, 1.4)]))[1]
+        {'nod': 'annotations', 'shake': 'none'}
+    """
+    if mode not in ("auto", "annotations", "detector"):
+        raise ValueError(f"head_gestures={mode!r}: expected 'auto', 'annotations' or 'detector'")
+    detected: list[Event] | None = None
+    out: list[Event] = []
+    sources: dict[str, str] = {}
+    for kind in types:
+        annotated = speaker.events_of(kind)
+        if mode != "detector" and (annotated or mode == "annotations"):
+            out += annotated
+            sources[kind] = "annotations" if annotated else "none"
+        elif speaker.head is not None:
+            if detected is None:
+                detected = detect_head_gestures(speaker.head, cfg)
+            out += [e for e in detected if e.type == kind]
+            sources[kind] = "detector"
+        else:
+            sources[kind] = "none"
+    out.sort(key=lambda e: (e.start, e.type))
+    return out, sources

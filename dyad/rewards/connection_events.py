@@ -1,0 +1,303 @@
+"""Connection events (CEs, Rich et al. 2010) from a dialog's turns, events and head motion.
+
+Four CE types (``dyad.rewards.config.CE_TYPES``):
+
+- ``adjacency_pair``: a turn of one speaker answered by a turn of the other that starts at
+  most ``adjacency_max_gap_s`` after it ends, or overlaps its end by at most
+  ``adjacency_max_overlap_s``. Completes when both parts exist: ``max(response start,
+  first part end)``. Party: the responder.
+- ``mutual_gaze``: from ``gaze_at_partner`` intervals. With both speakers' gaze known, one
+  CE at each onset of mutual gaze (the later of the two looks); party: the one who looked
+  last (who "looked back"; on an exact tie the lower speaker index). With one speaker's gaze
+  only (the head-pose proxy of ``dyad.rewards.gaze``), one *one-sided* CE when that speaker
+  starts facing the partner during the partner's turn or within ``gaze_response_s`` after it,
+  completed once the facing held ``gaze_proxy.hold_s``; party: that speaker.
+- ``backchannel``: an event of a type in ``backchannel_types`` (laugh, smile, nod, shake)
+  that overlaps a turn of the partner or starts within ``backchannel_after_turn_s`` after
+  one. Completes at its end. Party: the speaker who produced it.
+- ``directed_gaze``: both speakers' ``directed_gaze_event_type`` intervals overlap (joint
+  attention to a shared object; the corpus model has no object identity). Zero unless
+  annotated. Party: the one who looked last.
+
+Each CE is counted once, at its completion time. Failed CEs (``success=False``: an unanswered
+turn, an unreturned gaze) are returned only with ``include_failed=True`` and never enter the
+pace.
+
+Example:
+    >>> from dyad.corpus.model import Dialog, Speaker, Turn, Event
+    >>> a = Speaker("a", "F", turns=[Turn(0.0, 2.0)])
+    >>> b = Speaker("b", "M", turns=[Turn(2.3, 4.0)], events=[Event("laugh", 1.0, 1.5)])
+    >>> d = Dialog("d", "s", (a, b), 5.0)
+    >>> [(c.type, c.time, c.party) for c in connection_events(d)]
+    [('backchannel', 1.5, 1), ('adjacency_pair', 2.3, 1)]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from dyad.corpus.model import Dialog, Event, Speaker, Turn
+from dyad.rewards.config import CE_TYPES, GazeProxyConfig, HeadGestureConfig, RewardConfig, validate
+from dyad.rewards.gaze import facing_partner, in_intervals
+from dyad.rewards.head_gestures import GESTURE_TYPES, speaker_gestures
+
+
+@dataclass(frozen=True, slots=True)
+class ConnectionEvent:
+    """One connection event.
+
+    Attributes:
+        type: one of ``CE_TYPES``.
+        time: completion time in seconds (when the CE is counted).
+        party: speaker index whose engagement the CE evidences (the producer of a
+            backchannel, the responder of an adjacency pair, the one who looked back).
+        source: what it was derived from: ``"turns"``, ``"annotations"``, the ``Event.source``
+            of a backchannel (``"forced_alignment"``, ``"head_motion"``, ...),
+            ``"head_pose_proxy"``.
+        kind: the backchannel's event type (``"laugh"``, ...); ``"turn"``/``"gaze"`` otherwise.
+        success: ``False`` for a failed CE (time-out); failed CEs never count in the pace.
+        delay: response delay in seconds where defined (negative = overlap).
+        one_sided: derived from one speaker's observation only (the head-pose gaze proxy).
+    """
+
+    type: str
+    time: float
+    party: int
+    source: str
+    kind: str = ""
+    success: bool = True
+    delay: float = 0.0
+    one_sided: bool = False
+
+
+def as_reward_config(cfg: Any = None) -> RewardConfig:
+    """A :class:`RewardConfig` from ``None`` (defaults), a ``RewardConfig``, or a mapping / DictConfig."""
+    if cfg is None:
+        return RewardConfig()
+    if isinstance(cfg, RewardConfig):
+        return validate(cfg)
+    try:  # an OmegaConf node (Hydra) or a plain dict
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # pragma: no cover - omegaconf is a dependency
+        pass
+    if isinstance(cfg, dict):
+        d = dict(cfg)
+        if isinstance(d.get("detector"), dict):
+            d["detector"] = HeadGestureConfig(**d["detector"])
+        if isinstance(d.get("gaze_proxy"), dict):
+            d["gaze_proxy"] = GazeProxyConfig(**d["gaze_proxy"])
+        return RewardConfig(**d)
+    raise TypeError(f"expected a RewardConfig, a mapping or None, got {type(cfg).__name__}")
+
+
+# --- adjacency pairs -----------------------------------------------------------------------
+
+def _sorted_turns(speaker: Speaker) -> np.ndarray:
+    iv = np.asarray([(t.start, t.end) for t in speaker.turns], dtype=np.float64).reshape(-1, 2)
+    return iv[np.argsort(iv[:, 0], kind="stable")]
+
+
+def adjacency_pairs(dialog: Dialog, cfg: RewardConfig, *, include_failed: bool = False) -> list[ConnectionEvent]:
+    """Adjacency-pair CEs of both directions (see the module docstring).
+
+    A responder turn answers the initiator turn that ended last before it started (plus the
+    allowed overlap), so each turn answers at most one turn and is answered at most once.
+    A turn whose speaker resumes within ``adjacency_max_gap_s`` (pauses inside one speaker's
+    talk) or whose partner is still speaking is no transition and yields no CE. Failed
+    (``include_failed``): the partner takes the floor later than the gap allows, or never,
+    while the speaker does not resume; counted at ``end + adjacency_max_gap_s``.
+    """
+    gap, overlap = cfg.adjacency_max_gap_s, cfg.adjacency_max_overlap_s
+    turns = [_sorted_turns(s) for s in dialog.speakers]
+    out: list[ConnectionEvent] = []
+    for responder in (0, 1):
+        init, resp = turns[1 - responder], turns[responder]
+        if len(init) == 0:
+            continue
+        answered = np.zeros(len(init), dtype=bool)
+        if len(resp):
+            by_end = np.argsort(init[:, 1], kind="stable")
+            ends = init[by_end, 1]
+            # the initiator turn that ended last before the response start (+ allowed overlap)
+            j = np.searchsorted(ends, resp[:, 0] + overlap, side="right") - 1
+            for k in np.flatnonzero(j >= 0):
+                ji = by_end[j[k]]
+                s, e = resp[k]
+                i_start, i_end = init[ji]
+                if answered[ji] or not (i_start < s and s >= i_end - overlap and s <= i_end + gap and e > i_end):
+                    continue
+                # the responder was already talking when the initiator stopped: no transition
+                if k > 0 and np.any((resp[:k, 0] < i_end) & (resp[:k, 1] > i_end)):
+                    continue
+                answered[ji] = True
+                out.append(ConnectionEvent("adjacency_pair", float(max(s, i_end)), responder, "turns", "turn", True, float(s - i_end)))
+        if include_failed:
+            for ji in np.flatnonzero(~answered):
+                i_end = init[ji, 1]
+                deadline = i_end + gap
+                if deadline > dialog.duration:
+                    continue
+                own = turns[1 - responder]
+                resumes = np.any((own[:, 0] >= i_end) & (own[:, 0] <= deadline))
+                busy = len(resp) and np.any((resp[:, 0] < i_end - overlap) & (resp[:, 1] > i_end))
+                if not resumes and not busy:
+                    out.append(ConnectionEvent("adjacency_pair", float(deadline), responder, "turns", "turn", False, float("nan")))
+    return out
+
+
+# --- gaze ----------------------------------------------------------------------------------
+
+def gaze_intervals(dialog: Dialog, cfg: RewardConfig) -> list[tuple[list[Event], str]]:
+    """Per speaker: the ``gaze_at_partner`` intervals and where they came from.
+
+    The source is ``"annotations"``, ``"head_pose_proxy"`` or ``"none"`` (see ``gaze_source``).
+    """
+    out: list[tuple[list[Event], str]] = []
+    for i, sp in enumerate(dialog.speakers):
+        annotated = sp.events_of(cfg.gaze_event_type)
+        if cfg.gaze_source in ("auto", "annotations") and annotated:
+            out.append((_union(annotated), "annotations"))
+        elif cfg.gaze_source in ("auto", "head_pose") and sp.head is not None:
+            proxy = facing_partner(sp.head, dialog.partner(i).turns, cfg.gaze_proxy)
+            out.append((proxy, cfg.gaze_proxy.source if proxy else "none"))
+        else:
+            out.append(([], "none"))
+    return out
+
+
+def _union(events: Sequence[Event]) -> list[Event]:
+    """Merge overlapping intervals of one speaker, so a doubly annotated look counts once."""
+    out: list[Event] = []
+    for e in sorted(events, key=lambda e: e.start):
+        if out and e.start < out[-1].end:
+            last = out[-1]
+            out[-1] = Event(last.type, last.start, max(last.end, e.end), last.source, last.precision)
+        else:
+            out.append(e)
+    return out
+
+
+def _joint_onsets(a: Sequence[Event], b: Sequence[Event]) -> list[tuple[float, int, float]]:
+    """Onsets of mutual state between two speakers' interval lists.
+
+    Returns ``(time, party, delay)``: party = the speaker whose interval started last (the
+    one who completed the mutual state; exact tie: 0), delay = the difference of the starts.
+    """
+    if not a or not b:
+        return []
+    A = np.asarray([(e.start, e.end) for e in a]).reshape(-1, 2)
+    B = np.asarray([(e.start, e.end) for e in b]).reshape(-1, 2)
+    # all overlapping pairs (interval lists are short: tens to hundreds per dialog)
+    ov = (A[:, None, 0] < B[None, :, 1]) & (B[None, :, 0] < A[:, None, 1])
+    ov |= (A[:, None, 0] == B[None, :, 0])  # zero-length looks at the same instant
+    ia, ib = np.nonzero(ov)
+    sa, sb = A[ia, 0], B[ib, 0]
+    times = np.maximum(sa, sb)
+    party = np.where(sb > sa, 1, 0)
+    delay = np.abs(sb - sa)
+    order = np.argsort(times, kind="stable")
+    return [(float(times[k]), int(party[k]), float(delay[k])) for k in order]
+
+
+def mutual_gaze(dialog: Dialog, cfg: RewardConfig, *, include_failed: bool = False) -> list[ConnectionEvent]:
+    """Mutual facial gaze CEs (see the module docstring)."""
+    (g0, src0), (g1, src1) = gaze_intervals(dialog, cfg)
+    out: list[ConnectionEvent] = []
+    if g0 and g1:
+        source = src0 if src0 == src1 else f"{src0}+{src1}"
+        one_sided = False
+        for t, party, delay in _joint_onsets(g0, g1):
+            out.append(ConnectionEvent("mutual_gaze", t, party, source, "gaze", True, delay, one_sided))
+        if include_failed:
+            for looker, (mine, theirs) in enumerate(((g0, g1), (g1, g0))):
+                T = np.asarray([(e.start, e.end) for e in theirs]).reshape(-1, 2)
+                for e in mine:
+                    deadline = e.start + cfg.gaze_response_s
+                    returned = np.any((T[:, 0] <= deadline) & (T[:, 1] > e.start))
+                    if not returned and deadline <= dialog.duration:
+                        out.append(ConnectionEvent("mutual_gaze", float(deadline), 1 - looker, source, "gaze", False, float("nan")))
+        return out
+    for i, (gaze, src) in enumerate(((g0, src0), (g1, src1))):
+        if not gaze:
+            continue
+        partner_turns = [(t.start, t.end + cfg.gaze_response_s) for t in dialog.partner(i).turns]
+        starts = np.asarray([e.start for e in gaze])
+        ok = in_intervals(starts, partner_turns)
+        hold = cfg.gaze_proxy.hold_s if src == cfg.gaze_proxy.source else 0.0
+        for e, good in zip(gaze, ok):
+            if good:
+                out.append(ConnectionEvent("mutual_gaze", float(e.start + hold), i, src, "gaze", True, 0.0, True))
+    return out
+
+
+def directed_gaze(dialog: Dialog, cfg: RewardConfig) -> list[ConnectionEvent]:
+    """Directed (joint-attention) gaze CEs from annotations; none without them."""
+    a, b = (_union(s.events_of(cfg.directed_gaze_event_type)) for s in dialog.speakers)
+    return [ConnectionEvent("directed_gaze", t, p, "annotations", "gaze", True, d) for t, p, d in _joint_onsets(a, b)]
+
+
+# --- backchannels --------------------------------------------------------------------------
+
+def backchannel_events(dialog: Dialog, speaker_index: int, cfg: RewardConfig) -> list[Event]:
+    """The events of a speaker that can be backchannels: annotated ones of ``backchannel_types``,
+    with nods/shakes from annotations or the detector as ``cfg.head_gestures`` says."""
+    sp = dialog.speakers[speaker_index]
+    gestures = tuple(t for t in GESTURE_TYPES if t in cfg.backchannel_types)
+    others = [e for e in sp.events if e.type in cfg.backchannel_types and e.type not in gestures]
+    detected, _ = speaker_gestures(sp, cfg.head_gestures, cfg.detector, gestures) if gestures else ([], {})
+    return sorted(others + detected, key=lambda e: (e.end, e.type))
+
+
+def backchannels(dialog: Dialog, cfg: RewardConfig) -> list[ConnectionEvent]:
+    """Backchannel CEs of both speakers (see the module docstring)."""
+    out: list[ConnectionEvent] = []
+    for i in (0, 1):
+        events = backchannel_events(dialog, i, cfg)
+        if not events:
+            continue
+        if cfg.backchannel_requires_partner_turn:
+            partner = dialog.partner(i).turns
+            starts = np.asarray([e.start for e in events])
+            ends = np.asarray([e.end for e in events])
+            P = np.asarray([(t.start, t.end) for t in partner], dtype=np.float64).reshape(-1, 2)
+            if len(P) == 0:
+                continue
+            ok = np.any((starts[:, None] < P[None, :, 1] + cfg.backchannel_after_turn_s) & (ends[:, None] >= P[None, :, 0]), axis=1)
+        else:
+            ok = np.ones(len(events), dtype=bool)
+        for e, good in zip(events, ok):
+            if good:
+                out.append(ConnectionEvent("backchannel", float(e.end), i, e.source, e.type))
+    return out
+
+
+def connection_events(dialog: Dialog, cfg: RewardConfig | Any = None, *, include_failed: bool = False) -> list[ConnectionEvent]:
+    """All connection events of a dialog, sorted by completion time.
+
+    Args:
+        dialog: the dialog (corpus model only).
+        cfg: a :class:`RewardConfig` (or a mapping / Hydra node of its fields; ``None`` = defaults).
+        include_failed: also return failed CEs (``success=False``).
+
+    Returns:
+        list of :class:`ConnectionEvent`.
+
+    Example:
+        >>> from dyad.corpus.model import Dialog, Speaker, Turn
+        >>> d = Dialog("d", "s", (Speaker("a", "F", turns=[Turn(0, 2)]), Speaker("b", "M", turns=[Turn(2.2, 3)])), 4.0)
+        >>> connection_events(d)[0]
+        ConnectionEvent(type='adjacency_pair', time=2.2, party=1, source='turns', kind='turn', success=True, delay=0.20000000000000018, one_sided=False)
+    """
+    c = as_reward_config(cfg)
+    ces = adjacency_pairs(dialog, c, include_failed=include_failed)
+    ces += mutual_gaze(dialog, c, include_failed=include_failed)
+    ces += backchannels(dialog, c)
+    ces += directed_gaze(dialog, c)
+    ces.sort(key=lambda e: (e.time, CE_TYPES.index(e.type), e.party))
+    return ces
