@@ -57,7 +57,8 @@ def bellman_errors(q_fn: QFunction, td: TensorDictBase, gamma: float, *, batch_s
     """Per-sample Bellman quantities under the ``EVAL_*`` keys of the schema.
 
     Args:
-        q_fn: Q-function ``q_values(td) -> [N, A]``.
+        q_fn: Q-function ``q_values(td) -> [N, A]``; if it has ``q_and_next(td)`` (the
+            ``algorithms`` QFunction, recurrent or not) that is used for both sides.
         td: tuples in the schema (``observation``, ``action``, ``("next", ...)``).
         gamma: discount factor.
         batch_size: rows per forward pass.
@@ -66,8 +67,12 @@ def bellman_errors(q_fn: QFunction, td: TensorDictBase, gamma: float, *, batch_s
         TensorDict [N] with ``EVAL_Q`` [N, A], ``EVAL_Q_TAKEN`` [N, 1], ``EVAL_TD_TARGET`` [N, 1],
         ``EVAL_BELLMAN_ERROR`` [N, 1] and ``EVAL_GREEDY_ACTION`` [N].
     """
-    q = q_values_batched(q_fn, td, batch_size)
-    q_next = q_values_batched(q_fn, _next_view(td), batch_size)
+    if hasattr(q_fn, "q_and_next"):
+        # algorithms.QFunction: handles recurrent networks (episodes run in frame order).
+        q, q_next = (x.detach().float().cpu() for x in q_fn.q_and_next(td))
+    else:
+        q = q_values_batched(q_fn, td, batch_size)
+        q_next = q_values_batched(q_fn, _next_view(td), batch_size)
     a = td.get(schema.ACTION).reshape(-1, 1).long()
     r = td.get(schema.REWARD).reshape(-1, 1).float()
     term = td.get(schema.TERMINATED).reshape(-1, 1).float() if schema.TERMINATED in td.keys(True) else torch.zeros_like(r)

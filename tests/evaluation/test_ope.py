@@ -239,3 +239,30 @@ def test_no_window_fits_raises():
     w = make_windows(T_([0, 0]), T_([0, 1]), 5)
     with pytest.raises(ValueError, match="lower ope.horizon"):
         window_statistics(torch.ones(2), torch.ones(2) * 0.5, torch.ones(2) * 0.5, w, 0.9)
+
+
+def test_bootstrap_ci_resamples_whole_dialogs():
+    from evaluation.bootstrap import bootstrap_ci, dialog_resample_counts
+    from evaluation.config import BootstrapConfig
+
+    # 6 dialogs; in dialog d every reward is d, pi_e = pi_b: the estimate is the mean over
+    # windows, and the bootstrap distribution must be that of a dialog-level mean.
+    lengths = [30] * 6
+    ep = torch.cat([torch.full((n,), i) for i, n in enumerate(lengths)])
+    fr = torch.cat([torch.arange(n) for n in lengths])
+    r = ep.double()
+    p = torch.full_like(r, 0.5)
+    w = make_windows(ep, fr, 5)
+    stats = window_statistics(r, p, p, w, 1.0)
+    ci = bootstrap_ci(stats, BootstrapConfig(n_resamples=400, level=0.9, seed=1))
+    wis = ci["step_wis"]
+    assert wis["value"] == pytest.approx(5 * 2.5)  # mean reward 2.5, 5 undiscounted steps
+    assert wis["ci_low"] < wis["value"] < wis["ci_high"]
+    # each replicate is 5 * (mean of 6 dialog ids drawn with replacement): matches exactly
+    counts = dialog_resample_counts(6, 400, 1)
+    want = 5 * (counts @ torch.arange(6.0, dtype=torch.float64)) / 6
+    assert torch.allclose(wis["replicates"], want)
+    assert wis["se"] == pytest.approx(float(want.std()), rel=1e-9)
+    # same seed -> same interval
+    again = bootstrap_ci(stats, BootstrapConfig(n_resamples=400, level=0.9, seed=1))["step_wis"]
+    assert (again["ci_low"], again["ci_high"]) == (wis["ci_low"], wis["ci_high"])

@@ -1,0 +1,84 @@
+"""The fold pipeline: schema outputs, results JSON/CSV, shared windows across policies."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import pytest
+import torch
+
+from dyad.mdp import schema
+from evaluation.config import BehaviourConfig, BootstrapConfig, EvalConfig, OPEConfig
+from evaluation.evaluate import evaluate_fold, evaluate_policy, flat_metrics, prepare_fold, save_results
+from evaluation.ope import ESTIMATORS, gather_windows, step_wis
+
+from .helpers import feature0_q, tiny_fold
+
+NAMES = ("none", "laugh")
+
+
+def _cfg() -> EvalConfig:
+    return EvalConfig(
+        behaviour=BehaviourConfig(k=15),
+        ope=OPEConfig(horizon=20, gamma=0.95),
+        bootstrap=BootstrapConfig(n_resamples=200),
+    )
+
+
+def test_evaluate_policy_schema_outputs_and_consistency():
+    train, test = tiny_fold(6, seed=1), tiny_fold(3, seed=2, dialog_offset=10)
+    cfg = _cfg()
+    ctx = prepare_fold(train, test, 2, cfg)
+    res, out = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES)
+    n = test.batch_size[0]
+    assert out.get(schema.EVAL_PI_E).shape == (n, 2) and out.get(schema.EVAL_PI_B).shape == (n, 2)
+    assert out.get(schema.EVAL_BELLMAN_ERROR).shape == (n, 1)
+    greedy = out.get(schema.EVAL_GREEDY_ACTION)
+    assert torch.equal(greedy, (test.get("observation")[:, 0] > 0).long())
+    pe = out.get(schema.EVAL_PI_E_TAKEN)[:, 0]
+    want = torch.where(greedy == test.get("action"), 0.9, 0.1).double()
+    assert torch.allclose(pe, want)
+    # the pipeline's step-WIS equals the pure eq.-3 function on the materialised windows
+    w = ctx.windows
+    o = w.order
+    r = test.get(schema.REWARD).reshape(-1)[o]
+    ref = step_wis(gather_windows(r, w), gather_windows(pe[o], w), gather_windows(ctx.pi_b_taken[o], w), 0.95)
+    assert res["ope"]["step_wis"]["value"] == pytest.approx(float(ref), rel=1e-10)
+    # 3 dialogs x 2 agents x (120 - 20 + 1) windows
+    assert res["windows"]["n_windows"] == 6 * 101 and res["windows"]["n_dialogs"] == 3
+    # r = 0.2 + 0.3 a: the behaviour laughs half the time (0.35 per step), "always laugh" at
+    # 0.9 earns 0.47 per step and "never" 0.23; sum_t 0.95^t over 20 steps = 12.83
+    disc = sum(0.95**t for t in range(20))
+    assert res["ope"]["behaviour"]["value"] == pytest.approx(0.35 * disc, rel=0.05)
+    always = evaluate_policy(lambda td: torch.tensor([[0.0, 1.0]]).expand(td.batch_size[0], 2), ctx, cfg, action_names=NAMES)[0]
+    never = evaluate_policy(lambda td: torch.tensor([[1.0, 0.0]]).expand(td.batch_size[0], 2), ctx, cfg, action_names=NAMES)[0]
+    assert always["ope"]["step_wis"]["value"] == pytest.approx(0.47 * disc, rel=0.1)
+    assert never["ope"]["step_wis"]["value"] == pytest.approx(0.23 * disc, rel=0.1)
+    assert always["ope_gain_over_behaviour"]["ci_low"] > 0 > never["ope_gain_over_behaviour"]["ci_high"]
+    for est in ESTIMATORS:
+        e = res["ope"][est]
+        assert e["ci_low"] <= e["value"] <= e["ci_high"] or est == "ordinary_is"
+    assert len(res["diagnostics"]["ess"]) == 20
+    assert 1.0 <= res["diagnostics"]["ess_final"] <= 6 * 101
+    assert res["naturalness"]["laugh"]["policy"]["count"] > 0
+    assert ctx.behaviour_report["loglik"]["loglik_gain"] > 0
+
+
+def test_evaluate_fold_and_save_results(tmp_path):
+    train, test = tiny_fold(6, seed=1), tiny_fold(3, seed=2, dialog_offset=10)
+    res = evaluate_fold({"f0": feature0_q, "never": lambda td: torch.tensor([[1.0, 0.0]]).expand(td.batch_size[0], 2)},
+                        train, test, _cfg(), action_names=NAMES)
+    # identical windows and dialog draws: behaviour value identical across policies
+    b = [p["ope"]["behaviour"]["value"] for p in res["policies"].values()]
+    assert b[0] == b[1]
+    assert math.isnan(res["policies"]["never"]["naturalness"]["laugh"]["kl"])
+    jpath, cpath = save_results(res, tmp_path)
+    doc = json.loads(jpath.read_text())  # strict JSON (NaN written as null)
+    assert doc["policies"]["never"]["naturalness"]["laugh"]["kl"] is None
+    rows = list(csv.DictReader(cpath.open()))
+    m = {(r["policy"], r["metric"]): r["value"] for r in rows}
+    assert float(m[("f0", "ope.step_wis.value")]) == pytest.approx(res["policies"]["f0"]["ope"]["step_wis"]["value"])
+    assert set(flat_metrics(res["policies"]["f0"])) >= {"bellman_residual", "ope.step_wis.ci_low", "naturalness.laugh.kl"}
+    assert not list(tmp_path.glob("*.tmp"))
