@@ -1,0 +1,22 @@
+"""Batch RL algorithms for dyad: NFQ, offline DQN, batch-DQN (the paper's ablation), DRQN,
+discrete CQL and behaviour cloning, with symmetric or asymmetric per-agent policies.
+
+Input: any TensorDict in the tuple schema (``dyad.mdp.schema``). Output: a Q-function
+``q_values(td) -> [N, A]`` and a per-epoch history (Bellman residual on train/held-out data).
+
+Examples:
+    >>> from algorithms import AlgorithmConfig, PolicyConfig, train
+    >>> result = train(train_td, AlgorithmConfig(), PolicyConfig(), n_actions=2)   # doctest: +SKIP
+    >>> result.qnet.q_values(test_td).shape                                        # doctest: +SKIP
+"""
+
+from algorithms.bellman import residual_stats
+from algorithms.checkpoint import load_checkpoint, save_checkpoint
+from algorithms.config import AlgorithmConfig, PolicyConfig
+from algorithms.networks import GroupedQNetwork, QFunction, RecurrentQNetwork, make_mlp
+from algorithms.presets import algorithm_preset
+from algorithms.train import TIMING_KEYS, TrainResult, build_qnetwork, train
+
+__all__ = ["AlgorithmConfig", "PolicyConfig", "train", "TrainResult", "QFunction", "GroupedQNetwork",
+           "RecurrentQNetwork", "make_mlp", "build_qnetwork", "residual_stats", "save_checkpoint",
+           "load_checkpoint", "algorithm_preset", "TIMING_KEYS"]

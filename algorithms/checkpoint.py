@@ -1,0 +1,61 @@
+"""Atomic training checkpoints.
+
+A checkpoint holds everything the next step depends on: networks (online and target, inside
+the loss module's state), optimizer, batch-DQN's replay buffer, NFQ's frozen targets, the
+sampler's permutation, every RNG state, the step counter and the history so far. It is written
+to a temporary file in the same directory and moved into place with ``os.replace``, so a run
+killed while writing leaves the previous checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+CHECKPOINT_NAME = "checkpoint.pt"
+
+
+def checkpoint_path(ckpt_dir: str | os.PathLike) -> Path:
+    """Where :func:`save_checkpoint` writes in ``ckpt_dir``."""
+    return Path(ckpt_dir) / CHECKPOINT_NAME
+
+
+def save_checkpoint(ckpt_dir: str | os.PathLike, state: dict[str, Any]) -> Path:
+    """Write ``state`` atomically to ``<ckpt_dir>/checkpoint.pt`` and return the path.
+
+    Examples:
+        >>> save_checkpoint(tmp_path, {"step": 3})                       # doctest: +SKIP
+    """
+    path = checkpoint_path(ckpt_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".checkpoint-", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(state, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_checkpoint(ckpt_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """The checkpoint in ``ckpt_dir``, or ``None`` if there is none.
+
+    Raises:
+        RuntimeError: naming the file, if it exists but cannot be read.
+    """
+    path = checkpoint_path(ckpt_dir)
+    if not path.exists():
+        return None
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # a corrupt file must not be silently ignored
+        raise RuntimeError(f"{path}: unreadable checkpoint ({err}); delete it to start over") from err

@@ -1,0 +1,42 @@
+"""Behaviour cloning: the imitation baseline (the network's outputs read as action logits)."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.modules import QValueActor
+from torchrl.objectives import LossModule
+
+from dyad.mdp import schema
+
+
+class BCLoss(LossModule):
+    """Cross-entropy of the logged action under ``softmax(network(s))``.
+
+    The trained network is used like a Q-function (``q_values`` returns the logits), so the
+    greedy policy ``argmax`` is the most likely logged action in each state.
+
+    Examples:
+        >>> loss = BCLoss(actor)                                         # doctest: +SKIP
+        >>> loss(batch)["loss"].backward()                               # doctest: +SKIP
+    """
+
+    out_keys = ["loss"]
+    value_network: torch.nn.Module
+    value_network_params: torch.nn.Module
+    default_value_estimator = None
+
+    def __init__(self, value_network: QValueActor) -> None:
+        super().__init__()
+        self.convert_to_functional(value_network, "value_network", create_target_params=False)
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        td_copy = tensordict.select(*self.value_network.in_keys, strict=False)
+        with self.value_network_params.to_module(self.value_network):
+            self.value_network(td_copy)
+        logits = td_copy.get("action_value")
+        loss = torch.nn.functional.cross_entropy(logits, tensordict.get(schema.ACTION))
+        return TensorDict({"loss": loss}, batch_size=[])

@@ -1,0 +1,107 @@
+"""batch-DQN's policy-filtered replay buffer (Hussain et al., section "Batch-DQN").
+
+Each step a minibatch is drawn from the batch data and offered to a small replay buffer
+(capacity much smaller than the data). The current epsilon-greedy policy acts on every offered
+state: with probability epsilon it takes the *logged* action, otherwise the greedy action
+``argmax_a Q(s, a)``. A tuple is admitted only if that action equals the logged one, i.e. with
+probability ``epsilon + (1 - epsilon) * [greedy(s) == a_logged]``. As epsilon decays the buffer
+converges to tuples the greedy policy would itself have produced. The update minibatch is then
+sampled uniformly from the buffer (torchrl ``ReplayBuffer`` + ``LazyTensorStorage``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import LazyTensorStorage, RandomSampler, ReplayBuffer
+
+from dyad.mdp import schema
+
+
+def linear_epsilon(step: int, *, start: float, end: float, decay_steps: int) -> float:
+    """Linear decay from ``start`` to ``end`` over ``decay_steps`` steps, then ``end``.
+
+    Examples:
+        >>> linear_epsilon(5, start=1.0, end=0.0, decay_steps=10)
+        0.5
+    """
+    if decay_steps <= 0:
+        return end
+    frac = min(max(step, 0) / decay_steps, 1.0)
+    return start + (end - start) * frac
+
+
+class PolicyFilteredReplay:
+    """The small replay buffer of batch-DQN and its admission rule.
+
+    Args:
+        capacity: buffer capacity (tuples); the oldest are overwritten first.
+        generator: torch generator for the admission draws and the buffer's sampling (its state
+            is part of :meth:`state_dict`, so a resumed run draws the same numbers).
+
+    Examples:
+        >>> rb = PolicyFilteredReplay(1000, generator=torch.Generator().manual_seed(0))
+        >>> stats = rb.offer(candidates, greedy_action, epsilon=0.5)     # doctest: +SKIP
+        >>> batch = rb.sample(256)                                       # doctest: +SKIP
+    """
+
+    def __init__(self, capacity: int, *, generator: torch.Generator) -> None:
+        self.capacity = int(capacity)
+        self.generator = generator
+        self.buffer = ReplayBuffer(storage=LazyTensorStorage(self.capacity), sampler=RandomSampler(),
+                                   generator=generator)
+        self.offered = 0
+        self.admitted = 0
+
+    def __len__(self) -> int:
+        return len(self.buffer)
+
+    @torch.no_grad()
+    def admit_mask(self, logged_action: torch.Tensor, greedy_action: torch.Tensor,
+                   epsilon: float) -> torch.Tensor:
+        """Which offered tuples the epsilon-greedy policy agrees with (bool [B])."""
+        take_logged = torch.rand(logged_action.shape, generator=self.generator) < epsilon
+        return take_logged | (greedy_action == logged_action)
+
+    @torch.no_grad()
+    def offer(self, candidates: TensorDictBase, greedy_action: torch.Tensor,
+              epsilon: float) -> dict[str, float]:
+        """Push the agreeing ``candidates`` into the buffer.
+
+        Args:
+            candidates: tuples drawn from the batch data [B].
+            greedy_action: ``argmax_a Q(s, a)`` of the current network on them [B].
+            epsilon: probability of taking the logged action.
+
+        Returns:
+            ``agreement`` (fraction admitted), ``greedy_agreement`` (fraction whose greedy
+            action equals the logged one), ``buffer_size``.
+        """
+        logged = candidates.get(schema.ACTION)
+        mask = self.admit_mask(logged, greedy_action, epsilon)
+        n_admit = int(mask.sum())
+        if n_admit:
+            self.buffer.extend(candidates[mask])
+        self.offered += logged.numel()
+        self.admitted += n_admit
+        return {
+            "agreement": n_admit / max(logged.numel(), 1),
+            "greedy_agreement": float((greedy_action == logged).float().mean()),
+            "buffer_size": float(len(self.buffer)),
+        }
+
+    def sample(self, batch_size: int) -> TensorDictBase:
+        """A minibatch drawn uniformly (with replacement) from the buffer."""
+        return self.buffer.sample(batch_size)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"buffer": self.buffer.state_dict(), "offered": self.offered,
+                "admitted": self.admitted, "generator": self.generator.get_state()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.buffer.load_state_dict(state["buffer"])
+        self.offered = int(state["offered"])
+        self.admitted = int(state["admitted"])
+        self.generator.set_state(state["generator"])

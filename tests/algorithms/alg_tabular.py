@@ -1,0 +1,96 @@
+"""Small MDPs whose answer is known, written as tuple-schema TensorDicts (test helpers)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+
+def chain_mdp(n_states: int = 5, stay_reward: float = 0.1, goal_reward: float = 1.0):
+    """A chain where the myopic action is wrong: action 0 pays ``stay_reward`` now and resets to
+    state 0; action 1 pays nothing but moves right, and at the last state pays ``goal_reward``
+    forever. Deterministic. Returns (P [S, A, S], R [S, A])."""
+    S, A = n_states, 2
+    P = np.zeros((S, A, S))
+    R = np.zeros((S, A))
+    for s in range(S):
+        P[s, 0, 0] = 1.0
+        R[s, 0] = stay_reward
+        P[s, 1, min(s + 1, S - 1)] = 1.0
+        R[s, 1] = goal_reward if s == S - 1 else 0.0
+    return P, R
+
+
+def value_iteration(P: np.ndarray, R: np.ndarray, gamma: float, tol: float = 1e-10) -> np.ndarray:
+    """Q* of a tabular MDP (P [S, A, S'], R [S, A])."""
+    Q = np.zeros_like(R)
+    while True:
+        Q_new = R + gamma * P @ Q.max(-1)
+        if np.abs(Q_new - Q).max() < tol:
+            return Q_new
+        Q = Q_new
+
+
+def empirical_model(td: TensorDict, n_states: int, n_actions: int):
+    """Maximum-likelihood (P, R) from tuples with one-hot observations."""
+    s = td["observation"].argmax(-1).numpy()
+    a = td["action"].numpy()
+    s2 = td["next", "observation"].argmax(-1).numpy()
+    r = td["next", "reward"].squeeze(-1).numpy()
+    counts = np.zeros((n_states, n_actions, n_states))
+    rsum = np.zeros((n_states, n_actions))
+    np.add.at(counts, (s, a, s2), 1)
+    np.add.at(rsum, (s, a), r)
+    n = counts.sum(-1)
+    assert (n > 0).all(), "every (s, a) must be covered"
+    return counts / n[..., None], rsum / n
+
+
+def sample_tuples(P: np.ndarray, R: np.ndarray, behaviour: np.ndarray, n: int, seed: int = 0,
+                  episode_len: int = 50, extra: dict | None = None) -> TensorDict:
+    """Tuples from trajectories of ``behaviour`` [S, A] (rows sum to 1), one-hot observations,
+    every ``episode_len`` steps a new episode from a uniform random state (truncation)."""
+    rng = np.random.default_rng(seed)
+    S, A = R.shape
+    s = rng.integers(S)
+    obs, act, nxt, rew, trunc, ep, fr = [], [], [], [], [], [], []
+    for i in range(n):
+        t = i % episode_len
+        if t == 0:
+            s = rng.integers(S)
+        a = rng.choice(A, p=behaviour[s])
+        s2 = rng.choice(S, p=P[s, a])
+        obs.append(s); act.append(a); nxt.append(s2); rew.append(R[s, a])
+        trunc.append(t == episode_len - 1); ep.append(i // episode_len); fr.append(t)
+        s = s2
+    eye = torch.eye(S)
+    N = n
+    td = TensorDict({
+        "observation": eye[torch.tensor(obs)],
+        "action": torch.tensor(act, dtype=torch.int64),
+        "next": TensorDict({
+            "observation": eye[torch.tensor(nxt)],
+            "reward": torch.tensor(rew, dtype=torch.float32).unsqueeze(-1),
+            "done": torch.tensor(trunc).unsqueeze(-1),
+            "terminated": torch.zeros(N, 1, dtype=torch.bool),
+            "truncated": torch.tensor(trunc).unsqueeze(-1),
+        }, [N]),
+        "episode": torch.tensor(ep, dtype=torch.int64),
+        "frame": torch.tensor(fr, dtype=torch.int64),
+        "agent": torch.zeros(N, dtype=torch.int64),
+        "role": torch.zeros(N, dtype=torch.int64),
+        "speaker": torch.zeros(N, dtype=torch.int64),
+    }, [N])
+    for k, v in (extra or {}).items():
+        td[k] = v
+    return td
+
+
+def all_states(n_states: int, **ids) -> TensorDict:
+    """One row per state (one-hot), for reading off the greedy policy."""
+    eye = torch.eye(n_states)
+    td = TensorDict({"observation": eye, ("next", "observation"): eye}, [n_states])
+    for k, v in ids.items():
+        td[k] = torch.full((n_states,), v, dtype=torch.int64)
+    return td
