@@ -1,8 +1,8 @@
 """Annotation import: events tables, ELAN ``.eaf`` and Praat ``.TextGrid`` tiers.
 
 Researchers annotate smiles, nods and gaze in ELAN or Praat. Both formats are parsed with
-maintained parsers (``pympi-ling`` for ELAN and TextGrid; Praat itself, through
-``praat-parselmouth``, to locate the line of a malformed TextGrid). A tier becomes events of one
+maintained parsers: ``pympi-ling`` for ELAN, Praat itself (through ``praat-parselmouth``) for
+TextGrid. A tier becomes events of one
 speaker and one type through :class:`~dyad.corpus.config.AnnotationConfig`:
 
 - ``tiers={"Smile (A)": "0:smile", "Gaze B": "Ses01_M:gaze_at_partner", "F": "F:*"}``;
@@ -132,11 +132,13 @@ def read_eaf(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log
 
     try:
         eaf = Eaf(str(path))
-    except ET.ParseError as exc:
-        line = exc.position[0] if getattr(exc, "position", None) else None
-        log.bad(ParseError(path, line, "well-formed ELAN (.eaf) XML", str(exc)))
-        return []
-    except Exception as exc:  # pympi raises plain exceptions on schema problems
+    except Exception as exc:  # pympi wraps XML errors in a plain Exception without the position
+        try:
+            ET.parse(str(path))
+        except ET.ParseError as xml_exc:
+            line = xml_exc.position[0] if getattr(xml_exc, "position", None) else None
+            log.bad(ParseError(path, line, "well-formed ELAN (.eaf) XML", str(xml_exc)))
+            return []
         log.bad(ParseError(path, None, "an ELAN (.eaf) annotation document", f"{type(exc).__name__}: {exc}"))
         return []
     out: list[Located] = []
@@ -161,49 +163,66 @@ def read_eaf(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log
 _PRAAT_LINE = re.compile(r"\(line (\d+)\)")
 
 
-def _textgrid_error(path: Path, exc: Exception, log: SkipLog) -> None:
-    # pympi's TextGrid parser does not say where it failed; Praat itself does ("(line 22)").
-    line, detail = None, f"{type(exc).__name__}: {exc}"
-    try:
-        import parselmouth
+def _textgrid_tiers(path: Path) -> list[tuple[str, bool, list[tuple[float, float, str]]]]:
+    """``(name, is_interval_tier, [(start, end, label)])`` per tier, read by Praat itself.
 
-        parselmouth.read(str(path))
-    except Exception as praat_exc:
-        msg = str(praat_exc)
-        m = _PRAAT_LINE.search(msg)
-        if m:
-            line = int(m.group(1))
-        detail = msg.splitlines()[0] if msg else detail
-    log.bad(ParseError(path, line, "a Praat TextGrid (text or binary)", detail))
+    Praat is the reference TextGrid implementation (text, short and binary formats, any
+    encoding Praat writes); pympi's TextGrid parser was measured to read a malformed number
+    as 0.0 without complaint, so it is not used here.
+    """
+    import parselmouth
+    from parselmouth.praat import call
+
+    tg = parselmouth.read(str(path))
+    if not isinstance(tg, parselmouth.TextGrid):
+        raise CorpusError(f"{path}: Praat reads it as a {type(tg).__name__}, not a TextGrid")
+    tiers = []
+    for k in range(1, int(call(tg, "Get number of tiers")) + 1):
+        name = call(tg, "Get tier name", k)
+        if call(tg, "Is interval tier", k):
+            items = [
+                (call(tg, "Get start time of interval", k, i), call(tg, "Get end time of interval", k, i),
+                 call(tg, "Get label of interval", k, i))
+                for i in range(1, int(call(tg, "Get number of intervals", k)) + 1)
+            ]
+            tiers.append((name, True, items))
+        else:
+            items = []
+            for i in range(1, int(call(tg, "Get number of points", k)) + 1):
+                t = call(tg, "Get time of point", k, i)
+                items.append((t, t, call(tg, "Get label of point", k, i)))
+            tiers.append((name, False, items))
+    return tiers
 
 
 def read_textgrid(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log: SkipLog) -> list[Located]:
-    """Events from the mapped tiers of a Praat TextGrid.
+    """Events from the mapped tiers of a Praat TextGrid (parsed by Praat via parselmouth).
 
     Empty intervals are the gaps Praat stores between labels and are never events; a point
-    tier gives point events (``start == end``).
+    tier gives point events (``start == end``). A malformed file is a :class:`ParseError`
+    with the line Praat reports.
     """
-    from pympi.Praat import TextGrid
-
     try:
-        tg = TextGrid(str(path))
-    except Exception as exc:
-        _textgrid_error(path, exc, log)
+        tiers = _textgrid_tiers(path)
+    except CorpusError as exc:
+        log.bad(exc, file=path)
+        return []
+    except Exception as exc:  # parselmouth.PraatError: "... (line 22). ..."
+        msg = str(exc)
+        m = _PRAAT_LINE.search(msg)
+        first = msg.strip().splitlines()[0] if msg.strip() else type(exc).__name__
+        log.bad(ParseError(path, int(m.group(1)) if m else None, "a Praat TextGrid (text or binary)", first))
         return []
     out: list[Located] = []
-    for tier in tg.get_tiers():
-        target = tier_target(tier.name, speakers, cfg)
+    for name, is_interval, items in tiers:
+        target = tier_target(name, speakers, cfg)
         if target is None:
-            log.skip(path, None, f"tier {tier.name!r} is not mapped to (speaker, event type); see annotations.tiers")
+            log.skip(path, None, f"tier {name!r} is not mapped to (speaker, event type); see annotations.tiers")
             continue
-        if tier.tier_type == "IntervalTier":
-            for start, end, text in tier.get_all_intervals():
-                if not (text or "").strip():
-                    continue
-                _emit(out, path, tier.name, target, float(start), float(end), text, f"textgrid:{tier.name}", cfg, log)
-        else:
-            for t, mark in tier.get_all_intervals():
-                _emit(out, path, tier.name, target, float(t), float(t), mark or "", f"textgrid:{tier.name}", cfg, log)
+        for start, end, label in items:
+            if is_interval and not (label or "").strip():
+                continue
+            _emit(out, path, name, target, float(start), float(end), label or "", f"textgrid:{name}", cfg, log)
     return out
 
 

@@ -1,0 +1,145 @@
+"""ELAN and TextGrid import: tier maps, '*' tiers, point tiers, unmapped tiers, malformed files."""
+
+import pytest
+
+from dyad.corpus import CorpusError, ParseError, Speaker
+from dyad.corpus.annotations import read_eaf, read_textgrid, tier_target
+from dyad.corpus.config import AnnotationConfig
+from dyad.corpus.generic import read_generic
+from dyad.corpus.skiplog import SkipLog
+from dyad.corpus.testing import make_generic_corpus
+
+SPEAKERS = (Speaker("Ses01_F", "F"), Speaker("Ses01_M", "M"))
+
+
+def _eaf(path, tiers):
+    from pympi.Elan import Eaf
+
+    eaf = Eaf()
+    for name, anns in tiers.items():
+        eaf.add_tier(name)
+        for s, e, v in anns:
+            eaf.add_annotation(name, s, e, v)
+    eaf.remove_tier("default")
+    eaf.to_file(str(path))
+    return path
+
+
+TEXTGRID = """File type = "ooTextFile"
+Object class = "TextGrid"
+
+xmin = 0
+xmax = 5
+tiers? <exists>
+size = 2
+item []:
+    item [1]:
+        class = "IntervalTier"
+        name = "Behaviour F"
+        xmin = 0
+        xmax = 5
+        intervals: size = 4
+        intervals [1]:
+            xmin = 0
+            xmax = 1.5
+            text = ""
+        intervals [2]:
+            xmin = 1.5
+            xmax = 2.25
+            text = "Smile"
+        intervals [3]:
+            xmin = 2.25
+            xmax = 3
+            text = "nod"
+        intervals [4]:
+            xmin = 3
+            xmax = 5
+            text = ""
+    item [2]:
+        class = "TextTier"
+        name = "M_nod"
+        xmin = 0
+        xmax = 5
+        points: size = 1
+        points [1]:
+            number = 3.5
+            mark = "n"
+"""
+
+
+def test_tier_targets():
+    cfg = AnnotationConfig(tiers={"Smiles (A)": "0:smile", "B": "Ses01_M:*"})
+    assert tier_target("Smiles (A)", SPEAKERS, cfg) == (0, "smile")
+    assert tier_target("B", SPEAKERS, cfg) == (1, "*")
+    assert tier_target("F_smile", SPEAKERS, cfg) == (0, "smile")
+    assert tier_target("Ses01_M gaze_at_partner", SPEAKERS, cfg) == (1, "gaze_at_partner")
+    assert tier_target("F_transcript", SPEAKERS, cfg) is None  # not an event type
+    assert tier_target("F_smile", SPEAKERS, AnnotationConfig(auto_map=False)) is None
+    with pytest.raises(CorpusError, match="unknown speaker 'X'"):
+        tier_target("t", SPEAKERS, AnnotationConfig(tiers={"t": "X:smile"}))
+    with pytest.raises(CorpusError, match="expected 'SPEAKER:TYPE'"):
+        tier_target("t", SPEAKERS, AnnotationConfig(tiers={"t": "smile"}))
+
+
+def test_eaf_tiers(tmp_path):
+    p = _eaf(tmp_path / "d.eaf", {
+        "F_smile": [(1000, 1500, "")],
+        "Behaviour M": [(2000, 2400, "Nod"), (3000, 3100, "Shake"), (3500, 3600, "yawn"), (4000, 4100, "")],
+        "Notes": [(0, 100, "whatever")],
+    })
+    log = SkipLog()
+    cfg = AnnotationConfig(tiers={"Behaviour M": "M:*"})
+    got = [(i, e.type, e.start, e.end, e.source, e.precision) for i, e, _ in read_eaf(p, SPEAKERS, cfg, log)]
+    assert got == [
+        (0, "smile", 1.0, 1.5, "elan:F_smile", 0.001),
+        (1, "nod", 2.0, 2.4, "elan:Behaviour M", 0.001),
+        (1, "shake", 3.0, 3.1, "elan:Behaviour M", 0.001),
+    ]
+    reasons = [s.reason for s in log.skipped]
+    assert any("'yawn' is not an event type" in r for r in reasons)
+    assert any("empty annotation" in r for r in reasons)
+    assert any("tier 'Notes' is not mapped" in r for r in reasons)
+    # skip_empty_values drops the empty smile
+    got = read_eaf(p, SPEAKERS, AnnotationConfig(tiers={"Behaviour M": "M:*"}, skip_empty_values=True), SkipLog())
+    assert [e.type for _, e, _ in got] == ["nod", "shake"]
+
+
+def test_textgrid_intervals_and_points(tmp_path):
+    p = tmp_path / "d.TextGrid"
+    p.write_text(TEXTGRID)
+    log = SkipLog()
+    got = read_textgrid(p, SPEAKERS, AnnotationConfig(tiers={"Behaviour F": "F:*"}), log)
+    assert [(i, e.type, e.start, e.end) for i, e, _ in got] == [(0, "smile", 1.5, 2.25), (0, "nod", 2.25, 3.0), (1, "nod", 3.5, 3.5)]
+    assert log.skipped == []  # the empty gap intervals are not events
+
+
+def test_malformed_eaf_names_line(tmp_path):
+    p = _eaf(tmp_path / "d.eaf", {"F_smile": [(1000, 1500, "x")]})
+    lines = p.read_text().splitlines()
+    lines[4] = lines[4] + " <broken"
+    p.write_text("\n".join(lines))
+    with pytest.raises(ParseError, match=r"d\.eaf:\d+: expected well-formed ELAN"):
+        read_eaf(p, SPEAKERS, AnnotationConfig(), SkipLog(strict=True))
+    log = SkipLog()
+    assert read_eaf(p, SPEAKERS, AnnotationConfig(), log) == []
+    assert len(log.skipped) == 1 and log.skipped[0].line is not None
+
+
+def test_malformed_textgrid_names_line(tmp_path):
+    p = tmp_path / "d.TextGrid"
+    p.write_text(TEXTGRID.replace("xmax = 2.25", "xmax = abc"))
+    with pytest.raises(ParseError) as err:
+        read_textgrid(p, SPEAKERS, AnnotationConfig(), SkipLog(strict=True))
+    assert err.value.line == 22 and "d.TextGrid:22: expected a Praat TextGrid" in str(err.value)
+
+
+def test_bad_annotation_file_in_corpus_is_counted(tmp_path):
+    spec = make_generic_corpus(tmp_path / "c", n_dialogs=2, annotations="textgrid", head=False)
+    bad = spec.root / "annotations" / "dyad01.TextGrid"
+    bad.write_text(bad.read_text().replace("xmax = 1.25", "xmax = oops", 1))
+    with pytest.raises(ParseError, match=r"dyad01\.TextGrid:\d+"):
+        read_generic(spec.root, strict=True)
+    corpus = read_generic(spec.root)
+    assert len(corpus.dialogs[0].speakers[1].events_of("smile")) == 2
+    assert corpus.dialogs[1].speakers[1].events_of("smile") == []
+    assert [s.file for s in corpus.skipped] == [str(bad)]
