@@ -20,7 +20,7 @@ yin_trough_threshold: 0.15
 yin_voicing_threshold: 0.6
 praat_voicing_threshold: 0.45
 praat_octave_cost: 0.01
-pyin_voicing_threshold: 0.5
+pyin_voicing_threshold: 0.05
 silence_db: -70.0
 pitch_scale: "semitone"
 pitch_ref_hz: 27.5

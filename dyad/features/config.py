@@ -19,7 +19,7 @@ PITCH_SCALES = ("semitone", "log", "hz")
 NONFINITE_POLICIES = ("zero", "error")
 
 
-@dataclass(frozen=True)
+@dataclass
 class FeatureConfig:
     """How the per-frame speech state is computed.
 
@@ -58,7 +58,8 @@ class FeatureConfig:
             are voiced.
         praat_voicing_threshold: Praat strength at or above which a frame is voiced.
         praat_octave_cost: Praat's per-frame octave cost (favours higher candidates).
-        pyin_voicing_threshold: pyin voiced probability at or above which a frame is voiced.
+        pyin_voicing_threshold: a pyin frame is voiced when its Viterbi path says so and its
+            voiced probability is at least this (the probability is low on 40 ms frames).
         silence_db: frames whose intensity is below this (dBFS) are unvoiced with
             confidence 0, whatever the backend (a trough of near-digital silence is noise).
         pitch_scale: ``"semitone"`` (re ``pitch_ref_hz``, as openSMILE's
@@ -98,7 +99,7 @@ class FeatureConfig:
     yin_voicing_threshold: float = 0.6
     praat_voicing_threshold: float = 0.45
     praat_octave_cost: float = 0.01
-    pyin_voicing_threshold: float = 0.5
+    pyin_voicing_threshold: float = 0.05
     silence_db: float = -70.0
     pitch_scale: str = "semitone"
     pitch_ref_hz: float = 27.5
@@ -128,6 +129,11 @@ class FeatureConfig:
             raise ValueError(
                 f"features.f0_min_hz={self.f0_min_hz}: one period ({self.sample_rate / self.f0_min_hz:.0f} samples) "
                 f"must fit well inside the {self.win_samples}-sample window"
+            )
+        if self.pitch_backend == "praat" and self.f0_min_hz < 3.0 / self.win_s - 1e-9:
+            raise ValueError(
+                f"features: the praat backend needs f0_min_hz >= 3 / win_s = {3.0 / self.win_s:g} Hz "
+                f"(Praat's window is 3 periods of its floor), got {self.f0_min_hz}"
             )
         if not 0 <= self.mel_fmin < self.mel_fmax <= self.sample_rate / 2:
             raise ValueError(f"features: need 0 <= mel_fmin < mel_fmax <= Nyquist, got {self.mel_fmin}, {self.mel_fmax}")

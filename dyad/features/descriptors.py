@@ -69,7 +69,8 @@ class FrameDescriptors:
             ext = ext - ext[:, 1:].mean(axis=1, keepdims=True)
         frames = ext[:, 1:]
 
-        power = np.einsum("ij,ij->i", frames * self.window, frames * self.window) / self.window_power
+        windowed = frames * self.window
+        power = np.einsum("ij,ij->i", windowed, windowed) / self.window_power
         intensity = librosa.power_to_db(power, ref=1.0, amin=self.amin, top_db=None)
 
         emph = frames - cfg.preemphasis * ext[:, :-1] if cfg.preemphasis else frames

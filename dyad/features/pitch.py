@@ -26,6 +26,10 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from dyad.features.config import FeatureConfig
 
+#: A frame whose accumulated difference is below this fraction of its energy is (numerically)
+#: silent or constant: its normalised difference stays 1 (no periodicity, confidence 0).
+_SILENT_RTOL = 1e-6
+
 PitchFn = Callable[[np.ndarray, int, FeatureConfig], tuple[np.ndarray, np.ndarray]]
 
 
@@ -64,23 +68,25 @@ def yin_frames(frames: np.ndarray, cfg: FeatureConfig) -> tuple[np.ndarray, np.n
     width = size - tau_max - 1
     if n == 0:
         return np.zeros(0), np.zeros(0)
-    x = np.asarray(frames, dtype=np.float64)
+    # float32 halves the memory traffic; the difference function keeps ~1e-5 relative
+    # precision, far below any voicing or pitch decision.
+    x = np.asarray(frames, dtype=np.float32)
     # Circular cross-correlation of x[:W] with x: no wrap-around for tau <= tau_max + 1
     # because W - 1 + tau_max + 1 < size.
     spec_a = sfft.rfft(x[:, :width], n=size, axis=1)
     spec_b = sfft.rfft(x, n=size, axis=1)
     r = sfft.irfft(np.conj(spec_a) * spec_b, n=size, axis=1)[:, : tau_max + 2]
-    csum = np.concatenate([np.zeros((n, 1)), np.cumsum(x * x, axis=1)], axis=1)
-    lags = np.arange(tau_max + 2)
-    energy_tau = csum[:, lags + width] - csum[:, lags]
+    csum = np.concatenate([np.zeros((n, 1), dtype=x.dtype), np.cumsum(x * x, axis=1)], axis=1)
+    n_lags = tau_max + 2
+    lags = np.arange(n_lags)
+    energy_tau = csum[:, width : width + n_lags] - csum[:, :n_lags]
     diff = np.maximum(csum[:, width : width + 1] + energy_tau - 2.0 * r, 0.0)
     diff[:, 0] = 0.0
     running = np.cumsum(diff[:, 1:], axis=1)
     cmnd = np.ones_like(diff)
     # A frame of (near) digital silence has running == 0: its normalised difference stays 1.
-    scale = np.maximum(csum[:, -1:], 1e-300) * 1e-12
-    ok = running > scale
-    np.divide(diff[:, 1:] * lags[1:], running, out=cmnd[:, 1:], where=ok)
+    ok = running > csum[:, -1:] * _SILENT_RTOL
+    np.divide(diff[:, 1:] * lags[1:].astype(x.dtype), running, out=cmnd[:, 1:], where=ok)
 
     span = cmnd[:, tau_min : tau_max + 1]
     left = cmnd[:, tau_min - 1 : tau_max]
@@ -90,7 +96,7 @@ def yin_frames(frames: np.ndarray, cfg: FeatureConfig) -> tuple[np.ndarray, np.n
     best = np.where(has_trough, np.argmax(trough, axis=1), np.argmin(span, axis=1)) + tau_min
 
     rows = np.arange(n)
-    y0, y1, y2 = cmnd[rows, best - 1], cmnd[rows, best], cmnd[rows, best + 1]
+    y0, y1, y2 = (cmnd[rows, best + k].astype(np.float64) for k in (-1, 0, 1))
     curv = y0 - 2.0 * y1 + y2
     shift = np.zeros(n)
     np.divide(0.5 * (y0 - y2), curv, out=shift, where=curv > 1e-12)
@@ -166,7 +172,7 @@ def pyin(segment: np.ndarray, n: int, cfg: FeatureConfig) -> tuple[np.ndarray, n
         return np.zeros(0), np.zeros(0)
     hop, win = cfg.hop_samples, cfg.win_samples
     body = np.asarray(segment[: (n - 1) * hop + win], dtype=np.float64)
-    f0, _, prob = librosa.pyin(
+    f0, flag, prob = librosa.pyin(
         body,
         fmin=cfg.f0_min_hz,
         fmax=cfg.f0_max_hz,
@@ -177,7 +183,9 @@ def pyin(segment: np.ndarray, n: int, cfg: FeatureConfig) -> tuple[np.ndarray, n
         fill_na=None,
     )
     f0, prob = np.asarray(f0[:n], dtype=np.float64), np.nan_to_num(np.asarray(prob[:n], dtype=np.float64))
-    voiced = (prob >= cfg.pyin_voicing_threshold) & np.isfinite(f0)
+    # pyin's voiced probability is low on 40 ms frames (few periods per frame): its own
+    # Viterbi voicing decides, the threshold only rejects near-zero probabilities.
+    voiced = flag[:n] & (prob >= cfg.pyin_voicing_threshold) & np.isfinite(f0)
     return np.where(voiced, f0, np.nan), np.clip(prob, 0.0, 1.0)
 
 
