@@ -22,6 +22,8 @@ A directory holding ``DONE.json`` is a finished job: rerunning into it raises
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import logging
 import os
 import shutil
@@ -35,8 +37,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from dyad.config import ConfigError, RunConfig, algorithms_to_train, to_run_config
-from dyad.experiments.cache import ArtifactCache, config_hash, to_plain, write_json_atomic
-from dyad.experiments.results import BEHAVIOUR, HUMAN, METRIC_BELLMAN, FoldResult, RunResults, ope_metric
+from dyad.experiments.cache import ArtifactCache, config_hash, write_json_atomic
+from dyad.experiments.results import BEHAVIOUR, HUMAN, METRIC_BELLMAN, FoldResult, RunResults
 from dyad.mdp import schema
 
 log = logging.getLogger(__name__)
@@ -91,7 +93,12 @@ def _bar(iterable: Any = None, **kw: Any) -> Any:
 
 
 def load_corpus(rc: RunConfig, cache: ArtifactCache, *, progress: bool) -> tuple[Any, dict[str, Any]]:
-    """Read the configured corpus; generate-and-cache it first when it is simulated.
+    """Read the configured corpus (``corpus.reader`` selects the reader).
+
+    The simulated reader generates its corpus on first use and caches it under
+    ``corpus.cache_dir`` (``<cache_dir>/corpus`` by default) keyed by the simulator config;
+    the lock taken here makes the first job of a parallel sweep generate it while the others
+    wait and then read it.
 
     Returns:
         ``(corpus, info)`` with ``info`` describing where it came from (for the report).
@@ -101,25 +108,21 @@ def load_corpus(rc: RunConfig, cache: ArtifactCache, *, progress: bool) -> tuple
     corpus_cfg = OmegaConf.to_container(rc.corpus, resolve=True)
     reader = corpus_cfg["reader"]
     if reader == "simulated":
-        from dyad.simulate import corpus_root_for  # noqa: F401  (fails clearly if the simulator is absent)
-    info: dict[str, Any] = {"reader": reader}
-    if reader == "simulated":
-        from dyad.simulate import simulated_corpus_options
+        corpus_cfg["progress"] = bool(corpus_cfg.get("progress", True)) and progress
+        from dyad.simulate.config import SimulatedCorpusConfig
 
-        sim_cfg, read_options = simulated_corpus_options(corpus_cfg)
-        key = config_hash("simulated-corpus", sim_cfg)
-
-        def build(tmp: Path) -> None:
-            from dyad.simulate import simulate_corpus
-
-            simulate_corpus(sim_cfg, tmp / "corpus", progress=progress)
-
-        root = cache.get_or_build("corpus", key, build, meta=sim_cfg) / "corpus"
-        info.update(root=str(root), cache_key=key)
-        from dyad.corpus.registry import read_corpus
-
-        return read_corpus("simulated", root=str(root), **read_options), info
-    return read_corpus_from_config(corpus_cfg), info
+        if corpus_cfg.get("cache_dir") == SimulatedCorpusConfig.cache_dir:
+            # the reader's own default is relative to the working directory; a run keeps every
+            # cached artifact under one cache_dir, shared by the jobs of a sweep
+            corpus_cfg["cache_dir"] = str(cache.dir("corpus"))
+    key = config_hash("corpus", {k: v for k, v in corpus_cfg.items() if k != "progress"})
+    with cache.lock("corpus", key):
+        corpus = read_corpus_from_config(corpus_cfg)
+    info: dict[str, Any] = {"reader": reader, "key": key, "n_dialogs": len(getattr(corpus, "dialogs", []))}
+    root = corpus_cfg.get("root") or getattr(corpus, "root", None)
+    if root:
+        info["root"] = str(root)
+    return corpus, info
 
 
 def build_tuples(rc: RunConfig, corpus: Any, cache: ArtifactCache) -> Any:
@@ -131,45 +134,15 @@ def build_tuples(rc: RunConfig, corpus: Any, cache: ArtifactCache) -> Any:
                          mdp=rc.mdp, cache_dir=root)
 
 
-def behaviour_probs(rc: RunConfig, fold: Any, train_obs: torch.Tensor, test_obs: torch.Tensor, n_actions: int,
-                    dataset_hash: str, cache: ArtifactCache, seed: int) -> tuple[torch.Tensor, dict[str, float]]:
-    """pi_b(.|s) on the test states from the training fold's nearest neighbours, cached.
-
-    The cache key is the dataset hash, the fold, the behaviour config and the seed, so every
-    algorithm and every job of a sweep that shares them reuses one computation.
-    """
-    import dataclasses
-
-    from tensordict import TensorDict
-
-    from evaluation.behaviour import NearestNeighbourBehaviour
-
-    bcfg = dataclasses.replace(rc.eval.behaviour, seed=seed, cache_dir=str(cache.dir("behaviour_index")))
-    key = config_hash("behaviour", dataset_hash, fold.fold, fold.n_folds, bcfg.__dict__ | {"cache_dir": None})
-
-    def compute() -> dict[str, Any]:
-        train_td = TensorDict({schema.OBSERVATION: train_obs, schema.ACTION: fold_actions(fold, "train")},
-                              batch_size=[train_obs.shape[0]])
-        model = NearestNeighbourBehaviour(bcfg).fit(train_td, n_actions)
-        probs = model.probs(TensorDict({schema.OBSERVATION: test_obs}, batch_size=[test_obs.shape[0]]))
-        return {"probs": probs.to(torch.float64), "build_seconds": float(getattr(model, "build_seconds", 0.0))}
-
-    value = cache.get_or_compute("behaviour", key, compute, save=lambda v, p: torch.save(v, p),
-                                 load=lambda p: torch.load(p, weights_only=True), suffix=".pt")
-    return value["probs"], {"behaviour.build_seconds": value["build_seconds"]}
-
-
-def fold_actions(fold: Any, split: str) -> torch.Tensor:
-    if split == "train":
-        return torch.cat([p.get(schema.ACTION).reshape(-1) for p in fold.train_parts])
-    return fold.test.get(schema.ACTION).reshape(-1)
-
-
 def standardised(td: Any, norm: Any) -> Any:
-    """A materialised copy of ``td`` (observations standardised with the training-fold norm)."""
+    """A copy of ``td`` in memory, observations standardised with the training-fold norm."""
+    from dyad.mdp.folds import normalize_td
+
     out = td.to_tensordict() if hasattr(td, "to_tensordict") else td.clone()
     if norm is not None:
-        out = norm.apply(out)
+        out = normalize_td(norm, out)
+        for key in (schema.OBSERVATION, schema.NEXT_OBSERVATION):
+            out.set(key, torch.as_tensor(out.get(key), dtype=torch.float32))
     return out
 
 
@@ -227,12 +200,14 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         "name": rc.name, "seed": rc.seed, "action_names": action_names, "ope_horizon": rc.eval.ope.horizon,
         "algorithms": list(algos), "folds": folds, "corpus": corpus_info, "dataset": _dataset_summary(ds),
     })
-    from dyad.experiments.evaluate import evaluate_policy, human_durations, ope_inputs
+    from dyad.experiments.evaluate import behaviour_metrics, file_policy_result, greedy_actions, human_durations
 
+    eval_cfg = dataclasses.replace(
+        rc.eval, behaviour=dataclasses.replace(rc.eval.behaviour, cache_dir=str(cache.dir("behaviour_index"))))
     fold_dir = run_dir / FOLDS_DIR
     units = [(k, name) for k in folds for name in algos]
     bar = _bar(total=len(units), desc="train+evaluate (algorithm x fold)", disable=not rc.progress)
-    timeline_src: dict[str, Any] = {}
+    timeline_fold = rc.timeline_fold if rc.timeline_fold in folds else folds[0]
     for k in folds:
         with stage(timings, "folds"):
             from dyad.mdp.folds import loso_fold
@@ -240,58 +215,59 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
             fold = loso_fold(ds, k, n_folds=n_folds, normalize=rc.mdp.normalize, eps=rc.mdp.normalize_eps)
             norm = fold.normalizer
             test = standardised(fold.test, norm)
-        with stage(timings, "behaviour policy"):
-            train = standardised(fold.train, norm)
-            pi_b, bmeta = behaviour_probs(rc, fold, train.get(schema.OBSERVATION), test.get(schema.OBSERVATION),
-                                          n_actions, dataset_hash, cache, rc.seed)
-            ope = ope_inputs(test, pi_b, horizon=rc.eval.ope.horizon, gamma=rc.eval.ope.gamma)
-            beh = FoldResult(algorithm=BEHAVIOUR, fold=k, test_session=fold.test_session, seed=rc.seed)
-            from evaluation.ope import taken_probs
-
-            # The behaviour policy evaluated against itself: all weights are 1, so every
-            # estimator equals the mean discounted window return (a check of the pipeline).
-            from dyad.experiments.evaluate import ope_estimates
-
-            beh.metrics.update(ope_estimates(ope, ope.pi_b_taken, n_resamples=rc.eval.bootstrap.n_resamples,
-                                             level=rc.eval.bootstrap.level, seed=rc.eval.bootstrap.seed + k))
-            beh.metrics.update(bmeta)
-            results.add(beh)
             hum = FoldResult(algorithm=HUMAN, fold=k, test_session=fold.test_session, seed=rc.seed)
-            hum.durations, hum.metrics = human_durations(test, action_names, rc.eval, hop_s=hop_s, action_space=action_space)
+            hum.durations, hum.metrics = human_durations(test, action_names, eval_cfg, hop_s=hop_s, action_space=action_space)
             results.add(hum)
+        train = ctx = None
+        greedy_by_algo: dict[str, torch.Tensor] = {}
         for name, algo_cfg in algos.items():
             saved = fold_dir / name / f"fold_{k}.json"
-            if saved.is_file():
-                import json
-
+            if saved.is_file():  # finished by an earlier, interrupted run of this job
                 results.add(FoldResult.from_dict(json.loads(saved.read_text())))
                 bar.update(1)
                 continue
             t0 = time.perf_counter()
+            if train is None:
+                train = standardised(fold.train, norm)
+            if ctx is None:
+                with stage(timings, "behaviour policy"):
+                    from evaluation.evaluate import prepare_fold
+
+                    ctx = prepare_fold(train, test, n_actions, eval_cfg)
             with stage(timings, f"train {name}"):
                 from algorithms.train import train as train_algorithm
 
                 ckpt = run_dir / CHECKPOINT_DIR / name / f"fold_{k}"
                 res = train_algorithm(train, algo_cfg, rc.policy, n_actions=n_actions, eval_td=test,
                                       ckpt_dir=ckpt, seed=rc.seed)
-                if norm is not None:
+                if norm is not None:  # the model is only usable with its training-fold standardisation
                     write_json_atomic(ckpt / "normalizer.json", norm.state_dict())
             with stage(timings, f"evaluate {name}"):
+                from evaluation.evaluate import evaluate_policy
+
                 fr = FoldResult(algorithm=name, fold=k, test_session=fold.test_session, seed=rc.seed)
                 fr.history = [_history_row(h) for h in res.history]
-                greedy = evaluate_policy(fr, res.qnet.q_values, test, eval_cfg=rc.eval, gamma=algo_cfg.gamma,
-                                         n_actions=n_actions, action_names=action_names, ope=ope, hop_s=hop_s,
-                                         action_space=action_space, seed=rc.eval.bootstrap.seed + k)
+                result, eval_td = evaluate_policy(res.qnet.q_values, ctx, eval_cfg, action_names=action_names,
+                                                  hop_s=hop_s, action_space=action_space)
+                file_policy_result(fr, result)
                 if res.history and "train_bellman_residual" in res.history[-1]:
                     fr.metrics["bellman_residual_train"] = float(res.history[-1]["train_bellman_residual"])
                 fr.seconds = time.perf_counter() - t0
+                greedy_by_algo[name] = greedy_actions(eval_td)
             write_json_atomic(saved, fr.to_dict())
             results.add(fr)
-            if k == rc.timeline_fold:
-                timeline_src[name] = greedy
             bar.update(1)
-        if k == rc.timeline_fold or (rc.timeline_fold not in folds and k == folds[0]):
-            results.timeline = _timeline(corpus, ds, fold, test, timeline_src, action_names, rc.timeline_seconds, hop_s)
+        first = next((f for f in results.of(next(iter(algos))) if f.fold == k), None)
+        beh = FoldResult(algorithm=BEHAVIOUR, fold=k, test_session=fold.test_session, seed=rc.seed)
+        beh.metrics = behaviour_metrics(first.metrics if first else {}, ctx.behaviour_report if ctx else None)
+        results.add(beh)
+        if k == timeline_fold:
+            tl_path = fold_dir / f"timeline_fold_{k}.json"
+            if greedy_by_algo or not tl_path.is_file():
+                results.timeline = _timeline(corpus, ds, test, greedy_by_algo, action_names, rc.timeline_seconds)
+                write_json_atomic(tl_path, results.timeline)
+            else:
+                results.timeline = json.loads(tl_path.read_text())
     bar.close()
 
     with stage(timings, "report"):
@@ -321,13 +297,14 @@ def _dataset_summary(ds: Any) -> dict[str, Any]:
             "config_hash": ds.meta.get("config_hash")}
 
 
-def _timeline(corpus: Any, ds: Any, fold: Any, test: Any, policy_actions: dict[str, torch.Tensor],
-              action_names: list[str], seconds: float, hop_s: float) -> dict[str, Any]:
+def _timeline(corpus: Any, ds: Any, test: Any, policy_actions: dict[str, torch.Tensor],
+              action_names: list[str], seconds: float) -> dict[str, Any]:
     """Data of the timeline figure: the first test episode, its first ``seconds``."""
     episode = test.get(schema.EPISODE).reshape(-1)
     first = episode[0]
     rows = torch.nonzero(episode == first).squeeze(1)
-    rows = rows[: max(1, int(seconds / hop_s))]
+    times = test.get(schema.TIME).reshape(-1)
+    rows = rows[times[rows] <= times[rows[0]] + seconds]
     dialog_id = ds.tables["dialog"][int(test.get(schema.DIALOG)[rows[0]])]
     agent = int(test.get(schema.AGENT)[rows[0]])
     t = test.get(schema.TIME)[rows].double()
@@ -370,5 +347,4 @@ def _cues(dialog: Any, speaker_index: int, t_end: float) -> list[float]:
     return []
 
 
-__all__ = ["run_experiment", "JobExists", "guard_run_dir", "load_corpus", "build_tuples", "behaviour_probs",
-           "DONE_FILE", "to_plain", "ope_metric"]
+__all__ = ["run_experiment", "JobExists", "guard_run_dir", "load_corpus", "build_tuples", "DONE_FILE"]
