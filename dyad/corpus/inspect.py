@@ -157,7 +157,8 @@ def _table(rows: list[list[str]], indent: str = "  ") -> list[str]:
 
 
 def _format_block(name: str, b: dict[str, Any]) -> list[str]:
-    lines = [f"{name}: {b['dialogs']} dialogs, {b['hours']:.3f} h, {b['turns']} turns"]
+    n = b["dialogs"]
+    lines = [f"{name}: {n} dialog{'s' if n != 1 else ''}, {b['hours']:.3f} h, {b['turns']} turns"]
     rows = [["speaker", "role", "dialogs", "audio h", "speech h", "turns", "head"]]
     for sid, s in b["speakers"].items():
         rows.append([sid, s["role"], str(s["dialogs"]), f"{s['audio_hours']:.3f}", f"{s['speech_hours']:.3f}",

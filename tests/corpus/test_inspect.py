@@ -1,0 +1,98 @@
+"""`dyad inspect PATH [--json]` through the CLI dispatcher."""
+
+import json
+
+import pytest
+
+from dyad.cli import main
+from dyad.corpus.testing import make_generic_corpus, make_mini_iemocap
+
+
+@pytest.fixture(scope="module")
+def mini(tmp_path_factory):
+    return make_mini_iemocap(tmp_path_factory.mktemp("iem") / "IEMOCAP_full_release")
+
+
+def _json(capsys, *args):
+    rc = main(["inspect", *map(str, args), "--json"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    return json.loads(out)
+
+
+def test_inspect_iemocap_json(mini, capsys):
+    s = _json(capsys, mini.root)
+    assert s["reader"] == "iemocap" and s["corpus"] == "iemocap"
+    assert list(s["sessions"]) == ["Session1", "Session2", "Session5"]
+    s1 = s["sessions"]["Session1"]
+    assert s1["dialogs"] == 2
+    # turns: Ses01F_impro01 has 5 utterances (incl. the XX one), Ses01M_script01_1 has 3
+    assert s1["turns"] == 8
+    assert s1["speakers"]["Ses01_F"]["audio_hours"] == pytest.approx((8.0 + 6.0) / 3600)
+    assert s1["speakers"]["Ses01_M"]["turns"] == 5
+    assert s1["speakers"]["Ses01_F"]["speech_hours"] == pytest.approx((1.5 + 1.6 + 1.8) / 3600)
+    laugh = s1["events"]["laugh"]
+    durations = [0.3, 1.6, 0.4, 0.3, 0.2]  # the five Session1 laughs (see test_iemocap)
+    assert laugh["count"] == 5
+    assert laugh["rate_per_min"] == pytest.approx(5 / (14.0 / 60))
+    assert laugh["duration_s"]["max"] == pytest.approx(1.6)
+    import numpy as np
+
+    assert laugh["duration_s"]["mean"] == pytest.approx(np.mean(durations))
+    assert laugh["duration_s"]["std"] == pytest.approx(np.std(durations))
+    assert laugh["sources"] == {"forced_alignment": 3, "transcription": 2}
+    tot = s["total"]
+    assert tot["dialogs"] == 4 and tot["events"]["laugh"]["count"] == 8
+    assert tot["hours"] == pytest.approx(24.0 / 3600)
+    # channel maps with how they were decided
+    cm = s["channel_maps"]["Ses01M_script01_1"]
+    assert cm["channel_map"] == {"Ses01_F": 1, "Ses01_M": 0}
+    assert cm["channel_decision"]["method"] == "energy"
+    # everything skipped, with file, line and reason
+    n_unmatched = sum(mini.unmatched_lines.values())
+    assert s["skipped"]["count"] == n_unmatched + 1
+    assert sum(n for k, n in s["skipped"]["by_kind"].items() if "not an utterance line" in k) == n_unmatched
+    assert any("no motion capture" in it["reason"] for it in s["skipped"]["items"])
+    assert all(it["line"] for it in s["skipped"]["items"] if "utterance" in it["reason"])
+
+
+def test_inspect_text_output(mini, capsys):
+    rc = main(["inspect", str(mini.root)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    for needle in ("Session1: 2 dialogs", "Session5: 1 dialog,", "total: 4 dialogs", "channel maps:",
+                   "Ses01M_script01_1: Ses01_F->ch1, Ses01_M->ch0  (energy, margin", "skipped: 7",
+                   "laugh", "forced_alignment=3, transcription=2", "not an utterance line"):
+        assert needle in out, needle
+
+
+def test_inspect_generic_autodetect(tmp_path, capsys):
+    spec = make_generic_corpus(tmp_path / "g", stereo=True, annotations="eaf")
+    s = _json(capsys, spec.root)
+    assert s["reader"] == "generic"
+    ev = s["total"]["events"]
+    assert {k: v["count"] for k, v in ev.items()} == {"gaze_at_partner": 2, "laugh": 4, "nod": 2, "smile": 4}
+    assert s["total"]["events_by_speaker"]["dyad00_B"] == {"gaze_at_partner": 1, "laugh": 1, "smile": 2}
+    assert s["channel_maps"]["dyad00"]["channel_map"] == {"dyad00_A": 1, "dyad00_B": 0}
+    assert s["skipped"]["count"] == 0 and s["warnings"]["count"] == 0
+
+
+def test_inspect_reports_skips_and_strict_fails(tmp_path, capsys):
+    spec = make_generic_corpus(tmp_path / "g", head=False)
+    with open(spec.root / "events.tsv", "a") as f:
+        f.write("dyad00\tdyad00_A\tlaugh\t2.0\t1.0\tx\t0.01\n")
+        f.write("dyad00\tdyad00_A\tlaugh\t3.0\t9.0\tx\t0.01\n")
+    s = _json(capsys, spec.root)
+    assert s["skipped"]["count"] == 1 and s["skipped"]["items"][0]["line"] == 10
+    assert s["warnings"]["count"] == 1 and "clipped" in s["warnings"]["items"][0]["reason"]
+    rc = main(["inspect", str(spec.root), "--strict"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "events.tsv:10: expected 'end' >= 'start'" in err
+
+
+def test_inspect_bad_paths(tmp_path, capsys):
+    assert main(["inspect", str(tmp_path)]) == 1
+    assert "unknown corpus layout" in capsys.readouterr().err
+    assert main(["inspect", str(tmp_path / "nope")]) == 1
+    assert main(["inspect", str(tmp_path), "--reader", "nosuch"]) == 1
+    assert "unknown corpus reader 'nosuch'" in capsys.readouterr().err
