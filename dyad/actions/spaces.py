@@ -1,0 +1,306 @@
+"""Backchannel action spaces: from a speaker's events to one int64 action label per 40 Hz frame.
+
+An action space is a tuple of action names, index 0 = ``"none"``, plus the rule that turns a
+speaker's recorded events into labels. Registered spaces:
+
+============  ==================================  ===============================================
+name          actions                             labels
+============  ==================================  ===============================================
+``laugh``     none, laugh                         the paper's binary laugh / no laugh
+``nod``       none, nod                           annotated nods, else detected from head motion
+``smile``     none, smile                         annotated smiles
+``multi``     none, laugh, nod, smile             overlap: laugh > nod > smile (see below)
+============  ==================================  ===============================================
+
+A frame carries an action when the frame's midpoint lies in one of the events
+(``dyad.timebase.interval_mask``: a point or sub-frame event still marks the frame holding its
+start). **Precedence** in ``multi``, when events of several actions cover one frame: laugh,
+then nod, then smile. Smiles are long states (seconds) while nods and laughs are brief,
+salient acts; letting the longer, lower-salience state win would erase most nods and laughs
+from the labels, so the briefer, rarer, more salient backchannel wins. A smile that
+surrounds a laugh therefore resumes after the laugh (the run is split).
+
+Example:
+    >>> from dyad.corpus.model import Dialog, Event, Speaker
+    >>> sp = Speaker("a", "F", events=[Event("smile", 0.0, 0.2), Event("laugh", 0.05, 0.1)])
+    >>> d = Dialog("d", "s", (sp, Speaker("b", "M")), 0.2)
+    >>> space = get_action_space("multi")
+    >>> space.action_names, space.labels(d, 0).tolist()
+    (('none', 'laugh', 'nod', 'smile'), [3, 3, 1, 1, 3, 3, 3, 3])
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from dyad.actions.config import ActionSpaceConfig
+from dyad.corpus.model import Dialog, Event
+from dyad.rewards.config import HeadGestureConfig
+from dyad.rewards.head_gestures import GESTURE_TYPES, speaker_gestures
+from dyad.timebase import DEFAULT_HOP_S, interval_mask, n_frames
+
+NONE = "none"
+
+
+@dataclass(frozen=True)
+class ActionSpaceSpec:
+    """The registered defaults of an action space (see :func:`register_action_space`)."""
+
+    name: str
+    actions: tuple[str, ...]
+    precedence: tuple[str, ...]
+    event_types: Mapping[str, tuple[str, ...]]
+    description: str = ""
+
+
+_REGISTRY: dict[str, ActionSpaceSpec] = {}
+
+
+def register_action_space(
+    name: str,
+    actions: Sequence[str],
+    *,
+    precedence: Sequence[str] | None = None,
+    event_types: Mapping[str, Sequence[str]] | None = None,
+    description: str = "",
+    overwrite: bool = False,
+) -> ActionSpaceSpec:
+    """Register an action space under ``name`` (then ``action_space.name=<name>`` selects it).
+
+    Args:
+        name: the space's name.
+        actions: backchannel actions in index order 1..N-1 (``"none"`` is index 0, implicit).
+        precedence: overlap precedence, highest first (default: ``actions`` order).
+        event_types: per action, the event types that produce it (default: its own name).
+        description: one line for docs and reports.
+        overwrite: replace an existing registration.
+
+    Example:
+        >>> spec = register_action_space("laugh_or_smile", ["laugh", "smile"], overwrite=True)
+        >>> get_action_space("laugh_or_smile").action_names
+        ('none', 'laugh', 'smile')
+    """
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"action space {name!r} is already registered")
+    spec = ActionSpaceSpec(
+        name,
+        tuple(actions),
+        tuple(precedence if precedence is not None else actions),
+        {a: tuple((event_types or {}).get(a, (a,))) for a in actions},
+        description,
+    )
+    _check(spec.name, spec.actions, spec.precedence, spec.event_types)
+    _REGISTRY[name] = spec
+    return spec
+
+
+def registered_action_spaces() -> dict[str, ActionSpaceSpec]:
+    """The registered spaces by name."""
+    return dict(_REGISTRY)
+
+
+def _check(name: str, actions: Sequence[str], precedence: Sequence[str], event_types: Mapping[str, Sequence[str]]) -> None:
+    if not actions:
+        raise ValueError(f"action space {name!r}: needs at least one backchannel action")
+    if NONE in actions:
+        raise ValueError(f"action space {name!r}: {NONE!r} is index 0 implicitly; do not list it")
+    if len(set(actions)) != len(actions):
+        raise ValueError(f"action space {name!r}: duplicate actions {list(actions)}")
+    if sorted(precedence) != sorted(actions):
+        raise ValueError(f"action space {name!r}: precedence {list(precedence)} must order exactly the actions {list(actions)}")
+    missing = [a for a in actions if not event_types.get(a)]
+    if missing:
+        raise ValueError(f"action space {name!r}: no event types for {missing}")
+
+
+register_action_space("laugh", ["laugh"], description="binary laugh / no laugh (the paper)")
+register_action_space("nod", ["nod"], description="binary nod / no nod (annotated or detected from head motion)")
+register_action_space("smile", ["smile"], description="binary smile / no smile")
+register_action_space(
+    "multi",
+    ["laugh", "nod", "smile"],
+    precedence=["laugh", "nod", "smile"],
+    description="none / laugh / nod / smile; overlaps: laugh > nod > smile",
+)
+
+
+@dataclass(frozen=True)
+class ActionSpace:
+    """A discrete backchannel action space.
+
+    Attributes:
+        name: the space's name.
+        action_names: ``("none", <backchannels>...)``; an action is an index into it.
+        precedence: overlap precedence, highest first.
+        event_types: per action, the event types that produce it.
+        head_gestures: nod/shake source (``auto`` | ``annotations`` | ``detector``).
+        detector: nod/shake detector settings.
+    """
+
+    name: str
+    action_names: tuple[str, ...]
+    precedence: tuple[str, ...]
+    event_types: Mapping[str, tuple[str, ...]]
+    head_gestures: str = "auto"
+    detector: HeadGestureConfig = field(default_factory=HeadGestureConfig)
+
+    @property
+    def n(self) -> int:
+        """Number of actions, ``none`` included (the Q-network's output size)."""
+        return len(self.action_names)
+
+    @property
+    def backchannels(self) -> tuple[str, ...]:
+        """The action names without ``none``."""
+        return self.action_names[1:]
+
+    def index(self, name: str) -> int:
+        """Index of an action name."""
+        try:
+            return self.action_names.index(name)
+        except ValueError:
+            raise KeyError(f"action space {self.name!r} has no action {name!r} (actions {self.action_names})") from None
+
+    def gym_space(self) -> Any:
+        """``gymnasium.spaces.Discrete(n)`` for environments."""
+        from gymnasium.spaces import Discrete
+
+        return Discrete(self.n)
+
+    def events(self, dialog: Dialog, speaker_index: int) -> dict[str, list[Event]]:
+        """Per backchannel action, the speaker's events that produce it.
+
+        Nods and shakes come from :func:`dyad.rewards.head_gestures.speaker_gestures` (the same
+        choice between annotations and detector as the connection events); every other
+        event type from the speaker's annotated events.
+        """
+        sp = dialog.speakers[speaker_index]
+        wanted = {t for a in self.backchannels for t in self.event_types[a]}
+        gestures = tuple(t for t in GESTURE_TYPES if t in wanted)
+        detected, _ = speaker_gestures(sp, self.head_gestures, self.detector, gestures) if gestures else ([], {})
+        pool = [e for e in sp.events if e.type in wanted and e.type not in gestures] + detected
+        return {a: [e for e in pool if e.type in self.event_types[a]] for a in self.backchannels}
+
+    def label_sources(self, dialog: Dialog, speaker_index: int) -> dict[str, str]:
+        """Per backchannel action, where its labels come from: ``annotations``, ``detector`` or ``none``."""
+        sp = dialog.speakers[speaker_index]
+        out: dict[str, str] = {}
+        for a in self.backchannels:
+            types = self.event_types[a]
+            gestures = tuple(t for t in GESTURE_TYPES if t in types)
+            srcs = set(speaker_gestures(sp, self.head_gestures, self.detector, gestures)[1].values()) if gestures else set()
+            if any(sp.events_of(t) for t in types if t not in gestures):
+                srcs.add("annotations")
+            srcs.discard("none")
+            out[a] = "+".join(sorted(srcs)) if srcs else "none"
+        return out
+
+    def labels_from_events(self, events: Mapping[str, Sequence[Event]], n: int, hop_s: float = DEFAULT_HOP_S) -> np.ndarray:
+        """int64 (n,) labels from per-action event lists, resolving overlaps by precedence."""
+        out = np.zeros(n, dtype=np.int64)
+        for a in reversed(self.precedence):  # lowest precedence first, higher ones overwrite
+            mask = interval_mask([(e.start, e.end) for e in events.get(a, ())], n, hop_s)
+            out[mask] = self.index(a)
+        return out
+
+    def labels(self, dialog: Dialog, speaker_index: int, hop_s: float = DEFAULT_HOP_S) -> np.ndarray:
+        """The speaker's action label at every frame of the dialog.
+
+        Args:
+            dialog: the dialog.
+            speaker_index: 0 or 1.
+            hop_s: frame hop (s).
+
+        Returns:
+            int64 (T,), T = ``dyad.timebase.n_frames(dialog.duration, hop_s)``, values in
+            ``range(self.n)``.
+        """
+        return self.labels_from_events(self.events(dialog, speaker_index), n_frames(dialog.duration, hop_s), hop_s)
+
+    def segments(self, actions: np.ndarray, hop_s: float = DEFAULT_HOP_S) -> dict[str, np.ndarray]:
+        """Contiguous runs of each backchannel in one action sequence (one trajectory).
+
+        Args:
+            actions: int (T,) action indices of consecutive frames.
+            hop_s: frame hop (s).
+
+        Returns:
+            per backchannel name, float64 (k, 2) ``[start, end)`` in seconds from the start of
+            the sequence (frame ``t`` covers ``[t*hop, (t+1)*hop)``); ``(0, 2)`` when absent.
+
+        Example:
+            >>> get_action_space("multi").segments(np.array([0, 1, 1, 3, 0, 1]), hop_s=0.5)["laugh"].tolist()
+            [[0.5, 1.5], [2.5, 3.0]]
+        """
+        a = np.asarray(actions)
+        if a.ndim != 1:
+            raise ValueError(f"segments() takes one trajectory (T,), got shape {a.shape}")
+        if a.size and (a.min() < 0 or a.max() >= self.n):
+            raise ValueError(f"actions must lie in [0, {self.n}) for space {self.name!r}, got [{a.min()}, {a.max()}]")
+        out: dict[str, np.ndarray] = {}
+        for k, name in enumerate(self.action_names[1:], start=1):
+            edges = np.flatnonzero(np.diff(np.r_[0, (a == k).astype(np.int8), 0]))
+            out[name] = np.column_stack([edges[::2], edges[1::2]]).astype(np.float64) * hop_s if edges.size else np.zeros((0, 2))
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        """Plain-data description for dataset metadata and reports."""
+        return {
+            "name": self.name,
+            "action_names": list(self.action_names),
+            "n": self.n,
+            "precedence": list(self.precedence),
+            "event_types": {a: list(t) for a, t in self.event_types.items()},
+            "head_gestures": self.head_gestures,
+        }
+
+
+def _as_config(cfg: Any) -> ActionSpaceConfig:
+    if cfg is None:
+        return ActionSpaceConfig()
+    if isinstance(cfg, str):
+        return ActionSpaceConfig(name=cfg)
+    if isinstance(cfg, ActionSpaceConfig):
+        return cfg
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # pragma: no cover - omegaconf is a dependency
+        pass
+    if isinstance(cfg, Mapping):
+        d = dict(cfg)
+        if isinstance(d.get("detector"), Mapping):
+            d["detector"] = HeadGestureConfig(**d["detector"])
+        return ActionSpaceConfig(**d)
+    raise TypeError(f"expected an ActionSpaceConfig, a name, a mapping or None, got {type(cfg).__name__}")
+
+
+def get_action_space(cfg: ActionSpaceConfig | str | Mapping[str, Any] | None = None) -> ActionSpace:
+    """Build the action space a config selects.
+
+    Args:
+        cfg: an :class:`ActionSpaceConfig`, a registered name, a mapping / Hydra node of the
+            config's fields, or ``None`` (the default ``laugh`` space).
+
+    Returns:
+        the :class:`ActionSpace`.
+
+    Example:
+        >>> s = get_action_space("multi")
+        >>> s.n, s.action_names[0], s.index("nod")
+        (4, 'none', 2)
+    """
+    c = _as_config(cfg)
+    if c.name not in _REGISTRY:
+        raise ValueError(f"action_space.name={c.name!r}: unknown; registered: {sorted(_REGISTRY)}")
+    spec = _REGISTRY[c.name]
+    actions = tuple(c.actions) if c.actions else spec.actions
+    precedence = tuple(c.precedence) if c.precedence else (spec.precedence if not c.actions else actions)
+    event_types = {a: tuple(c.event_types.get(a, spec.event_types.get(a, (a,)))) for a in actions}
+    _check(c.name, actions, precedence, event_types)
+    return ActionSpace(c.name, (NONE, *actions), precedence, event_types, c.head_gestures, c.detector)
