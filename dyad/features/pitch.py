@@ -30,6 +30,9 @@ from dyad.features.config import FeatureConfig
 #: silent or constant: its normalised difference stays 1 (no periodicity, confidence 0).
 _SILENT_RTOL = 1e-6
 
+#: Frames with a larger peak are rescaled before YIN so their float32 energies stay finite.
+_FLOAT32_SAFE_PEAK = 1e15
+
 PitchFn = Callable[[np.ndarray, int, FeatureConfig], tuple[np.ndarray, np.ndarray]]
 
 
@@ -71,6 +74,13 @@ def yin_frames(frames: np.ndarray, cfg: FeatureConfig) -> tuple[np.ndarray, np.n
     # float32 halves the memory traffic; the difference function keeps ~1e-5 relative
     # precision, far below any voicing or pitch decision.
     x = np.asarray(frames, dtype=np.float32)
+    # The difference function is DC-invariant in exact arithmetic, but E0 + E_tau - 2 r
+    # cancels catastrophically under an offset: remove each frame's own mean first.
+    x = x - x.mean(axis=1, keepdims=True)
+    peak = np.max(np.abs(x), axis=1)
+    loud = peak > _FLOAT32_SAFE_PEAK
+    if loud.any():  # YIN is scale-invariant: rescale frames whose squares would overflow
+        x[loud] /= peak[loud, None]
     # Circular cross-correlation of x[:W] with x: no wrap-around for tau <= tau_max + 1
     # because W - 1 + tau_max + 1 < size.
     spec_a = sfft.rfft(x[:, :width], n=size, axis=1)
