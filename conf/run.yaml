@@ -30,6 +30,7 @@ progress: true
 torch_threads: null
 timeline_fold: 0
 timeline_seconds: 60.0
+plugins: []
 
 hydra:
   job:

@@ -124,6 +124,9 @@ class RunConfig:
         torch_threads: torch intra-op threads (``null`` = torch's default).
         timeline_fold: fold whose test dialog is drawn in the timeline figure.
         timeline_seconds: length of the timeline window (s).
+        plugins: Python modules imported before anything else, so that their registrations
+            (``register_reader``, ``register_action_space``, ``register_corpus_schema``)
+            take effect, e.g. ``plugins=[my_lab.backchannels]`` (see ``docs/recipes/``).
     """
 
     corpus: Any = MISSING
@@ -145,6 +148,7 @@ class RunConfig:
     torch_threads: Optional[int] = None
     timeline_fold: int = 0
     timeline_seconds: float = 60.0
+    plugins: list[str] = field(default_factory=list)
 
 
 def register_configs() -> None:
@@ -190,6 +194,15 @@ def _first_line(exc: BaseException) -> str:
     return " ".join(line.strip() for line in msg.splitlines() if line.strip() and not line.strip().startswith(("reference_type", "object_type")))
 
 
+def import_plugins(modules: Sequence[str]) -> None:
+    """Import the user's plugin modules (their import registers readers, spaces, schemas)."""
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError as exc:
+            raise ConfigError(f"plugins: cannot import {name!r} ({exc}); is it on PYTHONPATH?") from exc
+
+
 def to_run_config(cfg: DictConfig) -> RunConfig:
     """Resolve and instantiate the composed config, running every stage's own value checks.
 
@@ -199,6 +212,7 @@ def to_run_config(cfg: DictConfig) -> RunConfig:
     Raises:
         ConfigError: naming the group and the stage's message.
     """
+    import_plugins(list(cfg.get("plugins") or []))
     corpus = validate_corpus(cfg.corpus)
     groups: dict[str, Any] = {}
     for group, schema in GROUP_SCHEMAS.items():
@@ -256,7 +270,7 @@ def algorithms_to_train(cfg: RunConfig, *, algorithm_on_command_line: bool = Fal
 
 __all__: list[str] = [
     "RunConfig", "ConfigError", "register_configs", "register_corpus_schema", "validate_corpus", "to_run_config",
-    "compose_run_config", "algorithms_to_train", "GROUP_SCHEMAS", "CORPUS_SCHEMAS",
+    "compose_run_config", "algorithms_to_train", "import_plugins", "GROUP_SCHEMAS", "CORPUS_SCHEMAS",
 ]
 
 _: Callable[..., Any] = register_configs  # keep a reference for linters

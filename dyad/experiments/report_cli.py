@@ -39,7 +39,7 @@ from dyad.experiments.tables import display, fmt, markdown_table
 
 RESULTS_FILE = "results.json"
 #: Keys that never define a group (replicates, or bookkeeping that does not change numbers).
-NON_GROUPING_KEYS = ("seed", "algorithm", "overwrite", "progress", "cache_dir", "torch_threads", "hydra.verbose")
+NON_GROUPING_KEYS = ("seed", "folds", "algorithm", "overwrite", "progress", "cache_dir", "torch_threads", "hydra.verbose")
 
 
 @dataclass

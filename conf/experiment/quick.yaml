@@ -1,0 +1,23 @@
+# @package _global_
+# experiment=quick: a few minutes on 2 cores; numbers with the right shape but wide CIs.
+# 5 sessions x 1 dialog x 3 min = 15 min of dyadic audio (~72 k tuples), 5 epochs.
+name: quick
+corpus:
+  sim:
+    sessions: 5
+    dialogs_per_session: 1
+    minutes: 3.0
+algorithm:
+  epochs: 5
+baselines:
+  nfq:
+    epochs: 5
+    iteration_epochs: 1
+  dqn:
+    epochs: 5
+eval:
+  bootstrap:
+    n_resamples: 300
+  ground_truth:
+    n_windows: 16
+    n_rollouts: 4

@@ -1,0 +1,38 @@
+# @package _global_
+# experiment=smoke: the whole chain end to end in under a minute on 2 cores (tests, CI, a first
+# check of a new install). Tiny simulated corpus (5 sessions x 1 dialog x 45 s = 3.75 min of
+# dyadic audio, ~18 k tuples), 2 epochs per algorithm, short OPE windows, few bootstrap draws.
+# The numbers are not meaningful: use the default run (or experiment=quick) for results.
+name: smoke
+corpus:
+  sim:
+    sessions: 5
+    dialogs_per_session: 1
+    minutes: 0.75
+algorithm:
+  epochs: 2
+  iteration_epochs: 1          # NFQ: one epoch per iteration (also used when algorithm=nfq)
+  checkpoint_every_steps: 100000
+  eval_every_steps: null
+  progress: false
+baselines:
+  nfq:
+    epochs: 2
+    iteration_epochs: 1
+    checkpoint_every_steps: 100000
+    progress: false
+  dqn:
+    epochs: 2
+    checkpoint_every_steps: 100000
+    progress: false
+eval:
+  ope:
+    horizon: 100
+  bootstrap:
+    n_resamples: 100
+  behaviour:
+    recall_sample: 100
+  ground_truth:
+    n_windows: 4
+    n_rollouts: 1
+timeline_seconds: 30.0

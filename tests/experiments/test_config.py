@@ -1,0 +1,161 @@
+"""The config tree: every group combination composes and validates; bad input fails fast and readably."""
+
+from __future__ import annotations
+
+import itertools
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_module
+from hydra.errors import ConfigCompositionException
+
+import dyad.conf
+from dyad.config import ConfigError, RunConfig, algorithms_to_train, to_run_config
+
+CONF = Path(dyad.conf.__file__).parent
+#: Groups a user switches between (the others have one option each, composed every time).
+SWITCHED = ("corpus", "action_space", "algorithm", "policy", "experiment")
+EXPECTED = {
+    "corpus": {"simulated", "iemocap", "generic"},
+    "action_space": {"laugh", "nod", "smile", "multi"},
+    "algorithm": {"batch_dqn", "dqn", "nfq", "drqn", "cql", "bc"},
+    "policy": {"symmetric", "asymmetric"},
+    "experiment": {"smoke", "quick", "paper"},
+}
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+def overrides_for(combo: dict[str, str]) -> list[str]:
+    ov = [f"{g}={o}" for g, o in combo.items()]
+    if combo["corpus"] in ("iemocap", "generic"):
+        ov.append("corpus.root=/data/corpus")  # required (???) for recorded corpora
+        if combo["experiment"] != "none":
+            ov = [o for o in ov if not o.startswith("experiment=")]  # experiments size the simulator
+    return [o for o in ov if o != "experiment=none"]
+
+
+@pytest.fixture(scope="module")
+def hydra_ctx():
+    with initialize_config_module(config_module="dyad.conf", version_base="1.3"):
+        yield
+
+
+def test_every_documented_option_exists():
+    for group, expected in EXPECTED.items():
+        assert expected <= set(options(group)), f"conf/{group}/ lacks {sorted(expected - set(options(group)))}"
+
+
+def pairwise_combinations() -> list[dict[str, str]]:
+    """A covering set: every pair of options of two different groups appears at least once."""
+    groups = {g: options(g) + (["none"] if g == "experiment" else []) for g in SWITCHED}
+    names = list(groups)
+    uncovered = {((a, x), (b, y)) for a, b in itertools.combinations(names, 2) for x in groups[a] for y in groups[b]}
+    chosen = []
+    for values in itertools.product(*groups.values()):
+        combo = dict(zip(names, values))
+        pairs = {((a, combo[a]), (b, combo[b])) for a, b in itertools.combinations(names, 2)}
+        if pairs & uncovered:
+            chosen.append(combo)
+            uncovered -= pairs
+        if not uncovered:
+            break
+    return chosen
+
+
+def _check(cfg, combo) -> RunConfig:
+    rc = to_run_config(cfg)
+    assert rc.algorithm.name == combo["algorithm"]
+    assert rc.action_space.name == combo["action_space"]
+    assert rc.policy.kind == combo["policy"]
+    assert cfg.corpus.reader == combo["corpus"]
+    assert set(rc.baselines) == {"nfq", "dqn"}
+    return rc
+
+
+def test_pairwise_group_combinations_compose_and_validate(hydra_ctx):
+    combos = pairwise_combinations()
+    assert len(combos) >= 24
+    for combo in combos:
+        cfg = compose("run", overrides=overrides_for(combo))
+        _check(cfg, combo)
+
+
+@pytest.mark.slow
+def test_every_group_combination_composes(hydra_ctx):
+    # Full product of the switchable groups; the corpus rotates through its options.
+    corpora = options("corpus")
+    rest = [g for g in SWITCHED if g != "corpus"]
+    grid = [options(g) + (["none"] if g == "experiment" else []) for g in rest]
+    n = 0
+    for i, values in enumerate(itertools.product(*grid)):
+        combo = {"corpus": corpora[i % len(corpora)], **dict(zip(rest, values))}
+        _check(compose("run", overrides=overrides_for(combo)), combo)
+        n += 1
+    assert n == 4 * 6 * 2 * 4
+
+
+def test_experiments_size_the_run(hydra_ctx):
+    smoke = to_run_config(compose("run", overrides=["experiment=smoke"]))
+    paper = to_run_config(compose("run", overrides=["experiment=paper"]))
+    default = to_run_config(compose("run"))
+    minutes = lambda rc: rc.corpus.sim.sessions * rc.corpus.sim.dialogs_per_session * rc.corpus.sim.minutes  # noqa: E731
+    assert minutes(smoke) < 10 < minutes(default) <= 90 < 9 * 60 <= minutes(paper)
+    assert smoke.name == "smoke" and paper.eval.ope.horizon == 250
+    assert smoke.baselines["nfq"].epochs == smoke.algorithm.epochs
+
+
+def test_baselines_follow_the_command_line(hydra_ctx):
+    rc = to_run_config(compose("run"))
+    assert list(algorithms_to_train(rc)) == ["batch_dqn", "nfq", "dqn"]
+    rc = to_run_config(compose("run", overrides=["algorithm=cql"]))
+    assert list(algorithms_to_train(rc, algorithm_on_command_line=True)) == ["cql"]
+    rc = to_run_config(compose("run", overrides=["algorithm=cql", "train_baselines=true"]))
+    assert list(algorithms_to_train(rc, algorithm_on_command_line=True)) == ["cql", "nfq", "dqn"]
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("algorithm.lrr=0.1", "lrr"),                 # unknown key
+    ("algorithm.lr=fast", "algorithm.lr"),        # wrong type
+    ("eval.ope.horizon=1.5", "eval.ope.horizon"),  # wrong type (int)
+    ("algorithm=sarsa", "sarsa"),                 # unknown option of a group
+    ("seed=abc", "seed"),
+    ("nonexistent_key=1", "nonexistent_key"),
+])
+def test_bad_overrides_rejected_at_compose(hydra_ctx, override, needle):
+    with pytest.raises(ConfigCompositionException) as exc:
+        compose("run", overrides=[override])
+    text = str(exc.value) + " " + str(exc.value.__cause__)
+    assert needle in text
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("algorithm.gamma=1.5", "gamma"),
+    ("policy.kind=both", "kind"),
+    ("corpus.sim.minutess=3", "minutess"),
+    ("action_space.head_gestures=telepathy", "head_gestures"),
+])
+def test_invalid_values_rejected_before_any_work(hydra_ctx, override, needle):
+    cfg = compose("run", overrides=[override])
+    with pytest.raises(ConfigError) as exc:
+        to_run_config(cfg)
+    assert needle in str(exc.value)
+
+
+def test_bad_override_fails_fast_on_the_command_line(tmp_path):
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "dyad.cli", "run", "algorithm.lrr=0.1", f"hydra.run.dir={tmp_path}"],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode != 0
+    assert "lrr" in proc.stderr and "AlgorithmConfig" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "dyad.cli", "run", "algorithm.gamma=1.5", f"hydra.run.dir={tmp_path}"],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "invalid config" in proc.stderr and "gamma" in proc.stderr
+    assert time.perf_counter() - t0 < 60
