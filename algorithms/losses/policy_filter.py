@@ -102,6 +102,8 @@ class PolicyFilteredReplay:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.buffer.load_state_dict(state["buffer"])
+        # torchrl restores its own copy of the generator; keep one shared generator instead
+        self.buffer.set_rng(self.generator)
         self.offered = int(state["offered"])
         self.admitted = int(state["admitted"])
         self.generator.set_state(state["generator"])

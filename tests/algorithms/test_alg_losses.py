@@ -1,0 +1,215 @@
+"""torchrl-style loss tests: frozen targets, nonzero gradients, untouched inputs, the filter."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.objectives import HardUpdate
+
+from algorithms.losses import (NFQ_TARGET, BCLoss, NFQLoss, PolicyFilteredReplay, RecurrentTDLoss,
+                               linear_epsilon, make_cql_loss, make_dqn_loss)
+from algorithms.networks import GroupedQNetwork, RecurrentQNetwork, make_mlp, make_qvalue_actor
+from algorithms.transitions import compact_transitions
+
+F, A, B = 6, 3, 32
+
+
+def _batch(n=B, seed=0, shape=None):
+    g = torch.Generator().manual_seed(seed)
+    shape = shape or (n,)
+    td = TensorDict({
+        "observation": torch.randn(*shape, F, generator=g),
+        "action": torch.randint(0, A, shape, generator=g),
+        "next": TensorDict({
+            "observation": torch.randn(*shape, F, generator=g),
+            "reward": torch.randn(*shape, 1, generator=g),
+            "terminated": torch.zeros(*shape, 1, dtype=torch.bool),
+            "done": torch.zeros(*shape, 1, dtype=torch.bool),
+        }, list(shape)),
+    }, list(shape))
+    return td
+
+
+def _actor(seed=0, n_groups=1, group_key=None):
+    torch.manual_seed(seed)
+    net = GroupedQNetwork(lambda: make_mlp(F, A, [16, 8]), n_groups)
+    return net, make_qvalue_actor(net, group_key)
+
+
+def _loss(kind):
+    net, actor = _actor()
+    if kind == "dqn":
+        return net, make_dqn_loss(actor, gamma=0.9)
+    if kind == "double_dqn":
+        return net, make_dqn_loss(actor, gamma=0.9, double_dqn=True)
+    if kind == "cql":
+        return net, make_cql_loss(actor, gamma=0.9)
+    if kind == "nfq":
+        return net, NFQLoss(actor, gamma=0.9)
+    if kind == "bc":
+        return net, BCLoss(actor)
+    torch.manual_seed(0)
+    rnet = GroupedQNetwork(lambda: RecurrentQNetwork(F, A, rnn_hidden=8, hidden=[8]), 1, recurrent=True)
+    return rnet, RecurrentTDLoss(rnet, gamma=0.9, burn_in=2)
+
+
+def _input(kind, loss):
+    if kind == "drqn":
+        return _batch(shape=(4, 7))
+    td = _batch()
+    if kind == "nfq":
+        td.set(NFQ_TARGET, loss.compute_targets(td))
+    return td
+
+
+def _total(kind, out):
+    return out["loss_qvalue"] + out["loss_cql"] if kind == "cql" else out["loss"]
+
+
+KINDS = ["dqn", "double_dqn", "cql", "nfq", "bc", "drqn"]
+#: keys torchrl's value losses add to their input on purpose (prioritized replay bookkeeping)
+TORCHRL_WRITES = {"dqn": {"td_error"}, "double_dqn": {"td_error"}, "cql": {"td_error", "pred_val"}}
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_gradients_nonzero_on_online_params_only(kind):
+    _, loss = _loss(kind)
+    td = _input(kind, loss)
+    _total(kind, loss(td)).backward()
+    grads = [p.grad for p in loss.parameters()]
+    assert grads and all(g is not None and g.abs().sum() > 0 for g in grads)
+    if hasattr(loss, "target_value_network_params"):
+        for p in loss.target_value_network_params.values(True, True):
+            assert p.grad is None and not p.requires_grad
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_input_tensordict_unchanged(kind):
+    _, loss = _loss(kind)
+    td = _input(kind, loss)
+    before = td.clone()
+    loss(td)
+    keys_before = set(before.keys(True, True))
+    added = set(td.keys(True, True)) - keys_before
+    assert added == TORCHRL_WRITES.get(kind, set()), added
+    for key in keys_before:
+        assert torch.equal(td.get(key), before.get(key)), key
+
+
+@pytest.mark.parametrize("kind", ["dqn", "double_dqn", "cql", "drqn"])
+def test_target_network_frozen_between_hard_updates(kind):
+    _, loss = _loss(kind)
+    interval = 5
+    updater = HardUpdate(loss, value_network_update_interval=interval)
+    opt = torch.optim.Adam(loss.parameters(), lr=1e-2)
+    frozen = loss.target_value_network_params.clone()
+    td = _input(kind, loss)
+    for i in range(1, 2 * interval + 1):
+        opt.zero_grad()
+        _total(kind, loss(td.clone())).backward()
+        opt.step()
+        updater.step()
+        target = loss.target_value_network_params
+        online = loss.value_network_params
+        if i % interval:
+            assert (target == frozen).all(), f"target moved at step {i}"
+            assert not (online == frozen).all()
+        else:
+            assert (target == online.data).all(), f"target not refreshed at step {i}"
+            frozen = target.clone()
+
+
+def test_nfq_targets_frozen_while_fitting():
+    _, loss = _loss("nfq")
+    td = _batch(256)
+    loss.freeze()
+    y0 = loss.compute_targets(td)
+    opt = torch.optim.Adam(loss.parameters(), lr=1e-2)
+    online_before = loss.value_network_params.clone()
+    td.set(NFQ_TARGET, y0)
+    for _ in range(20):
+        opt.zero_grad()
+        loss(td)["loss"].backward()
+        opt.step()
+    assert not (loss.value_network_params == online_before).all()
+    torch.testing.assert_close(loss.compute_targets(td), y0, rtol=0, atol=0)
+    loss.freeze()
+    assert not torch.equal(loss.compute_targets(td), y0)
+    # the definition: r + gamma * max_a' Q_k(s', a')
+    with torch.no_grad():
+        net = loss.value_network
+        with loss.target_value_network_params.to_module(net):
+            q_next = net(td["next"].clone(False))["action_value"]
+    expected = td["next", "reward"].squeeze(-1) + 0.9 * q_next.max(-1).values
+    torch.testing.assert_close(loss.compute_targets(td), expected)
+
+
+def test_nfq_regression_loss_is_zero_at_its_own_targets():
+    _, loss = _loss("nfq")
+    td = _batch()
+    with loss.value_network_params.to_module(loss.value_network):
+        q = loss.value_network(td.clone(False))["action_value"]
+    td.set(NFQ_TARGET, q.gather(-1, td["action"][:, None]).squeeze(-1).detach())
+    assert loss(td)["loss"].item() == pytest.approx(0.0, abs=1e-12)
+
+
+def test_terminated_tuples_do_not_bootstrap():
+    _, loss = _loss("nfq")
+    td = _batch()
+    td["next", "terminated"] = torch.ones(B, 1, dtype=torch.bool)
+    torch.testing.assert_close(loss.compute_targets(td), td["next", "reward"].squeeze(-1))
+
+
+def _filter_setup(eps):
+    net, _ = _actor()
+    td = compact_transitions(_batch(2000, seed=1))
+    with torch.no_grad():
+        greedy = net(td["observation"]).argmax(-1)
+    rb = PolicyFilteredReplay(10_000, generator=torch.Generator().manual_seed(0))
+    stats = rb.offer(td, greedy, epsilon=eps)
+    return td, greedy, rb, stats
+
+
+def test_batch_dqn_buffer_admits_only_greedy_agreeing_tuples_at_epsilon_zero():
+    td, greedy, rb, stats = _filter_setup(0.0)
+    agree = greedy == td["action"]
+    assert 0 < agree.sum() < len(td)
+    assert len(rb) == int(agree.sum())
+    stored = rb.buffer[:]
+    # every stored tuple is one of the agreeing ones and is unchanged
+    agreeing = td[agree]
+    torch.testing.assert_close(stored["observation"], agreeing["observation"])
+    torch.testing.assert_close(stored["action"], agreeing["action"])
+    assert stats["agreement"] == pytest.approx(agree.float().mean().item())
+
+
+def test_batch_dqn_epsilon_is_probability_of_the_logged_action():
+    td, greedy, rb, stats = _filter_setup(1.0)
+    assert len(rb) == len(td)                                  # epsilon 1: always the logged action
+    td, greedy, rb, stats = _filter_setup(0.4)
+    agree = (greedy == td["action"]).float().mean().item()
+    expected = 0.4 + 0.6 * agree
+    assert stats["agreement"] == pytest.approx(expected, abs=0.04)
+    assert stats["greedy_agreement"] == pytest.approx(agree)
+
+
+def test_batch_dqn_buffer_capacity_and_state_roundtrip():
+    net, _ = _actor()
+    td = compact_transitions(_batch(500, seed=2))
+    greedy = torch.zeros(500, dtype=torch.long)
+    rb = PolicyFilteredReplay(100, generator=torch.Generator().manual_seed(0))
+    rb.offer(td, greedy, epsilon=1.0)
+    assert len(rb) == 100                                       # capacity << data
+    state = rb.state_dict()
+    a = rb.sample(16)
+    rb2 = PolicyFilteredReplay(100, generator=torch.Generator().manual_seed(123))
+    rb2.load_state_dict(state)
+    b = rb2.sample(16)
+    assert torch.equal(a["observation"], b["observation"])
+
+
+def test_linear_epsilon():
+    assert linear_epsilon(0, start=1.0, end=0.1, decay_steps=10) == 1.0
+    assert linear_epsilon(5, start=1.0, end=0.1, decay_steps=10) == pytest.approx(0.55)
+    assert linear_epsilon(50, start=1.0, end=0.1, decay_steps=10) == pytest.approx(0.1)

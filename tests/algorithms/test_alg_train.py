@@ -1,0 +1,166 @@
+"""The training loop: history/epochs, determinism, exact resume, checkpoints, logging, errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from alg_tabular import all_states, chain_mdp, sample_tuples
+
+from algorithms import TIMING_KEYS, AlgorithmConfig, PolicyConfig, algorithm_preset, train
+from algorithms.checkpoint import checkpoint_path
+
+N = 400
+BASE = dict(gamma=0.8, hidden=[16], progress=False, batch_size=64, lr=1e-2, logger="none",
+            target_update_interval=7, replay_capacity=150, epochs=6, iteration_epochs=2,
+            checkpoint_every_steps=5, seq_len=6, burn_in=2, rnn_hidden=8)
+
+
+@pytest.fixture(scope="module")
+def data():
+    P, R = chain_mdp(5)
+    td = sample_tuples(P, R, np.tile([0.6, 0.4], (5, 1)), N, seed=3, episode_len=40)
+    test = sample_tuples(P, R, np.tile([0.6, 0.4], (5, 1)), 120, seed=4, episode_len=40)
+    return td, test
+
+
+def _numbers(res):
+    rows = [{k: v for k, v in row.items() if k not in TIMING_KEYS} for row in res.history]
+    return rows, res.qnet.q_values(all_states(5)) if not res.qnet.recurrent else None
+
+
+def _cfg(name, **kw):
+    extra = {"batch_size": 48} if name == "drqn" else {}
+    return algorithm_preset(name, **{**BASE, **extra, **kw})
+
+
+def test_history_has_one_row_per_epoch_and_the_figure2_fields(data):
+    td, test = data
+    res = train(td, _cfg("batch_dqn"), n_actions=2, eval_td=test)
+    assert res.steps_per_epoch == math.ceil(N / 64)
+    assert [row["epoch"] for row in res.history] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    for key in ("loss", "train_bellman_residual", "test_bellman_residual", "train_q_max_mean",
+                "steps_per_s", "samples_per_s", "agreement", "buffer_size", "epsilon"):
+        assert all(np.isfinite(row[key]) for row in res.history), key
+    assert res.history[-1]["buffer_size"] <= 150
+    eps = res.column("epsilon")
+    assert eps == sorted(eps, reverse=True) and eps[-1] == pytest.approx(0.1)
+
+
+def test_nfq_history_counts_iterations(data):
+    td, _ = data
+    res = train(td, _cfg("nfq"), n_actions=2)
+    assert res.column("iteration") == [0.0, 0.0, 1.0, 1.0, 2.0, 2.0]
+    res = train(td, _cfg("nfq", optimizer="rprop"), n_actions=2)
+    assert res.steps_per_epoch == 1 and res.steps == 6
+
+
+def test_train_does_not_modify_its_input(data):
+    td, test = data
+    before, before_test = td.clone(), test.clone()
+    train(td, _cfg("batch_dqn", epochs=1), n_actions=2, eval_td=test)
+    assert (td == before).all() and set(td.keys(True, True)) == set(before.keys(True, True))
+    assert (test == before_test).all()
+
+
+@pytest.mark.parametrize("name", ["batch_dqn", "nfq"])
+def test_same_seed_same_numbers(data, name):
+    td, test = data
+    a_rows, a_q = _numbers(train(td, _cfg(name), n_actions=2, eval_td=test, seed=5))
+    b_rows, b_q = _numbers(train(td, _cfg(name), n_actions=2, eval_td=test, seed=5))
+    c_rows, c_q = _numbers(train(td, _cfg(name), n_actions=2, eval_td=test, seed=6))
+    assert a_rows == b_rows and torch.equal(a_q, b_q)
+    assert not torch.equal(a_q, c_q)
+
+
+class _Killed(Exception):
+    pass
+
+
+def _kill_at(k):
+    def on_step(step):
+        if step == k:
+            raise _Killed(step)
+    return on_step
+
+
+@pytest.mark.parametrize("name", ["batch_dqn", "dqn", "nfq", "cql", "drqn"])
+def test_killed_run_resumes_to_the_same_final_numbers(data, tmp_path, name):
+    td, test = data
+    cfg = _cfg(name)
+    reference = train(td, cfg, n_actions=2, eval_td=test, seed=1)
+    # killed after step 13 (last checkpoint at step 10): resumes from 10 and replays 11-13
+    with pytest.raises(_Killed):
+        train(td, cfg, n_actions=2, eval_td=test, seed=1, ckpt_dir=tmp_path, on_step=_kill_at(13))
+    resumed = train(td, cfg, n_actions=2, eval_td=test, seed=1, ckpt_dir=tmp_path)
+    assert resumed.resumed_from_step == 10
+    assert _numbers(resumed)[0] == _numbers(reference)[0]
+    for p, q in zip(resumed.qnet.parameters(), reference.qnet.parameters()):
+        assert torch.equal(p, q)
+    # a finished run resumed again does nothing and returns the same history
+    again = train(td, cfg, n_actions=2, eval_td=test, seed=1, ckpt_dir=tmp_path)
+    assert again.resumed_from_step == again.steps and _numbers(again)[0] == _numbers(reference)[0]
+
+
+def test_checkpoint_refuses_a_different_config(data, tmp_path):
+    td, _ = data
+    train(td, _cfg("dqn", epochs=1), n_actions=2, ckpt_dir=tmp_path)
+    with pytest.raises(ValueError, match="different config"):
+        train(td, _cfg("dqn", epochs=1, lr=0.5), n_actions=2, ckpt_dir=tmp_path)
+    with pytest.raises(ValueError, match="seed"):
+        train(td, _cfg("dqn", epochs=1), n_actions=2, ckpt_dir=tmp_path, seed=9)
+
+
+def test_checkpoint_is_atomic_and_corruption_is_reported(data, tmp_path):
+    td, _ = data
+    train(td, _cfg("dqn", epochs=1), n_actions=2, ckpt_dir=tmp_path)
+    assert [p.name for p in tmp_path.iterdir() if p.is_file()] == ["checkpoint.pt"]
+    checkpoint_path(tmp_path).write_bytes(b"not a checkpoint")
+    with pytest.raises(RuntimeError, match="checkpoint.pt"):
+        train(td, _cfg("dqn", epochs=1), n_actions=2, ckpt_dir=tmp_path)
+
+
+def test_csv_logger_writes_the_history(data, tmp_path):
+    td, test = data
+    train(td, _cfg("batch_dqn", epochs=2, logger="csv"), n_actions=2, eval_td=test, ckpt_dir=tmp_path)
+    files = {p.name: p for p in (tmp_path / "logs").rglob("*.csv")}
+    assert "test_bellman_residual.csv" in files and "agreement.csv" in files
+    assert len(files["test_bellman_residual.csv"].read_text().strip().splitlines()) == 2
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda td: td.del_("action"), "missing key 'action'"),
+    (lambda td: td.set_("action", torch.full_like(td["action"], 5)), "action.*\\[0, 2\\)"),
+    (lambda td: td.set(("next", "reward"), torch.ones(len(td))), "reward.*\\[N, 1\\]"),
+    (lambda td: td.set("observation", td["observation"].double()), "float32"),
+])
+def test_bad_input_is_reported_by_key(data, mutate, match):
+    td = data[0].clone()
+    mutate(td)
+    with pytest.raises((KeyError, ValueError), match=match):
+        train(td, _cfg("dqn", epochs=1), n_actions=2)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(objective="bc", target="network"), "bc"),
+    (dict(target="iteration", sampling="policy_filtered"), "iteration"),
+    (dict(double_dqn=True, target="iteration", sampling="epoch"), "double_dqn"),
+    (dict(optimizer="rprop"), "rprop"),
+    (dict(sampling="slices"), "recurrent"),
+    (dict(gamma=1.0), "gamma"),
+    (dict(loss_function="huber"), "loss_function"),
+])
+def test_inconsistent_configs_are_rejected(kw, match):
+    with pytest.raises(ValueError, match=match):
+        AlgorithmConfig(**kw)
+
+
+def test_accepts_a_mapping_config(data):
+    td, _ = data
+    res = train(td, {"name": "bc", "objective": "bc", "target": "none", "sampling": "uniform",
+                     "epochs": 1, "progress": False, "hidden": [8]}, {"kind": "symmetric"}, n_actions=2)
+    assert res.config.name == "bc"
+    with pytest.raises(ValueError, match="unknown fields"):
+        train(td, {"epoch": 3}, n_actions=2)
