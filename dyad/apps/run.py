@@ -42,6 +42,11 @@ def main(cfg: DictConfig) -> float | None:
         print(f"dyad run: invalid config: {exc}", file=sys.stderr)
         sys.exit(2)
     except JobExists as exc:
+        from hydra.types import RunMode
+
+        if hc.mode == RunMode.MULTIRUN:  # a rerun sweep skips its finished jobs, never overwrites them
+            print(f"dyad run: skipping finished job {hc.runtime.output_dir}", file=sys.stderr)
+            return None
         print(f"dyad run: {exc}", file=sys.stderr)
         sys.exit(3)
 
