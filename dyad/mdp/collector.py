@@ -1,0 +1,247 @@
+"""Offline collection: replay envs -> batches of schema tuples -> torchrl replay buffers.
+
+:class:`OfflineCollector` is the path by which learners get data from dialogs that are not
+(yet) a stored dataset, and the reference that the env and the dataset agree. It follows
+torchrl's collector conventions: iterating yields TensorDict batches of
+``frames_per_batch`` tuples (the last one may be shorter); given ``replay_buffer=`` it
+extends the buffer instead and yields ``None``; ``total_frames=-1`` means one pass over every
+dialog; ``state_dict`` / ``load_state_dict`` resume at a dialog boundary.
+
+Two paths produce the same tensors:
+
+- the **fast path** (default) builds all transitions of a dialog at once with the vectorised
+  :func:`~dyad.mdp.tuples.dialog_tensordict` (no Python loop over frames);
+- the **step path** (``fast=False``) resets a :class:`~dyad.mdp.env.DyadParallelEnv` on the
+  dialog and steps it with each agent's recorded action (from ``infos``), one frame at a
+  time, as an online collector would.
+
+Rows come in the dataset's order (session, dialog, agent, frame) with the same id tables,
+so collecting a corpus equals its :class:`~dyad.mdp.dataset.DyadDataset` row for row.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Any, Callable, Iterator, Mapping, Sequence
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from dyad.mdp import schema
+from dyad.mdp.config import MdpConfig
+from dyad.mdp.dataset import DialogHeader, _tables
+from dyad.mdp.env import DyadParallelEnv
+from dyad.mdp.tuples import DialogArrays, TrackIds, columns_to_td, dialog_tensordict
+
+
+class OfflineCollector:
+    """Turns replayed dialogs into schema batches.
+
+    Args:
+        dialogs: the dialogs (any order; collected in session order).
+        action_names: the action space (index 0 = "none").
+        mdp: MDP config (own-action state; default batch size).
+        frames_per_batch: tuples per yielded batch (default ``mdp.collector_frames_per_batch``).
+        total_frames: stop after this many tuples (``-1``: one pass over all dialogs).
+        fast: use the vectorised path (``False``: step the env with the recorded actions).
+        replay_buffer: if given, batches are written to it and the iterator yields ``None``.
+        policy: step path only: ``(observations, infos) -> actions`` to act instead of the
+            recorded actions. In replay mode the partner does not react, so tuples collected
+            with a policy pair its actions with the recording's next states.
+
+    Examples:
+        >>> from torchrl.data import ReplayBuffer, LazyTensorStorage                 # doctest: +SKIP
+        >>> rb = ReplayBuffer(storage=LazyTensorStorage(10**6))                         # doctest: +SKIP
+        >>> OfflineCollector(dialogs, action_names=("none", "laugh")).extend(rb)        # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        dialogs: Sequence[DialogArrays],
+        *,
+        action_names: Sequence[str],
+        mdp: MdpConfig | None = None,
+        frames_per_batch: int | None = None,
+        total_frames: int = -1,
+        fast: bool = True,
+        replay_buffer: Any = None,
+        policy: Callable[[Mapping[str, np.ndarray], Mapping[str, Mapping[str, Any]]], Mapping[str, int]] | None = None,
+    ) -> None:
+        if not dialogs:
+            raise ValueError("OfflineCollector needs at least one dialog")
+        self.mdp = mdp or MdpConfig()
+        self.action_names = tuple(action_names)
+        self.n_actions = len(self.action_names)
+        self.dialogs = sorted(dialogs, key=lambda d: (d.session, d.dialog))
+        headers = [DialogHeader(d.dialog, d.session, d.speakers, d.roles, d.n_frames) for d in self.dialogs]
+        self.tables = _tables(headers)
+        self._index = {name: {v: k for k, v in enumerate(vals)} for name, vals in self.tables.items()}
+        self.frames_per_batch = int(frames_per_batch or self.mdp.collector_frames_per_batch)
+        self.requested_frames_per_batch = self.frames_per_batch
+        available = sum(d.n_transitions for d in self.dialogs)
+        self.total_frames = available if total_frames is None or total_frames < 0 else min(int(total_frames), available)
+        self.fast = fast
+        self.replay_buffer = replay_buffer
+        self.policy = policy
+        if policy is not None and fast:
+            raise ValueError("a policy needs the step path: pass fast=False")
+        self._next_dialog = 0
+        self._frames = 0
+        self._env: DyadParallelEnv | None = None
+
+    # -- torchrl collector protocol ---------------------------------------------------------
+    def __len__(self) -> int:
+        return -(-self.total_frames // self.frames_per_batch)
+
+    def __iter__(self) -> Iterator[TensorDict | None]:
+        return self.iterator()
+
+    def iterator(self) -> Iterator[TensorDict | None]:
+        pending: list[TensorDict] = []
+        n_pending = 0
+        while self._frames < self.total_frames and self._next_dialog < len(self.dialogs):
+            td = self.collect_dialog(self._next_dialog)
+            self._next_dialog += 1
+            take = min(td.shape[0], self.total_frames - self._frames)
+            td = td[:take]
+            self._frames += take
+            pending.append(td)
+            n_pending += take
+            while n_pending >= self.frames_per_batch:
+                batch, pending, n_pending = _split(pending, self.frames_per_batch)
+                yield self._emit(batch)
+        if n_pending:
+            yield self._emit(torch.cat(pending, 0))
+
+    def _emit(self, batch: TensorDict) -> TensorDict | None:
+        if self.replay_buffer is not None:
+            self.replay_buffer.extend(batch)
+            return None
+        return batch
+
+    def extend(self, buffer: Any) -> int:
+        """Write every remaining tuple into ``buffer`` (a replay buffer or storage); returns the count."""
+        n = 0
+        for batch in OfflineCollector._batches(self):
+            if hasattr(buffer, "extend"):
+                buffer.extend(batch)
+            else:  # a bare torchrl Storage
+                buffer.set(torch.arange(len(buffer), len(buffer) + batch.shape[0]), batch)
+            n += batch.shape[0]
+        return n
+
+    def _batches(self) -> Iterator[TensorDict]:
+        rb, self.replay_buffer = self.replay_buffer, None
+        try:
+            yield from self.iterator()
+        finally:
+            self.replay_buffer = rb
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        """Replay is deterministic; the seed only matters to a policy's own randomness."""
+        return seed
+
+    def state_dict(self) -> OrderedDict:
+        return OrderedDict(next_dialog=self._next_dialog, frames=self._frames)
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        self._next_dialog = int(state_dict["next_dialog"])
+        self._frames = int(state_dict["frames"])
+
+    def reset(self) -> None:
+        self._next_dialog = 0
+        self._frames = 0
+
+    def shutdown(self, timeout: float | None = None, close_env: bool = True, raise_on_error: bool = True) -> None:
+        if self._env is not None and close_env:
+            self._env.close()
+        self._env = None
+
+    # -- per dialog ----------------------------------------------------------------------------
+    def track_ids(self, k: int) -> tuple[TrackIds, TrackIds]:
+        d = self.dialogs[k]
+        return tuple(
+            TrackIds(agent=a, speaker=self._index["speaker"][d.speakers[a]], role=self._index["role"][d.roles[a]],
+                     dialog=k, session=self._index["session"][d.session], episode=2 * k + a)
+            for a in (0, 1)
+        )  # type: ignore[return-value]
+
+    def collect_dialog(self, k: int) -> TensorDict:
+        """All tuples of dialog ``k`` (agent 0's trajectory, then agent 1's)."""
+        if self.fast:
+            return dialog_tensordict(
+                self.dialogs[k], self.track_ids(k), own_action=self.mdp.own_action_state, n_actions=self.n_actions,
+                max_run_s=self.mdp.own_action_max_run_s,
+            )
+        return self._step_dialog(k)
+
+    def _step_dialog(self, k: int) -> TensorDict:
+        if self._env is None:
+            self._env = DyadParallelEnv(self.dialogs, mode="replay", action_names=self.action_names, mdp=self.mdp)
+        env = self._env
+        obs, infos = env.reset(options={"dialog": k})
+        agents = list(env.possible_agents)
+        F = env.n_features
+        rows: dict[str, dict[Any, list]] = {a: {key: [] for key in ("obs", "act", "next", "rew", "trunc", "t")} for a in agents}
+        t = 0
+        while env.agents:
+            actions = self.policy(obs, infos) if self.policy is not None else {a: infos[a]["recorded_action"] for a in agents}
+            nobs, rew, term, trunc, infos = env.step(actions)
+            for a in agents:
+                r = rows[a]
+                r["obs"].append(obs[a])
+                r["act"].append(int(actions[a]))
+                r["next"].append(nobs[a])
+                r["rew"].append(rew[a])
+                r["trunc"].append(trunc[a] or term[a])
+                r["t"].append(t)
+            obs = nobs
+            t += 1
+        ids = self.track_ids(k)
+        hop = self.dialogs[k].hop_s
+        parts = []
+        for i, a in enumerate(agents):
+            r = rows[a]
+            o, no = np.stack(r["obs"]), np.stack(r["next"])
+            n = o.shape[0]
+            tt = np.asarray(r["t"], dtype=np.int64) + env.start_frame
+            trunc_arr = np.asarray(r["trunc"], dtype=bool)[:, None]
+            cols: dict[Any, np.ndarray] = {
+                schema.OBSERVATION: np.ascontiguousarray(o[:, :F]),
+                schema.ACTION: np.asarray(r["act"], dtype=np.int64),
+                schema.NEXT_OBSERVATION: np.ascontiguousarray(no[:, :F]),
+                schema.REWARD: np.asarray(r["rew"], dtype=np.float32)[:, None],
+                schema.DONE: trunc_arr.copy(),
+                schema.TERMINATED: np.zeros((n, 1), dtype=bool),
+                schema.TRUNCATED: trunc_arr,
+                schema.AGENT: np.full(n, ids[i].agent, dtype=np.int64),
+                schema.SPEAKER: np.full(n, ids[i].speaker, dtype=np.int64),
+                schema.ROLE: np.full(n, ids[i].role, dtype=np.int64),
+                schema.DIALOG: np.full(n, ids[i].dialog, dtype=np.int64),
+                schema.SESSION: np.full(n, ids[i].session, dtype=np.int64),
+                schema.EPISODE: np.full(n, ids[i].episode, dtype=np.int64),
+                schema.FRAME: tt,
+                schema.TIME: ((tt + 1) * hop).astype(np.float32),
+            }
+            if env.own_dim:
+                cols[schema.OWN_ACTION_STATE] = np.ascontiguousarray(o[:, F:])
+                cols[schema.NEXT_OWN_ACTION_STATE] = np.ascontiguousarray(no[:, F:])
+            parts.append(columns_to_td(cols))
+        return torch.cat(parts, 0)
+
+
+def _split(pending: list[TensorDict], n: int) -> tuple[TensorDict, list[TensorDict], int]:
+    """Take the first ``n`` rows of the pending parts; return them, the rest and its size."""
+    out, rest, need = [], [], n
+    for td in pending:
+        if need == 0:
+            rest.append(td)
+        elif td.shape[0] <= need:
+            out.append(td)
+            need -= td.shape[0]
+        else:
+            out.append(td[:need])
+            rest.append(td[need:])
+            need = 0
+    return torch.cat(out, 0), rest, sum(t.shape[0] for t in rest)

@@ -1,0 +1,94 @@
+"""Offline collection: fast path == stepping the env with recorded actions == the dataset."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from dyad.mdp import schema
+from dyad.mdp.collector import OfflineCollector
+from dyad.mdp.config import MdpConfig
+from dyad.mdp.dataset import build_dataset_from_arrays
+from dyad.mdp.synthetic import synthetic_corpus_arrays
+
+ACTIONS = ("none", "laugh", "smile")
+
+
+@pytest.fixture(scope="module")
+def dialogs():
+    return synthetic_corpus_arrays(3, 2, n_frames=150, n_features=5, n_actions=3, seed=7)
+
+
+def _assert_identical(a: TensorDict, b: TensorDict) -> None:
+    assert set(a.keys(True, True)) == set(b.keys(True, True))
+    assert a.batch_size == b.batch_size
+    for key in a.keys(True, True):
+        x, y = a.get(key), b.get(key)
+        assert x.dtype == y.dtype and x.shape == y.shape, key
+        assert torch.equal(x, y), key
+
+
+@pytest.mark.parametrize("own_action", [False, True])
+def test_step_path_equals_fast_path_exactly(dialogs, own_action):
+    mdp = MdpConfig(own_action_state=own_action)
+    fast = torch.cat(list(OfflineCollector(dialogs, action_names=ACTIONS, mdp=mdp, frames_per_batch=997)), 0)
+    slow = torch.cat(list(OfflineCollector(dialogs, action_names=ACTIONS, mdp=mdp, frames_per_batch=997, fast=False)), 0)
+    _assert_identical(fast, slow)
+    assert fast.shape[0] == sum(d.n_transitions for d in dialogs)
+
+
+def test_step_path_can_disagree(dialogs):
+    # the equality above is not vacuous: acting otherwise than recorded changes the actions
+    slow = OfflineCollector(dialogs[:1], action_names=ACTIONS, fast=False,
+                            policy=lambda obs, infos: {a: 2 for a in obs}).collect_dialog(0)
+    fast = OfflineCollector(dialogs[:1], action_names=ACTIONS).collect_dialog(0)
+    assert not torch.equal(slow[schema.ACTION], fast[schema.ACTION])
+    assert torch.equal(slow[schema.NEXT_OBSERVATION], fast[schema.NEXT_OBSERVATION])  # partners do not react
+
+
+def test_collector_equals_dataset(dialogs, tmp_path):
+    ds = build_dataset_from_arrays(dialogs, feature_names=[f"f{i}" for i in range(5)], action_names=ACTIONS,
+                                   cache_dir=tmp_path)
+    col = OfflineCollector(dialogs, action_names=ACTIONS, frames_per_batch=10**6)
+    (batch,) = list(col)
+    _assert_identical(batch, ds.td.to_tensordict())
+    assert col.tables == ds.tables
+
+
+def test_batches_sizes_and_total_frames(dialogs):
+    n = sum(d.n_transitions for d in dialogs)
+    col = OfflineCollector(dialogs, action_names=ACTIONS, frames_per_batch=100)
+    sizes = [b.shape[0] for b in col]
+    assert sum(sizes) == n and all(s == 100 for s in sizes[:-1]) and len(sizes) == len(col)
+    capped = OfflineCollector(dialogs, action_names=ACTIONS, frames_per_batch=64, total_frames=300)
+    assert sum(b.shape[0] for b in capped) == 300
+
+
+def test_feeds_replay_buffers_and_storages(dialogs, tmp_path):
+    from torchrl.data import LazyMemmapStorage, LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
+
+    n = sum(d.n_transitions for d in dialogs)
+    rb = TensorDictReplayBuffer(storage=LazyMemmapStorage(n, scratch_dir=tmp_path), batch_size=32)
+    assert OfflineCollector(dialogs, action_names=ACTIONS, frames_per_batch=500).extend(rb) == n
+    assert len(rb) == n
+    sample = rb.sample()
+    assert sample[schema.OBSERVATION].shape == (32, 5) and sample[schema.REWARD].shape == (32, 1)
+    # replay_buffer= : torchrl convention, the iterator yields None and fills the buffer
+    rb2 = ReplayBuffer(storage=LazyTensorStorage(n))
+    col = OfflineCollector(dialogs, action_names=ACTIONS, frames_per_batch=500, replay_buffer=rb2)
+    assert all(b is None for b in col) and len(rb2) == n
+    # a bare storage
+    st = LazyTensorStorage(n)
+    OfflineCollector(dialogs, action_names=ACTIONS, frames_per_batch=500).extend(st)
+    assert len(st) == n and torch.equal(st[torch.arange(n)][schema.FRAME], rb2.storage[torch.arange(n)][schema.FRAME])
+
+
+def test_state_dict_resumes(dialogs):
+    col = OfflineCollector(dialogs, action_names=ACTIONS, frames_per_batch=10**6)
+    full = torch.cat(list(col), 0)
+    col2 = OfflineCollector(dialogs, action_names=ACTIONS, frames_per_batch=10**6)
+    col2.load_state_dict({"next_dialog": 2, "frames": 0})
+    rest = torch.cat(list(col2), 0)
+    k = sum(d.n_transitions for d in sorted(dialogs, key=lambda d: (d.session, d.dialog))[:2])
+    assert torch.equal(rest[schema.OBSERVATION], full[k:][schema.OBSERVATION])

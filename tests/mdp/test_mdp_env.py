@@ -1,0 +1,146 @@
+"""dyad/Backchannel-v0: PettingZoo API and seed tests, torchrl wrapper specs, replay semantics."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from dyad.mdp.config import MdpConfig
+from dyad.mdp.env import ENV_ID, NO_ACTION, DyadParallelEnv
+from dyad.mdp.synthetic import synthetic_corpus_arrays, synthetic_dialog
+from dyad.mdp.tuples import MdpError
+
+ACTIONS = ("none", "laugh", "smile")
+
+
+@pytest.fixture(scope="module")
+def dialogs():
+    return synthetic_corpus_arrays(2, 2, n_frames=120, n_features=6, n_actions=3, seed=3)
+
+
+def _env(dialogs, **kw):
+    return DyadParallelEnv(dialogs, action_names=ACTIONS, **kw)
+
+
+def test_parallel_api_test(dialogs):
+    from pettingzoo.test import parallel_api_test
+
+    parallel_api_test(_env(dialogs), num_cycles=1000)
+    parallel_api_test(_env(dialogs, mdp=MdpConfig(own_action_state=True)), num_cycles=1000)
+
+
+def test_parallel_seed_test(dialogs):
+    from pettingzoo.test import parallel_seed_test
+
+    parallel_seed_test(lambda: _env(dialogs))
+
+
+def test_torchrl_wrapper_check_env_specs(dialogs):
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torchrl warns that it was tested with PettingZoo 1.24
+        env = PettingZooWrapper(_env(dialogs), return_state=False)
+    check_env_specs(env)
+    assert env.group_map == {"speaker": ["speaker_0", "speaker_1"]}
+    td = env.rollout(500, break_when_any_done=True)
+    n = td.shape[0]
+    assert n in {d.n_frames - 1 for d in dialogs}
+    assert td["next", "speaker", "truncated"][-1].all() and not td["next", "speaker", "terminated"].any()
+
+
+def test_registered_and_made():
+    import pettingzoo
+
+    assert ENV_ID in pettingzoo.parallel_registry
+    env = pettingzoo.make("parallel", ENV_ID, dialogs=[synthetic_dialog("x", "s", n_frames=30, n_features=4)])
+    obs, _ = env.reset(seed=0)
+    assert obs["speaker_0"].shape == (4,)
+
+
+def test_no_argument_env_runs():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = DyadParallelEnv()
+    obs, infos = env.reset(seed=0)
+    assert set(obs) == {"speaker_0", "speaker_1"}
+    assert obs["speaker_0"].shape == (env.n_features,) and env.n_actions == len(env.action_names)
+    steps = 0
+    while env.agents:
+        env.step({a: infos[a]["recorded_action"] for a in env.agents} if steps == 0 else {a: 0 for a in env.agents})
+        steps += 1
+    assert steps == env.n_frames - 1
+
+
+def test_replay_semantics_and_role_swap(dialogs):
+    env = _env(dialogs)
+    d = dialogs[1]
+    obs, infos = env.reset(options={"dialog": d.dialog})
+    np.testing.assert_array_equal(obs["speaker_0"], d.features[1][0])
+    np.testing.assert_array_equal(obs["speaker_1"], d.features[0][0])
+    assert infos["speaker_0"]["recorded_action"] == d.actions[0, 0]
+    # recorded partners do not react: whatever the agents do, the next frame is the recording's
+    obs_a, rew_a, *_ = env.step({"speaker_0": 0, "speaker_1": 0})
+    env.reset(options={"dialog": d.dialog})
+    obs_b, rew_b, *_ = env.step({"speaker_0": 2, "speaker_1": 1})
+    for a in ("speaker_0", "speaker_1"):
+        np.testing.assert_array_equal(obs_a[a], obs_b[a])
+        assert rew_a[a] == rew_b[a]
+    assert rew_a["speaker_0"] == pytest.approx(d.rewards[0, 1]) and rew_a["speaker_1"] == pytest.approx(d.rewards[1, 1])
+    # run to the end: only the last step is truncated, with no recorded action after it
+    t = 1
+    while True:
+        _, _, term, trunc, infos = env.step({"speaker_0": 0, "speaker_1": 0})
+        t += 1
+        assert not any(term.values())
+        if any(trunc.values()):
+            break
+    assert t == d.n_frames - 1 and env.agents == []
+    assert infos["speaker_0"]["recorded_action"] == NO_ACTION
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({"speaker_0": 0, "speaker_1": 0})
+
+
+def test_spaces_are_cached_and_actions_checked(dialogs):
+    env = _env(dialogs)
+    assert env.observation_space("speaker_0") is env.observation_space("speaker_0")
+    assert env.action_space("speaker_1") is env.action_space("speaker_1")
+    assert env.action_space("speaker_0").n == 3
+    env.reset(seed=1)
+    with pytest.raises(ValueError, match="outside"):
+        env.step({"speaker_0": 3, "speaker_1": 0})
+    with pytest.raises(KeyError, match="speaker_1"):
+        env.step({"speaker_0": 0})
+
+
+def test_max_cycles_truncates(dialogs):
+    env = _env(dialogs, max_cycles=5)
+    env.reset(seed=0)
+    for i in range(5):
+        _, _, _, trunc, _ = env.step({"speaker_0": 0, "speaker_1": 0})
+    assert all(trunc.values()) and env.agents == []
+
+
+def test_own_action_state_in_env(dialogs):
+    env = _env(dialogs, mdp=MdpConfig(own_action_state=True, own_action_max_run_s=0.1))
+    obs, _ = env.reset(seed=0)
+    F = env.n_features
+    assert obs["speaker_0"].shape == (F + 4,)
+    assert obs["speaker_0"][F:].tolist() == [1, 0, 0, 0]
+    obs, *_ = env.step({"speaker_0": 1, "speaker_1": 0})
+    np.testing.assert_allclose(obs["speaker_0"][F:], [0, 1, 0, 0.25])
+    obs, *_ = env.step({"speaker_0": 1, "speaker_1": 2})
+    np.testing.assert_allclose(obs["speaker_0"][F:], [0, 1, 0, 0.5])
+    np.testing.assert_allclose(obs["speaker_1"][F:], [0, 0, 1, 0.25])
+
+
+def test_bad_env_input():
+    d = synthetic_dialog("d", "s", n_frames=30, n_features=4)
+    d.actions[1, 7] = 2
+    with pytest.raises(MdpError, match="outside the 2-action space"):
+        DyadParallelEnv([d], action_names=("none", "laugh"))
+    with pytest.raises(MdpError, match="at least one dialog"):
+        DyadParallelEnv([], action_names=ACTIONS)
