@@ -77,6 +77,8 @@ def cached_features(
     """
     cfg = cfg or FeatureConfig()
     speaker = dialog.speakers[speaker_index]
+    if speaker.audio is None:
+        raise ValueError(f"dialog {dialog.id}: speaker {speaker.id} (index {speaker_index}) has no audio channel")
     shape = (n_frames(dialog.duration, cfg.hop_s), len(feature_names(cfg)))
     path = None
     if cache_dir is not None:

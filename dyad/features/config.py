@@ -125,10 +125,10 @@ class FeatureConfig:
             raise ValueError(f"features.n_fft={self.n_fft} is smaller than the window ({self.win_samples} samples)")
         if not 0 < self.f0_min_hz < self.f0_max_hz <= self.sample_rate / 2:
             raise ValueError(f"features: need 0 < f0_min_hz < f0_max_hz <= Nyquist, got {self.f0_min_hz}, {self.f0_max_hz}")
-        if self.sample_rate / self.f0_min_hz + 2 >= self.win_samples:
+        if self.sample_rate / self.f0_min_hz + 1 > self.win_samples / 2:
             raise ValueError(
-                f"features.f0_min_hz={self.f0_min_hz}: one period ({self.sample_rate / self.f0_min_hz:.0f} samples) "
-                f"must fit well inside the {self.win_samples}-sample window"
+                f"features.f0_min_hz={self.f0_min_hz}: the longest period ({self.sample_rate / self.f0_min_hz:.0f} samples) "
+                f"must fit twice in the {self.win_samples}-sample window (YIN compares a span with the next)"
             )
         if self.pitch_backend == "praat" and self.f0_min_hz < 3.0 / self.win_s - 1e-9:
             raise ValueError(

@@ -1,0 +1,61 @@
+"""Config, YAML twin, names and hash."""
+
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from dyad.features import FeatureConfig, config_hash, descriptor_names, extract_features, feature_names
+
+YAML = Path(__file__).resolve().parents[2] / "conf" / "features" / "default.yaml"
+
+
+def test_yaml_keys_and_values_are_the_dataclass_defaults():
+    data = yaml.safe_load(YAML.read_text())
+    assert list(data) == [f.name for f in fields(FeatureConfig)]
+    assert FeatureConfig.from_dict(data) == FeatureConfig()
+
+
+def test_209_names_in_order():
+    names = feature_names()
+    assert len(names) == len(set(names)) == 209
+    assert names[:11] == [f"mfcc1__{f}" for f in ("mean", "std", "skewness", "kurtosis", "range", "min", "max", "q1", "q3", "median", "iqr")]
+    assert descriptor_names() == [f"mfcc{k}" for k in range(1, 14)] + [
+        "intensity_db", "pitch_st", "pitch_conf", "d_intensity_db", "d_pitch_st", "d_pitch_conf"]
+    assert descriptor_names(FeatureConfig(include_c0=True))[0] == "mfcc0"
+
+
+def test_c0_option_changes_the_first_descriptor(signals):
+    x = signals.speechlike(2.0, seed=30)
+    a, b = extract_features(x), extract_features(x, FeatureConfig(include_c0=True))
+    np.testing.assert_array_equal(a[:, 11:22], b[:, 22:33])  # c1 moves one slot right
+    assert not np.allclose(a[:, :11], b[:, :11])
+
+
+def test_hash_is_stable_and_sensitive():
+    assert config_hash(FeatureConfig()) == config_hash(FeatureConfig())
+    assert config_hash(FeatureConfig()) != config_hash(FeatureConfig(silence_db=-60.0))
+    assert config_hash(FeatureConfig()) == config_hash(FeatureConfig(block_frames=1))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"hop_s": 0.0251}, "whole number"),
+        ({"n_fft": 512}, "n_fft"),
+        ({"f0_min_hz": 30.0}, "must fit twice"),
+        ({"pitch_scale": "mel"}, "pitch_scale"),
+        ({"nonfinite": "ignore"}, "nonfinite"),
+        ({"summary_s": 1.01}, "summary_s"),
+    ],
+)
+def test_bad_configs_are_rejected(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        FeatureConfig(**kwargs)
+
+
+def test_unknown_keys_are_rejected():
+    with pytest.raises(ValueError, match="unknown feature config keys"):
+        FeatureConfig.from_dict({"n_mfccs": 13})
