@@ -31,6 +31,8 @@ Example:
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy import ndimage, signal
 
@@ -116,8 +118,11 @@ def detrended_angles(x: np.ndarray, rate: float, cfg: HeadGestureConfig) -> np.n
 def _prominent_extrema(d: np.ndarray, prominence: float, wlen: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Indices, signs (+1 max, -1 min) and prominences of the prominent extrema of ``d``, by time."""
     kw = {"prominence": prominence, "wlen": max(3, wlen)}
-    hi, phi = signal.find_peaks(d, **kw)
-    lo, plo = signal.find_peaks(-d, **kw)
+    with warnings.catch_warnings():
+        # flat stretches give zero-prominence peaks; the prominence threshold drops them anyway
+        warnings.filterwarnings("ignore", message="some peaks have a prominence of 0")
+        hi, phi = signal.find_peaks(d, **kw)
+        lo, plo = signal.find_peaks(-d, **kw)
     idx = np.r_[hi, lo]
     sgn = np.r_[np.ones(hi.size, np.int8), -np.ones(lo.size, np.int8)]
     prom = np.r_[phi["prominences"], plo["prominences"]]

@@ -124,7 +124,8 @@ def pace_from_events(
         window_s: window length W (s), a whole number of frames.
         alignment: ``"past"`` | ``"centred"`` | ``"future"`` (module docstring).
         edge: ``"full_window"`` divides by W; ``"covered"`` by the part of the window inside
-            the dialog (no warm-up dip at the start, noisier there).
+            the dialog (no warm-up dip at the start, noisier there; 0 where nothing of the
+            window is inside).
 
     Returns:
         float32 (T,).
@@ -136,8 +137,11 @@ def pace_from_events(
     if edge not in EDGE_MODES:
         raise ValueError(f"edge={edge!r}: expected one of {list(EDGE_MODES)}")
     counts = windowed_sum(ce_times, ce_weights, n_frames, hop_s, window_s, alignment)
-    denom = window_s if edge == "full_window" else covered_seconds(n_frames, hop_s, window_s, alignment)
-    return (counts / denom).astype(np.float32)
+    if edge == "full_window":
+        return (counts / window_s).astype(np.float32)
+    covered = covered_seconds(n_frames, hop_s, window_s, alignment)
+    # a window entirely outside the dialog (the last future frame) holds nothing: pace 0
+    return np.divide(counts, covered, out=np.zeros_like(counts), where=covered > 0).astype(np.float32)
 
 
 def mtbce_from_events(

@@ -1,0 +1,194 @@
+"""Connection events and the agents' rewards on hand-built dialogs with exact expected values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dyad.corpus.model import Dialog, Event, HeadMotion, Speaker, Turn
+from dyad.rewards import RewardConfig, agent_rewards, connection_events, mtbce, pace
+from dyad.rewards.connection_events import as_reward_config
+
+HOP = 0.025
+
+
+def frame_at(stamp: float) -> int:
+    return int(round(stamp / HOP)) - 1
+
+
+def two_party_dialog() -> Dialog:
+    """A: 0, B: 1. Expected CEs (time, type, party):
+
+    1.5 backchannel B (laugh during A's turn), 4.0 adjacency pair B (overlap 0.2 s),
+    5.5 backchannel A (laugh during B's turn), 14.5 adjacency pair B (gap 0.5 s),
+    16.2 adjacency pair A (gap 0.2 s), 17.2 backchannel A (nod 0.8 s after B's turn ended).
+    Not CEs: A's [10,14) after a 2 s gap, B's [23,30) overlapping A's [20,25) by 2 s, A's laugh
+    in its own turn at 20 s, B's smile starting exactly 1 s after A's turn [16.2, 18) ended
+    (the after-turn window is half-open).
+    """
+    a = Speaker(
+        "a", "F",
+        turns=[Turn(0, 4), Turn(10, 14), Turn(16.2, 18), Turn(20, 25)],
+        events=[Event("laugh", 5.0, 5.5), Event("laugh", 20.0, 20.5), Event("nod", 16.8, 17.2)],
+    )
+    b = Speaker(
+        "b", "M",
+        turns=[Turn(3.8, 8), Turn(14.5, 16), Turn(23, 30)],
+        events=[Event("laugh", 1.0, 1.5), Event("smile", 19.0, 19.4)],
+    )
+    return Dialog("d", "s", (a, b), 40.0)
+
+
+def test_connection_events_of_the_two_party_dialog():
+    ces = connection_events(two_party_dialog())
+    got = [(c.time, c.type, c.party) for c in ces]
+    assert got == [
+        (1.5, "backchannel", 1),
+        (4.0, "adjacency_pair", 1),
+        (5.5, "backchannel", 0),
+        (14.5, "adjacency_pair", 1),
+        (16.2, "adjacency_pair", 0),
+        (17.2, "backchannel", 0),
+    ]
+    ap = [c for c in ces if c.type == "adjacency_pair"]
+    assert [round(c.delay, 3) for c in ap] == [-0.2, 0.5, 0.2]
+    assert [c.kind for c in ces if c.type == "backchannel"] == ["laugh", "laugh", "nod"]
+
+
+def test_whose_reward_and_party_filter():
+    d = two_party_dialog()
+    t19, t18975, t162, t16175 = frame_at(19.0), frame_at(18.975), frame_at(16.2), frame_at(16.175)
+    r = agent_rewards(d)
+    assert r.shape == (2, 1600) and r.dtype == np.float32
+    # agent A (row 0) is rewarded with B's pace: B's backchannels + all joint CEs (default)
+    # = {1.5, 4.0, 14.5, 16.2}
+    assert r[0, t162] == pytest.approx(4 / 15)  # (1.2, 16.2]
+    assert r[0, t16175] == pytest.approx(3 / 15)
+    assert r[0, t18975] == pytest.approx(3 / 15)  # (3.975, 18.975]: 4.0 inside
+    assert r[0, t19] == pytest.approx(2 / 15)  # (4.0, 19.0]: 4.0 exactly at the edge, out
+    np.testing.assert_array_equal(r[0], pace(d, 1))
+    np.testing.assert_array_equal(r[1], pace(d, 0))
+    # agent B (row 1): A's backchannels {5.5, 17.2} + joint CEs {4.0, 14.5, 16.2}
+    assert r[1, t19] == pytest.approx(4 / 15)
+    # "both": A's own laughs/nods enter A's reward... i.e. B's pace counts A's backchannels too
+    both = agent_rewards(d, RewardConfig(backchannel_parties="both"))
+    assert both[0, t19] == pytest.approx(4 / 15)  # {5.5, 14.5, 16.2, 17.2}
+    # joint CEs restricted to the partner: only the pairs B completed count for B
+    jp = agent_rewards(d, RewardConfig(joint_parties="partner"))
+    assert jp[0, t19] == pytest.approx(1 / 15)  # {14.5}
+    assert jp[1, t19] == pytest.approx(3 / 15)  # A: {5.5, 16.2, 17.2}
+
+
+def test_weights_and_type_selection():
+    d = two_party_dialog()
+    cfg = RewardConfig(weights={"adjacency_pair": 0.5, "mutual_gaze": 1.0, "backchannel": 1.0, "directed_gaze": 1.0},
+                       backchannel_types={"laugh": 2.0, "smile": 1.0, "shake": 1.0})
+    r = agent_rewards(d, cfg)
+    # B's pace at 19.0: APs 14.5, 16.2 at weight 0.5 each
+    assert r[0, frame_at(19.0)] == pytest.approx(1.0 / 15)
+    # A's pace at 19.0: laugh 5.5 at weight 2, the nod no longer counts, APs 0.5 + 0.5
+    assert r[1, frame_at(19.0)] == pytest.approx(3.0 / 15)
+
+
+def test_alignment_modes_on_a_dialog():
+    d = two_party_dialog()
+    fut = pace(d, 1, RewardConfig(alignment="future"))
+    assert fut[frame_at(1.5)] == pytest.approx(3 / 15)  # (1.5, 16.5]: 4.0, 14.5, 16.2
+    cen = pace(d, 1, RewardConfig(alignment="centred"))
+    assert cen[frame_at(9.0)] == pytest.approx(3 / 15)  # (1.5, 16.5]: 1.5 at the edge is out
+    assert cen[frame_at(8.975)] == pytest.approx(4 / 15)  # (1.475, 16.475]: 1.5, 4.0, 14.5, 16.2
+    assert cen[frame_at(1.7)] == pytest.approx(2 / 15)  # (-5.8, 9.2]: 1.5, 4.0
+    m = mtbce(d, 1)
+    assert m[frame_at(16.2)] == pytest.approx(15 / 4)
+    assert np.isinf(m[frame_at(1.475)])
+
+
+def test_adjacency_pair_rules():
+    def ap(a_turns, b_turns, **kw):
+        d = Dialog("d", "s", (Speaker("a", "F", turns=a_turns), Speaker("b", "M", turns=b_turns)), 60.0)
+        # B's responses to A only (A never answering B's last turn is a failure of A's)
+        return [(round(c.time, 3), c.party, c.success) for c in connection_events(d, RewardConfig(**kw), include_failed=True)
+                if c.type == "adjacency_pair" and c.party == 1]
+
+    # gap exactly max_gap counts; just above it is a failure at end + max_gap
+    assert ap([Turn(0, 2)], [Turn(3.0, 4)]) == [(3.0, 1, True)]
+    assert ap([Turn(0, 2)], [Turn(3.01, 4)]) == [(3.0, 1, False)]
+    # overlap exactly max_overlap counts at the first part's end; more is an interruption
+    assert ap([Turn(0, 2)], [Turn(1.5, 4)]) == [(2.0, 1, True)]
+    assert ap([Turn(0, 2)], [Turn(1.4, 4)]) == []
+    # a turn is answered once: B's "yes" then B's next utterance are one transition
+    assert ap([Turn(0, 2)], [Turn(2.2, 2.5), Turn(2.9, 5)]) == [(2.2, 1, True)]
+    # A pausing inside its own talk is no transition and no failure
+    assert ap([Turn(0, 2), Turn(2.5, 4)], [Turn(4.3, 6)]) == [(4.3, 1, True)]
+    # B speaking through A's short turn: no transition
+    assert ap([Turn(2, 3)], [Turn(0, 10)]) == []
+    assert ap([Turn(0, 2)], [Turn(2.5, 4)], adjacency_max_gap_s=0.3) == [(2.3, 1, False)]
+
+
+def test_backchannel_context():
+    a = Speaker("a", "F", turns=[Turn(0, 5)])
+    b = Speaker("b", "M", events=[Event("laugh", 5.9, 6.2), Event("laugh", 6.0, 6.3), Event("smile", 4.0, 4.0)])
+    d = Dialog("d", "s", (a, b), 20.0)
+    got = [(c.time, c.kind) for c in connection_events(d) if c.type == "backchannel"]
+    # 5.9 starts within 1 s after the turn (counted at its end); 6.0 = end + 1 s exactly is out;
+    # a point event inside the turn counts
+    assert got == [(4.0, "smile"), (6.2, "laugh")]
+    loose = [c.time for c in connection_events(d, RewardConfig(backchannel_requires_partner_turn=False)) if c.type == "backchannel"]
+    assert loose == [4.0, 6.2, 6.3]
+
+
+def test_mutual_gaze_from_annotations():
+    a = Speaker("a", "F", events=[Event("gaze_at_partner", 1.0, 3.0), Event("gaze_at_partner", 10.0, 11.0)])
+    b = Speaker("b", "M", events=[Event("gaze_at_partner", 1.5, 2.0), Event("gaze_at_partner", 2.5, 4.0),
+                                  Event("gaze_at_partner", 20.0, 21.0)])
+    d = Dialog("d", "s", (a, b), 30.0)
+    ces = [c for c in connection_events(d, include_failed=True) if c.type == "mutual_gaze"]
+    ok = [(c.time, c.party, round(c.delay, 3)) for c in ces if c.success]
+    # B looks back at 1.5 (delay 0.5) and again at 2.5 (A still looking: delay 1.5 from A's look)
+    assert ok == [(1.5, 1, 0.5), (2.5, 1, 1.5)]
+    assert not any(c.one_sided for c in ces)
+    failed = sorted((c.time, c.party) for c in ces if not c.success)
+    # A's look at 10 and B's look at 20 are not returned within 2 s (party = who failed to return)
+    assert failed == [(12.0, 1), (22.0, 0)]
+    # failed CEs never count in the pace
+    assert pace(d, 1, RewardConfig(joint_parties="partner"))[frame_at(23.0)] == 0.0
+
+
+def test_directed_gaze_is_zero_unless_annotated():
+    d = two_party_dialog()
+    assert not [c for c in connection_events(d) if c.type == "directed_gaze"]
+    a = Speaker("a", "F", events=[Event("directed_gaze", 1.0, 2.0)])
+    b = Speaker("b", "M", events=[Event("directed_gaze", 1.2, 3.0)])
+    ces = connection_events(Dialog("d", "s", (a, b), 5.0))
+    assert [(c.type, c.time, c.party) for c in ces] == [("directed_gaze", 1.2, 1)]
+
+
+def test_one_sided_gaze_proxy_from_head_motion():
+    rate = 120.0
+    t = np.arange(0, 60, 1 / rate)
+    # A looks at B (yaw 0) except while away (yaw 30) in [20, 30) and [40, 50)
+    yaw = np.where(((t >= 20) & (t < 30)) | ((t >= 40) & (t < 50)), 30.0, 0.0)
+    head = HeadMotion(t, np.c_[np.zeros_like(t), np.zeros_like(t), yaw], rate=rate)
+    a = Speaker("a", "F", head=head)
+    # B speaks 0-20 (the reference direction) and 31-35; not around 50
+    b = Speaker("b", "M", turns=[Turn(0, 20), Turn(29, 35)])
+    d = Dialog("d", "s", (a, b), 60.0)
+    ces = [c for c in connection_events(d) if c.type == "mutual_gaze"]
+    # facing onsets at 0 (during B's turn), 30 (during B's turn), 50 (no partner turn: no CE);
+    # counted once the facing held 0.3 s
+    assert [(round(c.time, 3), c.party, c.one_sided, c.source) for c in ces] == [
+        (0.3, 0, True, "head_pose_proxy"),
+        (30.3, 0, True, "head_pose_proxy"),
+    ]
+    assert not [c for c in connection_events(d, RewardConfig(gaze_source="annotations")) if c.type == "mutual_gaze"]
+
+
+def test_config_from_mapping_and_errors():
+    cfg = as_reward_config({"window_s": 10.0, "detector": {"causal": True}})
+    assert cfg.window_s == 10.0 and cfg.detector.causal
+    with pytest.raises(ValueError, match="backchannel_parties"):
+        RewardConfig(backchannel_parties="self")
+    with pytest.raises(ValueError, match="unknown CE types"):
+        RewardConfig(weights={"eye_roll": 1.0})
+    with pytest.raises(ValueError, match="whole number of frames"):
+        pace(two_party_dialog(), 0, RewardConfig(window_s=1.01))
