@@ -197,3 +197,19 @@ def test_builder_rejects_label_outside_action_space(tmp_path):
     with pytest.raises(MdpError, match="d_big.*outside the 3-action space"):
         _build([a], tmp_path)
     assert [p.name for p in tmp_path.iterdir() if not p.name.endswith(".lock")] == []
+
+
+def test_yaml_keys_are_exactly_the_config_fields():
+    import dataclasses
+    from pathlib import Path
+
+    import yaml
+
+    import dyad
+
+    path = Path(dyad.__file__).parent / "conf" / "mdp" / "default.yaml"
+    data = yaml.safe_load(path.read_text())
+    fields = {f.name: f.default for f in dataclasses.fields(MdpConfig)}
+    assert set(data) == set(fields)
+    assert data == fields
+    MdpConfig(**data)

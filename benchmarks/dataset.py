@@ -1,0 +1,221 @@
+"""Benchmark of the MDP stage: dataset build, env stepping, interactive simulated stepping.
+
+1. **Dataset build** at the paper's scale: a 10-hour corpus (both agents: ~2.9 M tuples,
+   ~2.4 GB of float32 observations, ~4.9 GB on disk with the next observations) built from
+   per-dialog cached features and rewards. The per-dialog caches are synthesised directly
+   (random float32 features (T, 209) per speaker saved as ``.npy``, rewards and labels of
+   the right sizes): this measures the MDP stage, not feature extraction. The build runs in
+   a child process so its peak RSS (VmHWM) is its own. Baseline, side by side: writing the
+   same bytes the dataset holds to disk with plain sequential ``write`` calls.
+   Targets: <= 120 s on 2 cores; peak RSS <= 1.5x the output size.
+2. **Env stepping** in steps/s: the raw PettingZoo env and the same env through torchrl's
+   ``PettingZooWrapper`` (ratio = wrapper overhead).
+3. **Interactive simulated stepping** (target >= 40 steps/s = real time): the env in
+   simulated mode with the simulator's InteractivePartner, streaming features and pace
+   rewards, if ``dyad.simulate`` is available.
+
+Run: ``python benchmarks/dataset.py [--hours 10] [--out /tmp/dyad-bench-mdp]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+HOP_S = 0.025
+N_FEATURES = 209
+ACTIONS = ("none", "laugh")
+
+
+def _vm_hwm_bytes() -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    return -1
+
+
+def synthesise_caches(root: Path, hours: float, dialog_minutes: float, n_sessions: int, seed: int = 0) -> list[dict]:
+    """Per-dialog cached arrays on disk: features per speaker, rewards (2, T), labels (2, T)."""
+    rng = np.random.default_rng(seed)
+    n_dialogs = max(n_sessions, int(round(hours * 60 / dialog_minutes)))
+    T = int(dialog_minutes * 60 / HOP_S)
+    root.mkdir(parents=True, exist_ok=True)
+    index = []
+    for k in range(n_dialogs):
+        d = root / f"d{k:04d}"
+        d.mkdir(exist_ok=True)
+        for i in (0, 1):
+            np.save(d / f"features_{i}.npy", rng.standard_normal((T, N_FEATURES), dtype=np.float32))
+        np.save(d / "rewards.npy", rng.random((2, T), dtype=np.float32))
+        np.save(d / "actions.npy", (rng.random((2, T)) < 0.05).astype(np.int64))
+        index.append({"dialog": f"d{k:04d}", "session": f"s{k % n_sessions}", "n_frames": T, "path": str(d)})
+    (root / "index.json").write_text(json.dumps(index))
+    return index
+
+
+def build_child(cache_root: Path, out: Path) -> dict:
+    """Child process: build the dataset from the caches; report time, peak RSS, size."""
+    from dyad.mdp.dataset import DialogHeader, build_dataset_from_arrays
+    from dyad.mdp.tuples import DialogArrays
+
+    index = json.loads((cache_root / "index.json").read_text())
+    headers = [DialogHeader(e["dialog"], e["session"], (f"{e['dialog']}_A", f"{e['dialog']}_B"), ("F", "M"), e["n_frames"]) for e in index]
+    rss0 = _vm_hwm_bytes()
+
+    def load(i: int) -> DialogArrays:
+        e = index[i]
+        d = Path(e["path"])
+        return DialogArrays(
+            dialog=e["dialog"], session=e["session"], speakers=headers[i].speakers, roles=headers[i].roles,
+            features=(np.load(d / "features_0.npy", mmap_mode="r"), np.load(d / "features_1.npy", mmap_mode="r")),
+            actions=np.load(d / "actions.npy"), rewards=np.load(d / "rewards.npy"), hop_s=HOP_S,
+        )
+
+    t0 = time.perf_counter()
+    ds = build_dataset_from_arrays(headers=headers, load=load, feature_names=[f"f{i}" for i in range(N_FEATURES)],
+                                   action_names=ACTIONS, cache_dir=out, config={"bench": 1}, force=True)
+    elapsed = time.perf_counter() - t0
+    size = sum(p.stat().st_size for p in ds.path.rglob("*.memmap"))
+    obs_bytes = ds.td["observation"].numel() * 4
+    return {"seconds": elapsed, "peak_rss": _vm_hwm_bytes(), "rss_before": rss0, "output_bytes": size,
+            "observation_bytes": obs_bytes, "tuples": len(ds), "path": str(ds.path)}
+
+
+def baseline_write(out_dir: Path, nbytes: int, chunk: int = 64 << 20) -> float:
+    """Seconds to write ``nbytes`` sequentially with plain ``write`` calls, fsynced."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    buf = np.random.default_rng(0).bytes(chunk)
+    path = out_dir / "baseline.bin"
+    t0 = time.perf_counter()
+    with open(path, "wb") as fh:
+        left = nbytes
+        while left > 0:
+            n = min(left, chunk)
+            fh.write(buf[:n])
+            left -= n
+        fh.flush()
+        os.fsync(fh.fileno())
+    elapsed = time.perf_counter() - t0
+    path.unlink()
+    return elapsed
+
+
+def bench_env(n_steps: int = 2000, repeats: int = 3) -> dict:
+    """Steps/s of the replay env: raw PettingZoo vs through torchrl's PettingZooWrapper."""
+    import torch
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    from dyad.mdp.env import DyadParallelEnv
+    from dyad.mdp.synthetic import synthetic_dialog
+
+    dialog = synthetic_dialog("bench", "s0", n_frames=n_steps + 1, n_features=N_FEATURES, seed=1)
+
+    def raw() -> float:
+        env = DyadParallelEnv([dialog], action_names=ACTIONS)
+        obs, infos = env.reset(seed=0)
+        t0 = time.perf_counter()
+        n = 0
+        while env.agents:
+            obs, *_ , infos = env.step({a: infos[a]["recorded_action"] for a in env.agents})
+            n += 1
+        return n / (time.perf_counter() - t0)
+
+    def wrapped() -> float:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            env = PettingZooWrapper(DyadParallelEnv([dialog], action_names=ACTIONS), return_state=False)
+        td = env.reset()
+        t0 = time.perf_counter()
+        n = 0
+        while True:
+            td["speaker", "action"] = torch.zeros(2, dtype=torch.int64)
+            td = env.step(td)
+            n += 1
+            if td["next", "done"].any():
+                break
+            td = td["next"]
+        return n / (time.perf_counter() - t0)
+
+    raw_sps = [raw() for _ in range(repeats)]
+    wrapped_sps = [wrapped() for _ in range(repeats)]
+    return {"raw_steps_per_s": statistics.median(raw_sps), "torchrl_steps_per_s": statistics.median(wrapped_sps)}
+
+
+def bench_simulated(n_steps: int = 400) -> dict | None:
+    """Steps/s of the env in simulated mode (InteractivePartner + streaming features + rewards)."""
+    try:
+        from dyad.mdp.env import DyadParallelEnv
+
+        env = DyadParallelEnv(mode="simulated")
+    except ImportError as exc:
+        return {"skipped": f"simulated mode unavailable: {exc}"}
+    env.reset(seed=0)
+    n_steps = min(n_steps, env.n_frames - 2)
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        env.step({a: 0 for a in env.agents})
+    sps = n_steps / (time.perf_counter() - t0)
+    return {"simulated_steps_per_s": sps, "steps": n_steps}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--hours", type=float, default=10.0)
+    p.add_argument("--dialog-minutes", type=float, default=5.0)
+    p.add_argument("--sessions", type=int, default=5)
+    p.add_argument("--out", type=Path, default=Path("/tmp/dyad-bench-mdp"))
+    p.add_argument("--keep", action="store_true", help="keep the caches and dataset")
+    p.add_argument("--skip-build", action="store_true")
+    p.add_argument("--child", choices=["build"], help=argparse.SUPPRESS)
+    args = p.parse_args()
+
+    if args.child == "build":
+        print(json.dumps(build_child(args.out / "caches", args.out / "datasets")))
+        return
+
+    results: dict = {}
+    if not args.skip_build:
+        t0 = time.perf_counter()
+        index = synthesise_caches(args.out / "caches", args.hours, args.dialog_minutes, args.sessions)
+        print(f"synthesised {len(index)} dialogs of cached arrays in {time.perf_counter() - t0:.1f} s (not timed)")
+        proc = subprocess.run([sys.executable, __file__, "--child", "build", "--out", str(args.out)],
+                              capture_output=True, text=True, check=True)
+        build = json.loads(proc.stdout.strip().splitlines()[-1])
+        base = baseline_write(args.out / "baseline", build["output_bytes"])
+        results["build"] = build
+        gb = 1e9
+        print(f"dataset: {build['tuples']:,} tuples, observations {build['observation_bytes'] / gb:.2f} GB, "
+              f"output {build['output_bytes'] / gb:.2f} GB")
+        print(f"build time: {build['seconds']:.1f} s (target <= 120 s); baseline sequential write of the same "
+              f"bytes: {base:.1f} s; ratio {build['seconds'] / base:.2f}x")
+        print(f"peak RSS: {build['peak_rss'] / gb:.2f} GB (before build {build['rss_before'] / gb:.2f} GB); "
+              f"ratio to output {build['peak_rss'] / build['output_bytes']:.2f}x (target <= 1.5x)")
+        if not args.keep:
+            shutil.rmtree(args.out, ignore_errors=True)
+    env = bench_env()
+    results["env"] = env
+    print(f"env steps/s (median of 3): raw PettingZoo {env['raw_steps_per_s']:.0f}, "
+          f"through torchrl PettingZooWrapper {env['torchrl_steps_per_s']:.0f} "
+          f"(ratio {env['raw_steps_per_s'] / env['torchrl_steps_per_s']:.1f}x)")
+    sim = bench_simulated()
+    results["simulated"] = sim
+    if sim and "simulated_steps_per_s" in sim:
+        print(f"simulated interactive steps/s: {sim['simulated_steps_per_s']:.1f} over {sim['steps']} steps (target >= 40)")
+    else:
+        print(f"simulated interactive stepping: {sim['skipped']}")
+    print(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()
