@@ -12,6 +12,7 @@ detector:
   filter_order: ${reward.detector.filter_order}
   causal: ${reward.detector.causal}
   median_window_s: ${reward.detector.median_window_s}
+  median_rate_hz: ${reward.detector.median_rate_hz}
   min_swing_deg: ${reward.detector.min_swing_deg}
   min_prominence_deg: ${reward.detector.min_prominence_deg}
   min_relative_prominence: ${reward.detector.min_relative_prominence}

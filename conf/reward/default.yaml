@@ -29,6 +29,7 @@ detector:
   filter_order: 2
   causal: false
   median_window_s: 2.0
+  median_rate_hz: 20.0
   min_swing_deg: 3.0
   min_prominence_deg: 1.5
   min_relative_prominence: 0.3

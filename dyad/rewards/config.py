@@ -36,6 +36,9 @@ class HeadGestureConfig:
             timing, the same information an annotator has.
         median_window_s: length of the moving median subtracted from each angle to remove
             posture and slow drift.
+        median_rate_hz: the moving median is computed on the angles decimated to about this
+            rate (then interpolated; held in causal mode); 0 = at the full rate. The baseline
+            is slow, so 20 Hz loses nothing and is about 6x cheaper at 120 Hz.
         min_swing_deg: minimum peak-to-peak amplitude between two consecutive extrema.
         min_prominence_deg: minimum prominence of an extremum within ``2 * max_interval_s``
             (how far the angle moves away from it on both sides); rejects the end of a
@@ -61,6 +64,7 @@ class HeadGestureConfig:
     filter_order: int = 2
     causal: bool = False
     median_window_s: float = 2.0
+    median_rate_hz: float = 20.0
     min_swing_deg: float = 3.0
     min_prominence_deg: float = 1.5
     min_relative_prominence: float = 0.3

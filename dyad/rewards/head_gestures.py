@@ -105,13 +105,21 @@ def detrended_angles(x: np.ndarray, rate: float, cfg: HeadGestureConfig) -> np.n
         else:
             padlen = min(3 * (2 * len(sos) + 1), x.shape[0] - 1)
             x = signal.sosfiltfilt(sos, x, axis=0, padlen=padlen)
-    w = max(1, int(round(cfg.median_window_s * rate)))
+    # The median is a slow baseline: computing it on every `step`-th sample (at about
+    # median_rate_hz) gives the same baseline at a fraction of the cost.
+    step = max(1, int(rate // cfg.median_rate_hz)) if cfg.median_rate_hz > 0 else 1
+    sub = x[::step]
+    w = max(1, int(round(cfg.median_window_s * rate / step)))
     if cfg.causal:
         # trailing window [i - w + 1, i]: scipy's origin shifts the footprint to the past
-        med = ndimage.median_filter(x, size=(w, 1), origin=((w - 1) // 2, 0), mode="nearest")
+        med = ndimage.median_filter(sub, size=(w, 1), origin=((w - 1) // 2, 0), mode="nearest")
+        # hold the last baseline computed at or before each sample (never look ahead)
+        med = np.repeat(med, step, axis=0)[: x.shape[0]]
     else:
         w += 1 - w % 2  # odd, so the window is centred
-        med = ndimage.median_filter(x, size=(w, 1), mode="nearest")
+        med = ndimage.median_filter(sub, size=(w, 1), mode="nearest")
+        grid = np.arange(x.shape[0])
+        med = np.column_stack([np.interp(grid, grid[::step], med[:, k]) for k in range(x.shape[1])])
     return x - med
 
 

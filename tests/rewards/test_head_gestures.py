@@ -1,0 +1,136 @@
+"""Nod/shake detector on synthetic head motion with known gestures, noise and drift."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dyad.corpus.model import Event, HeadMotion, Speaker
+from dyad.rewards import HeadGestureConfig, detect_head_gestures, speaker_gestures
+from dyad.rewards.head_gestures import detrended_angles
+
+from .synthetic_head import match, synthetic_head
+
+RATE = 120.0
+
+
+@pytest.mark.parametrize("causal", [False, True], ids=["zero_phase", "causal"])
+def test_finds_95_percent_of_gestures_within_150_ms(causal):
+    cfg = HeadGestureConfig(causal=causal)
+    found = total = false = 0
+    for seed in (0, 1):
+        head, truth = synthetic_head(seed, minutes=10.0)
+        events = detect_head_gestures(head, cfg)
+        f, fp, start_err, _ = match(events, truth, tol_s=0.150)
+        found, total, false = found + f, total + len(truth), false + fp
+        assert np.all(np.abs(start_err) <= 0.150)
+    assert total > 200
+    assert found / total >= 0.95, f"recall {found}/{total}"
+    # false detections between the gestures stay rare too (20 minutes of motion)
+    assert false / 20.0 <= 1.0
+
+
+@pytest.mark.parametrize("causal", [False, True], ids=["zero_phase", "causal"])
+def test_at_most_one_false_event_per_minute_without_gestures(causal):
+    cfg = HeadGestureConfig(causal=causal)
+    n = 0
+    for seed in (100, 101):
+        head, truth = synthetic_head(seed, minutes=10.0, gestures=False)
+        assert truth == []
+        n += len(detect_head_gestures(head, cfg))
+    assert n / 20.0 <= 1.0, f"{n} false events in 20 minutes"
+
+
+def test_harsher_motion_still_meets_the_target_offline():
+    """More head wander (2 deg) and three posture shifts a minute."""
+    head, truth = synthetic_head(5, minutes=10.0, wander_deg=2.0, posture_shifts_per_min=3.0)
+    found, _, _, end_err = match(detect_head_gestures(head), truth, tol_s=0.150)
+    assert found / len(truth) >= 0.95
+    # the event ends at the gesture's last extremum
+    assert np.mean(np.abs(end_err) <= 0.150) >= 0.9
+    quiet, _ = synthetic_head(6, minutes=10.0, gestures=False, wander_deg=2.0, posture_shifts_per_min=3.0)
+    assert len(detect_head_gestures(quiet)) <= 10
+
+
+def _head(pitch, yaw, t):
+    return HeadMotion(t, np.c_[pitch, np.zeros_like(t), yaw], rate=RATE)
+
+
+def test_event_spans_first_to_last_extremum_and_types():
+    t = np.arange(0, 12, 1 / RATE)
+    burst = lambda t0, f, cycles: np.where((t >= t0) & (t < t0 + cycles / f), 6 * np.sin(2 * np.pi * f * (t - t0)), 0.0)
+    head = _head(burst(2.0, 2.0, 2), burst(7.0, 2.5, 1), t)
+    ev = detect_head_gestures(head)
+    assert [e.type for e in ev] == ["nod", "shake"]
+    # 2 Hz, 2 cycles from 2.0 s: extrema at 2.125 ... 2.875; 2.5 Hz, 1 cycle from 7.0: 7.1, 7.3
+    assert ev[0].start == pytest.approx(2.125, abs=0.02) and ev[0].end == pytest.approx(2.875, abs=0.02)
+    assert ev[1].start == pytest.approx(7.1, abs=0.02) and ev[1].end == pytest.approx(7.3, abs=0.02)
+    assert ev[0].source == "head_motion"
+
+
+def test_not_gestures():
+    t = np.arange(0, 20, 1 / RATE)
+    zeros = np.zeros_like(t)
+    # a glance away and back: one extremum only
+    glance = 20 * np.exp(-0.5 * ((t - 5) / 0.15) ** 2)
+    # a slow oscillation: extrema 1 s apart (> max_interval_s)
+    slow = np.where((t > 10) & (t < 14), 6 * np.sin(2 * np.pi * 0.5 * (t - 10)), 0.0)
+    # a diagonal (circular) oscillation: neither axis dominates
+    circ_p = np.where((t > 16) & (t < 17), 6 * np.sin(2 * np.pi * 2 * (t - 16)), 0.0)
+    circ_y = np.where((t > 16) & (t < 17), 6 * np.cos(2 * np.pi * 2 * (t - 16)), 0.0)
+    assert detect_head_gestures(_head(zeros, glance, t)) == []
+    assert detect_head_gestures(_head(slow, zeros, t)) == []
+    assert detect_head_gestures(_head(circ_p, circ_y, t)) == []
+    # too small: 2 deg peak-to-peak
+    small = np.where((t > 3) & (t < 4), 1.0 * np.sin(2 * np.pi * 2 * (t - 3)), 0.0)
+    assert detect_head_gestures(_head(small, zeros, t)) == []
+
+
+def test_dropouts():
+    t = np.arange(0, 12, 1 / RATE)
+    pitch = np.where((t >= 2) & (t < 3), 6 * np.sin(2 * np.pi * 2 * (t - 2)), 0.0)
+    pitch = np.where((t >= 7) & (t < 8), 6 * np.sin(2 * np.pi * 2 * (t - 7)), pitch)
+    short = pitch.copy()
+    short[(t > 2.3) & (t < 2.4)] = np.nan  # 0.1 s dropout: interpolated
+    short[(t > 7.2) & (t < 8.5)] = np.nan  # 1.3 s dropout: splits the series
+    ev = detect_head_gestures(_head(short, np.zeros_like(t), t))
+    assert [(e.type, round(e.start)) for e in ev] == [("nod", 2)]
+    assert detect_head_gestures(HeadMotion(np.zeros(0), np.zeros((0, 3)))) == []
+
+
+def test_causal_detrending_uses_only_the_past():
+    head, _ = synthetic_head(3, minutes=0.5)
+    x = head.angles[:, [0, 2]]
+    cfg = HeadGestureConfig(causal=True)
+    full = detrended_angles(x, RATE, cfg)
+    cut = 1500
+    np.testing.assert_allclose(detrended_angles(x[:cut], RATE, cfg), full[:cut], atol=1e-9)
+    offline = detrended_angles(x, RATE, HeadGestureConfig(causal=False))
+    assert not np.allclose(detrended_angles(x[:cut], RATE, HeadGestureConfig(causal=False)), offline[:cut], atol=1e-6)
+
+
+def test_bad_head_motion_names_the_file():
+    t = np.array([0.0, 0.1, 0.1, 0.2])
+    head = HeadMotion(t, np.zeros((4, 3)), source="Ses01F/head.txt")
+    with pytest.raises(ValueError, match=r"Ses01F/head.txt.*increase strictly"):
+        detect_head_gestures(head)
+
+
+def test_speaker_gestures_sources():
+    t = np.arange(0, 8, 1 / RATE)
+    pitch = np.where((t >= 2) & (t < 3), 6 * np.sin(2 * np.pi * 2 * (t - 2)), 0.0)
+    head = _head(pitch, np.zeros_like(t), t)
+    annotated = Event("nod", 5.0, 5.5, "elan:Nod")
+    both = Speaker("a", "F", events=[annotated], head=head)
+    only_head = Speaker("b", "M", head=head)
+    nothing = Speaker("c", "M")
+    ev, src = speaker_gestures(both, "auto")
+    assert ev == [annotated] and src == {"nod": "annotations", "shake": "detector"}
+    ev, src = speaker_gestures(only_head, "auto")
+    assert [e.type for e in ev] == ["nod"] and src["nod"] == "detector"
+    assert speaker_gestures(only_head, "annotations") == ([], {"nod": "none", "shake": "none"})
+    ev, src = speaker_gestures(both, "detector")
+    assert annotated not in ev and [e.type for e in ev] == ["nod"]
+    assert speaker_gestures(nothing, "auto")[1] == {"nod": "none", "shake": "none"}
+    with pytest.raises(ValueError, match="head_gestures"):
+        speaker_gestures(both, "sometimes")
