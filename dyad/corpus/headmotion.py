@@ -8,6 +8,8 @@ name the first bad line. Empty cells and ``NaN`` are marker dropouts and become 
 from __future__ import annotations
 
 import math
+import warnings
+from operator import methodcaller
 from pathlib import Path
 from typing import Sequence
 
@@ -39,12 +41,28 @@ def parse_numeric_rows(
         log: skip policy for malformed rows.
     """
     body = [ln for ln in lines if ln.strip()]
+    joined = "\n".join(body)
+    # Fast path: one vectorised parse, valid only if every row has exactly ncol cells (rows
+    # with too few and too many cells could otherwise compensate and shift the columns).
     if delimiter is None:
+        consistent = set(map(len, map(str.split, body))) == {ncol}
+    else:
+        consistent = (
+            set(map(methodcaller("count", delimiter), body)) == {ncol - 1}
+            and delimiter * 2 not in joined  # no empty cell inside a row,
+            and f"\n{delimiter}" not in joined and f"{delimiter}\n" not in joined  # nor at either end
+            and not joined.startswith(delimiter) and not joined.endswith(delimiter)
+        )
+    if consistent and body:
+        text = joined if delimiter is None else joined.replace(delimiter, " ")
         try:
-            flat = np.array(" ".join(body).split(), dtype=np.float64)
+            with warnings.catch_warnings():
+                # older numpy warns (instead of raising) when the text does not parse to its end
+                warnings.simplefilter("error", DeprecationWarning)
+                flat = np.fromstring(text, dtype=np.float64, sep=" ")
             if flat.size == len(body) * ncol:
                 return flat.reshape(len(body), ncol)
-        except ValueError:
+        except (ValueError, DeprecationWarning):
             pass
     rows: list[list[float]] = []
     for i, raw in enumerate(lines, start=first_line):

@@ -255,7 +255,7 @@ def detect_channel_map(
                 block = f.read(min(n, info.frames - a), dtype="float32", always_2d=True)
                 if block.size == 0:
                     continue
-                acc += np.square(block[:, :2], dtype=np.float64).sum(axis=0)
+                acc += np.einsum("ij,ij->j", block[:, :2], block[:, :2], dtype=np.float64)
                 count += block.shape[0]
                 probed[r] += block.shape[0] / info.rate
             power[r] = acc / count if count else np.nan
