@@ -243,7 +243,8 @@ class ActionSpace:
         out: dict[str, np.ndarray] = {}
         for k, name in enumerate(self.action_names[1:], start=1):
             edges = np.flatnonzero(np.diff(np.r_[0, (a == k).astype(np.int8), 0]))
-            out[name] = np.column_stack([edges[::2], edges[1::2]]).astype(np.float64) * hop_s if edges.size else np.zeros((0, 2))
+            runs = np.column_stack([edges[::2], edges[1::2]]).astype(np.float64) * hop_s
+            out[name] = np.round(runs, 9) if edges.size else np.zeros((0, 2))  # 48 * 0.025 -> 1.2, not 1.2000000000000002
         return out
 
     def describe(self) -> dict[str, Any]:
