@@ -1,1 +1,56 @@
-"""The dyad MDP: the tuple schema, the dataset, folds, the two-agent env and offline collection."""
+"""The dyad MDP: the tuple schema, the dataset, folds, the two-agent env and offline collection.
+
+Public API::
+
+    from dyad.mdp import (MdpConfig, DialogArrays, build_dataset, build_dataset_from_arrays,
+                          DyadDataset, loso_fold, Fold, view, views, DyadParallelEnv,
+                          OfflineCollector, schema)
+
+See ``docs/schema.md``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from dyad.mdp import schema
+from dyad.mdp.config import MdpConfig
+
+__all__ = [
+    "DialogArrays",
+    "DyadDataset",
+    "DyadParallelEnv",
+    "Fold",
+    "MdpConfig",
+    "MdpError",
+    "OfflineCollector",
+    "build_dataset",
+    "build_dataset_from_arrays",
+    "loso_fold",
+    "schema",
+    "view",
+    "views",
+]
+
+_LAZY = {
+    "DialogArrays": "dyad.mdp.tuples",
+    "MdpError": "dyad.mdp.tuples",
+    "DyadDataset": "dyad.mdp.dataset",
+    "build_dataset_from_arrays": "dyad.mdp.dataset",
+    "build_dataset": "dyad.mdp.wiring",
+    "Fold": "dyad.mdp.folds",
+    "loso_fold": "dyad.mdp.folds",
+    "view": "dyad.mdp.folds",
+    "views": "dyad.mdp.folds",
+    "DyadParallelEnv": "dyad.mdp.env",
+    "OfflineCollector": "dyad.mdp.collector",
+}
+
+
+def __getattr__(name: str) -> Any:
+    # Lazy so that `import dyad.mdp.schema` stays cheap (no torchrl / PettingZoo import).
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'dyad.mdp' has no attribute {name!r}")

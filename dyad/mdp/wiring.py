@@ -39,9 +39,12 @@ def resolve_action_space(action_space: Any) -> Any:
 
 
 def action_space_config(space: Any) -> Any:
-    """What to hash for an action space: its config if it carries one, else its names."""
-    cfg = getattr(space, "cfg", None) or getattr(space, "config", None)
-    return plain(cfg) if cfg is not None else {"name": getattr(space, "name", None), "actions": list(space.action_names)}
+    """What to hash for an action space: all its fields (names, precedence, event types, detector)."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(space):
+        return plain(space)
+    return {"name": getattr(space, "name", None), "actions": list(space.action_names)}
 
 
 def hop_of(features: Any) -> float:
