@@ -26,7 +26,7 @@ import soundfile as sf
 from dyad.corpus.errors import AudioError
 from dyad.corpus.model import SAMPLE_RATE, AudioChannel
 
-__all__ = ["WavInfo", "wav_info", "load_wav", "write_wav", "resampled_length", "channel_from_file"]
+__all__ = ["WavInfo", "WavChannelLoader", "wav_info", "load_wav", "write_wav", "resampled_length", "channel_from_file"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,6 +161,25 @@ def load_wav(path: str | Path, *, channel: int | None = None) -> tuple[np.ndarra
     return x, int(rate)
 
 
+@dataclass(frozen=True, slots=True)
+class WavChannelLoader:
+    """Picklable loader of one channel at 16 kHz, trimmed or zero-padded to ``n_samples``.
+
+    A plain object rather than a closure, so dialogs can be sent to worker processes.
+    """
+
+    path: Path
+    channel: int | None
+    n_samples: int
+
+    def __call__(self) -> np.ndarray:
+        x, _ = load_wav(self.path, channel=self.channel)
+        n = self.n_samples
+        if len(x) >= n:
+            return x[:n]
+        return np.concatenate([x, np.zeros(n - len(x), dtype=np.float32)])
+
+
 def channel_from_file(info: WavInfo, channel: int | None, n_samples: int | None = None) -> AudioChannel:
     """A lazy :class:`AudioChannel` over one channel of an audio file.
 
@@ -176,15 +195,8 @@ def channel_from_file(info: WavInfo, channel: int | None, n_samples: int | None 
         False
     """
     n = info.frames_16k if n_samples is None else int(n_samples)
-    path = info.path
-
-    def load() -> np.ndarray:
-        x, _ = load_wav(path, channel=channel)
-        if len(x) >= n:
-            return x[:n]
-        return np.concatenate([x, np.zeros(n - len(x), dtype=np.float32)])
-
-    return AudioChannel(load, source=path, original_rate=info.rate, channel=channel, duration=n / SAMPLE_RATE)
+    loader = WavChannelLoader(info.path, channel, n)
+    return AudioChannel(loader, source=info.path, original_rate=info.rate, channel=channel, duration=n / SAMPLE_RATE)
 
 
 def write_wav(path: str | Path, samples: np.ndarray, rate: int = SAMPLE_RATE) -> Path:

@@ -91,3 +91,14 @@ def test_write_wav_int16_and_clipping(tmp_path):
     assert sf.info(str(p)).subtype == "PCM_16"
     y, _ = load_wav(p)
     np.testing.assert_allclose(y, [0.0, 1.0, -1.0, 0.5], atol=1e-4)
+
+
+def test_lazy_channel_pickles(tmp_path):
+    import pickle
+
+    p = write_wav(tmp_path / "s.wav", np.stack([_tone(16000, 0.5), np.zeros(8000, np.float32)], axis=1))
+    ch = channel_from_file(wav_info(p), 0, n_samples=9000)  # padded to the dialog length
+    clone = pickle.loads(pickle.dumps(ch))
+    assert not clone.loaded and clone.channel == 0 and clone.source == p
+    assert len(clone.samples) == 9000 and np.all(clone.samples[8000:] == 0)
+    np.testing.assert_allclose(clone.samples[:8000], _tone(16000, 0.5), atol=1e-4)

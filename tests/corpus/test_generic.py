@@ -215,3 +215,14 @@ def test_reader_leaves_no_files_behind(corpus_dir):
     with pytest.raises(ParseError):
         read_generic(corpus_dir, strict=True)
     assert sorted(p.relative_to(corpus_dir) for p in corpus_dir.rglob("*")) == before
+
+
+def test_corpus_pickles_with_lazy_audio(tmp_path):
+    import pickle
+
+    spec = make_generic_corpus(tmp_path / "c", n_dialogs=1, stereo=True)
+    corpus = read_generic(spec.root)
+    clone = pickle.loads(pickle.dumps(corpus))  # e.g. to send dialogs to worker processes
+    a = clone.dialogs[0].speakers[0]
+    assert not a.audio.loaded and a.head is not None
+    np.testing.assert_array_equal(a.audio.samples, corpus.dialogs[0].speakers[0].audio.samples)
