@@ -27,7 +27,8 @@ folds: null
 cache_dir: ${oc.env:DYAD_CACHE_DIR,'~/.cache/dyad'}
 overwrite: false
 progress: true
-torch_threads: null
+# small Q-networks train fastest on one thread; raise it for big batches or networks
+torch_threads: 1
 timeline_fold: 0
 timeline_seconds: 60.0
 plugins: []

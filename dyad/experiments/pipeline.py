@@ -127,11 +127,12 @@ def load_corpus(rc: RunConfig, cache: ArtifactCache, *, progress: bool) -> tuple
 
 def build_tuples(rc: RunConfig, corpus: Any, cache: ArtifactCache) -> Any:
     """The memmapped tuple dataset (built once per config; see ``dyad.mdp.build_dataset``)."""
-    from dyad.mdp.dataset import build_dataset
+    from dyad.mdp.wiring import build_dataset
 
-    root = cache.dir("datasets")
+    # Features are cached per (dialog, speaker, feature config) in their own directory, so
+    # datasets that differ only in reward or action space share them.
     return build_dataset(corpus, features=rc.features, reward=rc.reward, action_space=rc.action_space,
-                         mdp=rc.mdp, cache_dir=root)
+                         mdp=rc.mdp, cache_dir=cache.dir("datasets"), feature_cache_dir=cache.dir("features"))
 
 
 def standardised(td: Any, norm: Any) -> Any:

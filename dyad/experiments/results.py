@@ -33,6 +33,8 @@ PAPER_ESTIMATOR = "step_wis"
 #: Pseudo-algorithm names.
 BEHAVIOUR = "behaviour"
 HUMAN = "human"
+#: Table rows start with the paper's ablation, in the order its Figure 2 builds it up.
+DISPLAY_ORDER = ("nfq", "dqn", "batch_dqn")
 
 
 def ope_metric(estimator: str, stat: str = "value") -> str:
@@ -117,12 +119,13 @@ class RunResults:
         self.folds.sort(key=lambda f: (f.algorithm, f.fold))
 
     def algorithms(self) -> list[str]:
-        """Trained algorithms in first-seen order (pseudo-algorithms excluded)."""
-        seen: list[str] = []
-        for f in self.folds:
-            if f.algorithm not in (BEHAVIOUR, HUMAN) and f.algorithm not in seen:
-                seen.append(f.algorithm)
-        return seen
+        """Trained algorithms (pseudo-algorithms excluded), in display order: the paper's
+        ablation order (NFQ, offline DQN, batch-DQN) first, then the others as trained."""
+        present = {f.algorithm for f in self.folds if f.algorithm not in (BEHAVIOUR, HUMAN)}
+        order = [a for a in DISPLAY_ORDER if a in present]
+        order += [a for a in self.meta.get("algorithms", []) if a in present and a not in order]
+        order += sorted(present - set(order))
+        return order
 
     def of(self, algorithm: str) -> list[FoldResult]:
         return sorted((f for f in self.folds if f.algorithm == algorithm), key=lambda f: f.fold)
