@@ -338,7 +338,8 @@ def _read_dialog(session_dir: Path, dialog_id: str, cfg: IemocapConfig, log: Ski
             turns[u.who].append(Turn(u.start, u.end, u.text, u.id))
         spans: list[tuple[float, float]] | None = None
         wd = align_dir / f"{u.id}.wdseg"
-        if not u.out_of_turn and wd.is_file():
+        # XX utterances have no alignment in the release; if a writer supplies one, use it.
+        if wd.is_file():
             spans = parse_wdseg(wd, cfg.laugh_token, log, frame_s=cfg.alignment_frame_s,
                                 offset=u.start, merge_gap_s=cfg.laugh_merge_gap_s)
         if spans:

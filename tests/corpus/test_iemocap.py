@@ -254,3 +254,17 @@ def test_detect_channel_map_without_solo_speech(fresh):
     assert dec.ambiguous and dec.margin_db is None and dec.probed_s == (0.0, 0.0)
     dec = detect_channel_map(info, [(0.5, 2.0)], [], probe_s=0.5, ambiguous_db=1.0)
     assert dec.order == "FM" and dec.probed_s[0] == pytest.approx(0.5) and dec.ambiguous  # one-sided evidence
+
+
+def test_strict_still_skips_non_utterance_lines(mini):
+    c = read_iemocap(mini.root, strict=True)  # the release has such lines: never an error
+    assert sum("not an utterance line" in s.reason for s in c.skipped) == sum(mini.unmatched_lines.values())
+    assert len(c) == 4
+
+
+def test_alignment_of_an_xx_line_is_used_when_present(fresh):
+    fa = fresh.root / "Session1/sentences/ForcedAlignment/Ses01F_impro01/Ses01F_impro01_MXX0.wdseg"
+    fa.write_text("\t SFrm  EFrm    SegAScr Word\n\t 10 29 -1 ++LAUGHTER++\n Total score: -1\n")
+    c = read_iemocap(fresh.root, dialogs=["Ses01F_impro01"])
+    m = c.dialogs[0].speaker("M").events
+    assert (3.7, 3.9, "forced_alignment") in [(e.start, e.end, e.source) for e in m]
