@@ -151,7 +151,9 @@ def _table(rows: list[list[str]], indent: str = "  ") -> list[str]:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     out = []
     for r in rows:
-        cells = [c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))]
+        last = len(r) - 1  # names and the free-text last column read best left-aligned
+        cells = [c.ljust(w) if i in (0, last) and not c.replace(".", "").isdigit() else c.rjust(w)
+                 for i, (c, w) in enumerate(zip(r, widths))]
         out.append(indent + "  ".join(cells).rstrip())
     return out
 
@@ -233,8 +235,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"dyad inspect: error: {exc}", file=sys.stderr)
         return 1
     summary = summarize_corpus(corpus, path=args.path, reader=reader)
-    if args.json:
-        print(json.dumps(summary, indent=2, default=str))
-    else:
-        print(format_summary(summary, limit=-1 if args.all else 20))
+    text = json.dumps(summary, indent=2, default=str) if args.json else format_summary(summary, limit=-1 if args.all else 20)
+    try:
+        print(text)
+        sys.stdout.flush()
+    except BrokenPipeError:  # `dyad inspect PATH | head`: the reader left, not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
