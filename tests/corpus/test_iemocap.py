@@ -268,3 +268,20 @@ def test_alignment_of_an_xx_line_is_used_when_present(fresh):
     c = read_iemocap(fresh.root, dialogs=["Ses01F_impro01"])
     m = c.dialogs[0].speaker("M").events
     assert (3.7, 3.9, "forced_alignment") in [(e.start, e.end, e.source) for e in m]
+
+
+@pytest.mark.parametrize("order", ["FM", "MF"])
+def test_channel_map_is_gain_invariant(tmp_path, order):
+    """A microphone 20 dB hotter than the other must not decide the map (the contrast cancels gains)."""
+    from dyad.corpus.audio import wav_info, write_wav
+    from dyad.corpus.testing import speech_like
+
+    f_turns, m_turns = [(0.5, 2.0), (4.0, 5.0)], [(2.2, 3.8), (5.2, 6.5)]
+    own = [f_turns, m_turns] if order == "FM" else [m_turns, f_turns]
+    sig = speech_like(7.0, own, leak=0.3, seed=3)
+    sig[:, 0] *= 4.0  # channel 0 much hotter
+    sig[:, 1] *= 0.4
+    p = write_wav(tmp_path / "d.wav", sig / np.abs(sig).max())
+    dec = detect_channel_map(wav_info(p), f_turns, m_turns, probe_s=60, ambiguous_db=1.0)
+    assert dec.order == order and not dec.ambiguous
+    assert dec.margin_db == pytest.approx(-20 * np.log10(0.3), abs=1.0)  # own voice vs 0.3 leak
