@@ -11,7 +11,7 @@ is stamped at ``tau = (t + 1) * hop`` (``dyad.timebase``); its window is half-op
 A CE exactly at a frame's stamp belongs to that frame's past window; a CE exactly at
 ``tau - W`` has just left it. The implementation turns every CE into the integer range of
 frames whose window holds it and accumulates the ranges with a difference array: O(#CE + T)
-per speaker, no loop over frames. CE times within 1e-6 frames of a stamp are snapped to it,
+per speaker, no loop over frames. CE times within 1e-9 frames of a stamp are snapped to it,
 so the boundary cases are exact despite binary floating point.
 
 The reward of agent ``i`` at frame ``t`` is the pace of its partner ``1 - i``
@@ -38,13 +38,16 @@ from dyad.timebase import DEFAULT_HOP_S, n_frames as count_frames
 #: CE types that are joint events of the interaction (party filter ``joint_parties``).
 JOINT_TYPES: tuple[str, ...] = ("adjacency_pair", "mutual_gaze", "directed_gaze")
 
-_SNAP = 1e-6  # frames
+# A CE time within this many frames of a stamp is on the stamp. Division round-off is below
+# 1e-9 frames even for 10-hour dialogs, so real times are never moved by more than 25 ps.
+_SNAP = 1e-9  # frames
+_WHOLE = 1e-6  # tolerance of "window_s is a whole number of frames"
 
 
 def window_frames(window_s: float, hop_s: float = DEFAULT_HOP_S) -> int:
     """The window length in whole frames; raise ``ValueError`` if it is not a whole number."""
     w = window_s / hop_s
-    if not (w >= 1 and abs(w - round(w)) < _SNAP):
+    if not (w >= 1 and abs(w - round(w)) < _WHOLE):
         raise ValueError(f"window_s={window_s} must be a positive whole number of frames of {hop_s} s")
     return int(round(w))
 
@@ -58,7 +61,7 @@ def _future_frames(alignment: str, w: int) -> int:
 def ce_frame(times: np.ndarray, hop_s: float = DEFAULT_HOP_S) -> np.ndarray:
     """Index of the first frame whose stamp ``(t + 1) * hop`` is at or after each time (int64).
 
-    A time exactly on a stamp (within 1e-6 frames) maps to that frame.
+    A time exactly on a stamp (within 1e-9 frames) maps to that frame.
     """
     u = np.asarray(times, dtype=np.float64) / hop_s
     r = np.round(u)

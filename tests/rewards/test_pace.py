@@ -134,3 +134,16 @@ def test_matches_naive_implementation_on_random_events():
         fast = pace_from_events(ce_ms / 1000.0, weights, n, hop_ms / 1000, window_ms / 1000, alignment)
         slow = naive_pace(ce_ms, weights, n, hop_ms, window_ms, alignment)
         np.testing.assert_allclose(fast, slow.astype(np.float32), rtol=1e-6, atol=1e-6, err_msg=f"trial {trial}")
+
+
+def test_window_edges_are_exact_far_into_a_long_dialog():
+    # 10 h of frames: CEs on stamps computed as k * hop in floating point
+    n = 1_440_000
+    ks = np.array([1_000_000, 1_200_003, 1_439_999])
+    p = pace_from_events(ks * HOP, None, n, HOP, window_s=15.0)
+    for k in ks:
+        t = k - 1  # the frame whose stamp is the CE time
+        assert p[t] == pytest.approx(1 / 15) and p[t - 1] == 0.0
+        assert p[t + 599] == pytest.approx(1 / 15)
+        if t + 600 < n:
+            assert p[t + 600] == 0.0
