@@ -374,8 +374,8 @@ def _read_dialog(session_dir: Path, dialog_id: str, cfg: IemocapConfig, log: Ski
     meta: dict[str, Any] = {
         "channel_map": {ids[r]: (None if info.channels < 2 else decision.channel_of(r)) for r in ("F", "M")},
         "channel_decision": decision.as_dict(),
-        "audio": str(wav),
-        "original_rate": info.rate,
+        "audio": [str(wav), str(wav)],  # per speaker, as in the generic reader
+        "original_rate": [info.rate, info.rate],
         "laughs": {"forced_alignment": n_fine, "transcription": n_coarse},
     }
 
