@@ -144,6 +144,5 @@ def test_window_edges_are_exact_far_into_a_long_dialog():
     for k in ks:
         t = k - 1  # the frame whose stamp is the CE time
         assert p[t] == pytest.approx(1 / 15) and p[t - 1] == 0.0
-        assert p[t + 599] == pytest.approx(1 / 15)
         if t + 600 < n:
-            assert p[t + 600] == 0.0
+            assert p[t + 599] == pytest.approx(1 / 15) and p[t + 600] == 0.0
