@@ -1,25 +1,33 @@
 """The small built-in dialog that ``DyadParallelEnv()`` replays when given no arguments.
 
-It is a short dialog of the simulated dyad (``dyad.simulate``), turned into arrays through
-the real feature, reward and action stages, and cached under ``$DYAD_CACHE/builtin`` (default
-``~/.cache/dyad/builtin``) so later envs start at once. If the simulator or an upstream stage
-cannot be imported, it falls back to random arrays of the right shapes
-(:mod:`dyad.mdp.synthetic`) with a warning, so the env still runs.
+A 20 s dialog of the simulated dyad (:mod:`dyad.simulate`, seed 0, dialog 3), played once through the
+interactive partner with the behaviour policy (which reproduces the recording), turned into
+arrays by the real stages: batch features of each microphone channel, pace rewards, labels of
+the default action space. The arrays are cached under ``$DYAD_CACHE/builtin`` (default
+``~/.cache/dyad/builtin``), written atomically, so later envs start at once.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import os
-import warnings
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from dyad.mdp.tuples import DialogArrays
 
 #: Length of the built-in dialog in seconds.
 BUILTIN_DURATION_S = 20.0
 BUILTIN_SEED = 0
+#: Which simulated dialog: index 3 of seed 0 is one where both speakers laugh within 20 s.
+BUILTIN_DIALOG_INDEX = 3
+#: Bump when the recipe below changes, so stale caches are not reused.
+BUILTIN_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -27,7 +35,6 @@ class BuiltinDialog:
     arrays: DialogArrays
     action_names: tuple[str, ...]
     feature_names: tuple[str, ...]
-    source: str  # "simulated" or "synthetic"
 
 
 def cache_root() -> Path:
@@ -36,47 +43,61 @@ def cache_root() -> Path:
 
 @functools.lru_cache(maxsize=1)
 def builtin_dialog() -> BuiltinDialog:
-    """The built-in dialog (simulated when the simulator is available)."""
-    try:
-        return _simulated()
-    except ImportError as exc:
-        warnings.warn(
-            f"dyad.mdp: the simulated built-in dialog is unavailable ({exc}); using random arrays instead",
-            stacklevel=2,
-        )
-        return _synthetic()
-
-
-def _synthetic() -> BuiltinDialog:
-    from dyad.mdp.synthetic import synthetic_dialog
-
-    n_features = 209
-    try:
-        from dyad.features import feature_names
-
-        names = tuple(feature_names())
-        n_features = len(names)
-    except ImportError:
-        names = tuple(f"feature_{i}" for i in range(n_features))
-    T = int(BUILTIN_DURATION_S / 0.025)
-    arrays = synthetic_dialog("builtin", "builtin", n_frames=T, n_features=n_features, n_actions=2, seed=BUILTIN_SEED)
-    return BuiltinDialog(arrays, ("none", "laugh"), names, "synthetic")
-
-
-def _simulated() -> BuiltinDialog:
-    from dyad.mdp.simulated import builtin_corpus
-    from dyad.mdp.wiring import dialog_arrays, resolve_action_space
+    """The built-in dialog (computed on first use, then read from the cache)."""
     from dyad.features import FeatureConfig, feature_names
+    from dyad.mdp.dataset import plain
+    from dyad.mdp.wiring import resolve_action_space
     from dyad.rewards import RewardConfig
-    from dyad.mdp.config import MdpConfig
 
-    root = cache_root()
-    corpus = builtin_corpus(root)
-    dialog = corpus.dialogs[0]
-    space = resolve_action_space(None)
-    feats = FeatureConfig()
-    arrays = dialog_arrays(
-        dialog, features=feats, reward=RewardConfig(), action_space=space,
-        mdp=MdpConfig(allow_agents_without_events=True), feature_cache_dir=root / "features",
+    feats, reward, space = FeatureConfig(), RewardConfig(), resolve_action_space(None)
+    key = hashlib.sha256(json.dumps(
+        [BUILTIN_VERSION, BUILTIN_SEED, BUILTIN_DIALOG_INDEX, BUILTIN_DURATION_S, plain(feats), plain(reward), plain(space)],
+        sort_keys=True, default=str).encode()).hexdigest()[:16]
+    path = cache_root() / f"dialog-{key}.npz"
+    names = tuple(feature_names(feats))
+    if path.exists():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = DialogArrays("builtin", "builtin", ("Ses01_F", "Ses01_M"), ("F", "M"),
+                                      (z["features_0"], z["features_1"]), z["actions"], z["rewards"])
+            return BuiltinDialog(arrays, tuple(space.action_names), names)
+        except (OSError, KeyError, ValueError):
+            pass  # unreadable cache: recompute it
+    arrays = _compute(feats, reward, space)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, features_0=arrays.features[0], features_1=arrays.features[1],
+                     actions=arrays.actions, rewards=arrays.rewards)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return BuiltinDialog(arrays, tuple(space.action_names), names)
+
+
+def builtin_corpus_dialog(space_names: tuple[str, ...] = ("none", "laugh")):  # noqa: ANN201 - Dialog
+    """The built-in simulated dialog as a corpus :class:`~dyad.corpus.model.Dialog` with audio."""
+    from dyad.corpus.model import AudioChannel, Dialog, Speaker
+    from dyad.mdp.simulated import FOLLOW_BEHAVIOUR, builtin_partner
+
+    partner = builtin_partner(BUILTIN_DIALOG_INDEX, action_names=space_names)
+    audio = np.empty((2, partner.n_frames, partner.cfg.samples_per_frame), dtype=np.float32)
+    for t in range(partner.n_frames):
+        audio[:, t] = partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR]).audio
+    so_far = partner.dialog_so_far(dialog_id="builtin", session="builtin")
+    speakers = tuple(
+        Speaker(s.id, s.role, AudioChannel.from_array(audio[i].reshape(-1)), list(s.turns), list(s.events))
+        for i, s in enumerate(so_far.speakers)
     )
-    return BuiltinDialog(arrays, tuple(space.action_names), tuple(feature_names(feats)), "simulated")
+    return Dialog("builtin", "builtin", speakers, so_far.duration, {"source": "dyad.mdp.builtin"})
+
+
+def _compute(feats, reward, space) -> DialogArrays:  # noqa: ANN001
+    from dyad.mdp.config import MdpConfig
+    from dyad.mdp.wiring import dialog_arrays
+
+    dialog = builtin_corpus_dialog(tuple(space.action_names))
+    return dialog_arrays(dialog, features=feats, reward=reward, action_space=space,
+                         mdp=MdpConfig(allow_agents_without_events=True), feature_cache_dir=None)

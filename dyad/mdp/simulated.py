@@ -12,7 +12,6 @@ chosen on it are executed by the partner during frame ``t + 1`` (a decision at t
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -96,118 +95,105 @@ class SimulatedBackend:
         return feats, np.asarray(self.reward_fn(self.partner, self.t), dtype=np.float32)
 
 
-def simulated_backend_factory(
-    dialogs: Sequence[Any],
+def partner_backend_factory(
+    make_partner: Callable[[int], Any],
     *,
     features: Any = None,
     reward: Any = None,
     action_space: Any = None,
-    partner_cfg: Any = None,
 ) -> Callable[[int, np.random.Generator], SimulatedBackend]:
-    """A ``simulator`` argument for ``DyadParallelEnv(mode="simulated")`` over simulated dialogs.
+    """A ``simulator`` for ``DyadParallelEnv(mode="simulated")`` from a partner constructor.
 
     Args:
-        dialogs: dialogs of a simulated corpus (``read_corpus("simulated", ...)``).
-        features: ``FeatureConfig`` of the streaming extractor (must be causal).
-        reward: ``RewardConfig`` of the pace reward.
-        action_space: ``ActionSpace`` / config / name.
-        partner_cfg: passed to ``InteractivePartner.from_dialog``.
+        make_partner: ``dialog_index -> InteractivePartner`` (its ``action_names`` must be the
+            action space's).
+        features: ``FeatureConfig`` of the streaming extractors (must be causal).
+        reward: ``RewardConfig`` of the pace reward (window alignment must be ``"past"``).
+        action_space: ``ActionSpace`` / config / name, for the recorded (behaviour) labels.
     """
     from dyad.features import FeatureConfig, StreamingExtractor
     from dyad.mdp.wiring import resolve_action_space
     from dyad.rewards import RewardConfig
-    from dyad.simulate import InteractivePartner
 
     features = features if features is not None else FeatureConfig()
     reward = reward if reward is not None else RewardConfig()
     space = resolve_action_space(action_space)
     hop = float(getattr(features, "hop_s", DEFAULT_HOP_S))
+    reward_fn = PaceReward(reward, hop)
 
     def make(index: int, rng: np.random.Generator) -> SimulatedBackend:
-        dialog = dialogs[index]
-        partner = InteractivePartner.from_dialog(dialog, partner_cfg)
-        recorded = np.asarray(partner.recorded_actions(space), dtype=np.int64)
-        from dyad.timebase import n_frames
-
+        partner = make_partner(index)
+        if tuple(partner.action_names) != tuple(space.action_names):
+            raise MdpError(
+                f"simulated dialog {index}: the partner's actions {tuple(partner.action_names)} differ from the "
+                f"action space's {tuple(space.action_names)}"
+            )
         return SimulatedBackend(
             partner,
             [StreamingExtractor(features), StreamingExtractor(features)],
-            n_frames=n_frames(dialog.duration, hop),
-            reward_fn=PaceReward(dialog, reward, hop),
-            recorded=recorded,
+            n_frames=partner.n_frames,
+            reward_fn=reward_fn,
+            recorded=np.asarray(partner.recorded_actions(space), dtype=np.int64),
             hop_s=hop,
         )
 
     return make
 
 
-class PaceReward:
-    """Rewards of both agents at a frame from the partner's events so far (pace of CEs).
+def simulated_backend_factory(dialogs: Sequence[Any], *, partner_cfg: Any = None, **kwargs: Any) -> Callable[[int, np.random.Generator], SimulatedBackend]:
+    """``partner_backend_factory`` over the dialogs of a simulated corpus (``read_corpus("simulated")``)."""
+    from dyad.mdp.wiring import resolve_action_space
+    from dyad.simulate.partner import InteractivePartner
 
-    The reward stage's ``agent_rewards`` runs on a copy of the dialog whose events and turns
-    are those the interactive partner has produced up to now, so the reward reacts to what
-    the agents did; with a causal (``"past"``) pace window it only needs the past.
+    names = tuple(resolve_action_space(kwargs.get("action_space")).action_names)
+    return partner_backend_factory(
+        lambda i: InteractivePartner.from_dialog(dialogs[i], partner_cfg, action_names=names), **kwargs
+    )
+
+
+class PaceReward:
+    """Rewards of both agents at a frame: the partners' pace from the events so far.
+
+    Runs the reward stage's ``agent_rewards`` on ``partner.dialog_so_far()`` (the events and
+    turns the interactive partner has completed up to now), so the reward reacts to what the
+    agents did. Only a causal (``"past"``) pace window can be computed online.
     """
 
-    def __init__(self, dialog: Any, cfg: Any, hop_s: float) -> None:
-        self.dialog = dialog
-        self.cfg = cfg
-        self.hop_s = hop_s
+    def __init__(self, cfg: Any, hop_s: float) -> None:
         if getattr(cfg, "alignment", "past") != "past":
             raise MdpError(
-                f"dialog {dialog.id!r}: simulated rewards need a causal pace window (reward.alignment='past'), "
-                f"got {cfg.alignment!r}"
+                f"simulated rewards need a causal pace window (reward.alignment='past'), got {cfg.alignment!r}"
             )
+        self.cfg = cfg
+        self.hop_s = hop_s
 
     def __call__(self, partner: Any, frame: int) -> np.ndarray:
-        from dataclasses import replace
-
         from dyad.rewards import agent_rewards
 
-        history = partner.history_events()
-        now = (frame + 1) * self.hop_s
-        speakers = tuple(
-            replace(s, events=list(history[i]), turns=[t for t in s.turns if t.start < now])
-            for i, s in enumerate(self.dialog.speakers)
-        )
-        partial = replace(self.dialog, speakers=speakers, duration=max(now, self.hop_s))
-        r = np.asarray(agent_rewards(partial, self.cfg, hop_s=self.hop_s), dtype=np.float32)
-        return r[:, min(frame, r.shape[1] - 1)]
+        r = np.asarray(agent_rewards(partner.dialog_so_far(), self.cfg, hop_s=self.hop_s), dtype=np.float32)
+        if r.shape[1] != frame + 1:
+            raise MdpError(f"simulated rewards: expected {frame + 1} frames so far, the partner has {r.shape[1]}")
+        return r[:, frame]
 
 
-def builtin_corpus(root: Path) -> Any:
-    """A one-dialog simulated corpus under ``root`` (written once, then read)."""
-    from dyad.corpus.registry import read_corpus
-    from dyad.simulate import SimConfig, simulate_corpus
-
-    out = Path(root) / "corpus"
-    if not out.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
-        simulate_corpus(_builtin_sim_config(SimConfig), out, progress=False)
-    return read_corpus("simulated", root=out)
-
-
-def _builtin_sim_config(cls: Any) -> Any:
-    """The simulator's default config shrunk to one short dialog."""
-    from dataclasses import fields, replace
-
+def builtin_partner(dialog_index: int = 0, *, action_names: Sequence[str] = ("none", "laugh"), audio: bool = True) -> Any:
+    """A fresh simulated dyad of the built-in size (no corpus on disk needed)."""
     from dyad.mdp.builtin import BUILTIN_DURATION_S, BUILTIN_SEED
+    from dyad.simulate.config import SimConfig
+    from dyad.simulate.partner import InteractivePartner
 
-    cfg = cls()
-    wanted = {"n_sessions": 1, "sessions": 1, "dialogs_per_session": 1, "seed": BUILTIN_SEED,
-              "dialog_minutes": BUILTIN_DURATION_S / 60.0, "duration_s": BUILTIN_DURATION_S}
-    names = {f.name for f in fields(cfg)}
-    return replace(cfg, **{k: v for k, v in wanted.items() if k in names})
+    cfg = SimConfig(seed=BUILTIN_SEED, sessions=1, dialogs_per_session=1, minutes=BUILTIN_DURATION_S / 60.0)
+    return InteractivePartner(cfg, seed=BUILTIN_SEED, dialog_index=dialog_index, duration_s=BUILTIN_DURATION_S,
+                              action_names=tuple(action_names), audio=audio)
 
 
-def default_simulator(mdp: MdpConfig) -> tuple[Callable[[int, np.random.Generator], SimulatedBackend], int, tuple[str, ...], tuple[str, ...]]:
-    """Simulator over the built-in simulated dialog: ``(factory, n_dialogs, action_names, feature_names)``."""
+def default_simulator(mdp: MdpConfig, n_dialogs: int = 4) -> tuple[Callable[[int, np.random.Generator], SimulatedBackend], int, tuple[str, ...], tuple[str, ...]]:
+    """Simulator over built-in-size simulated dyads: ``(factory, n_dialogs, action_names, feature_names)``."""
     from dyad.features import FeatureConfig, feature_names
-    from dyad.mdp.builtin import cache_root
     from dyad.mdp.wiring import resolve_action_space
 
-    corpus = builtin_corpus(cache_root())
     space = resolve_action_space(None)
     feats = FeatureConfig()
-    factory = simulated_backend_factory(corpus.dialogs, features=feats, action_space=space)
-    return factory, len(corpus.dialogs), tuple(space.action_names), tuple(feature_names(feats))
+    names = tuple(space.action_names)
+    factory = partner_backend_factory(lambda i: builtin_partner(i, action_names=names), features=feats, action_space=space)
+    return factory, n_dialogs, names, tuple(feature_names(feats))
