@@ -13,3 +13,4 @@ annotations:
   skip_empty_values: false
 default_precision_s: 0.0       # precision of events rows without a precision value
 duration_mismatch_tol_s: 0.05  # warn when the two speakers' audio lengths differ by more
+cache_dir: null                # parsed-corpus cache folder (keyed by options + file sizes/mtimes); null = none

@@ -31,3 +31,4 @@ annotations:
   event_types: [laugh, smile, nod, shake, gaze_at_partner]
   precision_s: 0.001
   skip_empty_values: false
+cache_dir: null                # parsed-corpus cache folder (keyed by options + file sizes/mtimes); null = none

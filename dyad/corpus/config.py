@@ -71,6 +71,8 @@ class GenericConfig:
         duration_mismatch_tol_s: the two speakers' audio may differ by this much before a
             warning; the dialog always takes the shorter length, so both channels share
             one clock and per-frame arrays line up.
+        cache_dir: folder for a parsed-corpus cache keyed by these options and every input
+            file's size and mtime (``None``: no cache). Audio is never cached, only parsed.
     """
 
     reader: str = "generic"
@@ -79,6 +81,7 @@ class GenericConfig:
     annotations: AnnotationConfig = field(default_factory=AnnotationConfig)
     default_precision_s: float = 0.0
     duration_mismatch_tol_s: float = 0.05
+    cache_dir: str | None = None
 
 
 @dataclass
@@ -115,6 +118,8 @@ class IemocapConfig:
         include_xx_turns: keep out-of-turn ``XX`` utterances as turns of their speaker.
         emotions: read ``EmoEvaluation`` labels into ``dialog.metadata["emotions"]``.
         annotations: extra annotation files (smiles, gaze, nods) merged into the dialogs.
+        cache_dir: folder for a parsed-corpus cache keyed by these options and every input
+            file's size and mtime (``None``: no cache). Audio is never cached, only parsed.
     """
 
     reader: str = "iemocap"
@@ -140,6 +145,7 @@ class IemocapConfig:
     include_xx_turns: bool = True
     emotions: bool = True
     annotations: AnnotationConfig = field(default_factory=AnnotationConfig)
+    cache_dir: str | None = None
 
 
 def coerce_config(cls: type, options: Mapping[str, Any] | Any) -> Any:

@@ -17,18 +17,20 @@ reading an hour-long corpus costs milliseconds per dialog.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import warnings
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 from dyad.corpus.annotations import add_event, merge_annotations, read_events_table, resolve_speaker
+from dyad.corpus.cache import cached_corpus
 from dyad.corpus.audio import WavInfo, channel_from_file, wav_info
 from dyad.corpus.config import AnnotationConfig, GenericConfig, coerce_config
 from dyad.corpus.errors import AudioError, CorpusError, ParseError
 from dyad.corpus.headmotion import read_head_table
 from dyad.corpus.model import SAMPLE_RATE, Corpus, Dialog, Speaker, Turn, clip_turns
 from dyad.corpus.registry import register_reader
-from dyad.corpus.skiplog import SkipLog
+from dyad.corpus.skiplog import CorpusWarning, SkipLog
 from dyad.corpus.tables import Row, find_table, read_table
 
 __all__ = ["read_generic", "SPEAKER_COLUMNS", "TURN_COLUMNS"]
@@ -150,8 +152,8 @@ def read_generic(
         annotations: ELAN/TextGrid tier map and extra annotation folder (:class:`AnnotationConfig`
             or a mapping of its fields).
         **options: further :class:`~dyad.corpus.config.GenericConfig` fields
-            (``default_precision_s``, ``duration_mismatch_tol_s``; ``reader`` is accepted
-            and ignored so a whole config can be splatted in).
+            (``default_precision_s``, ``duration_mismatch_tol_s``, ``cache_dir``; ``reader``
+            is accepted and ignored so a whole config can be splatted in).
 
     Returns:
         The :class:`Corpus`; ``corpus.skipped`` lists every skipped line/dialog and why,
@@ -176,6 +178,21 @@ def read_generic(
     spk_table = find_table(base, "speakers")
     if spk_table is None:
         raise CorpusError(f"{base}: not a generic corpus: expected speakers.tsv or speakers.csv (see docs/data.md)")
+    if cfg.cache_dir is None:
+        return _read(base, spk_table, cfg)
+    inputs = [base]  # everything under ROOT (audio files are stat-ed, not read)
+    if cfg.annotations.dir:
+        inputs.append(Path(cfg.annotations.dir))
+    opts = {k: v for k, v in asdict(cfg).items() if k != "cache_dir"}
+    opts["root"] = str(base.resolve())
+    corpus = cached_corpus(cfg.cache_dir, "generic", opts, inputs, lambda: _read(base, spk_table, cfg))
+    if corpus.provenance["cache"]["hit"] and corpus.warnings:
+        warnings.warn(f"{base}: {len(corpus.warnings)} repairs recorded when this corpus was first read "
+                      "(cached read); see corpus.warnings or `dyad inspect`", CorpusWarning, stacklevel=2)
+    return corpus
+
+
+def _read(base: Path, spk_table: Path, cfg: GenericConfig) -> Corpus:
     log = SkipLog(cfg.strict)
     meta_file = base / "corpus.json"
     meta = _load_json(meta_file, log) if meta_file.is_file() else {}

@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+import warnings
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -32,13 +33,14 @@ import numpy as np
 import soundfile as sf
 
 from dyad.corpus.annotations import merge_annotations
+from dyad.corpus.cache import cached_corpus
 from dyad.corpus.audio import WavInfo, channel_from_file, wav_info
 from dyad.corpus.config import AnnotationConfig, IemocapConfig, coerce_config
 from dyad.corpus.errors import AudioError, CorpusError, ParseError
 from dyad.corpus.headmotion import read_mocap_head
 from dyad.corpus.model import SAMPLE_RATE, Corpus, Dialog, Event, Speaker, Turn, clip_events, clip_turns
 from dyad.corpus.registry import register_reader
-from dyad.corpus.skiplog import SkipLog
+from dyad.corpus.skiplog import CorpusWarning, SkipLog
 
 __all__ = [
     "ChannelDecision",
@@ -439,10 +441,29 @@ def read_iemocap(
         raise CorpusError(f"{base}: IEMOCAP folder not found")
     if not is_iemocap_root(base):
         raise CorpusError(f"{base}: not an IEMOCAP release: expected Session1..Session5/dialog/transcriptions/ (see docs/data.md)")
+    sessions = _session_dirs(base, cfg.sessions)
+    if cfg.cache_dir is None:
+        return _read_sessions(base, sessions, cfg)
+    inputs: list[Path] = []
+    for sdir in sessions:
+        inputs += [sdir / "dialog" / sub for sub in ("transcriptions", "wav", "MOCAP_head", "EmoEvaluation")]
+        inputs.append(sdir / "sentences" / "ForcedAlignment")
+    if cfg.annotations.dir:
+        inputs.append(Path(cfg.annotations.dir))
+    options = {k: v for k, v in asdict(cfg).items() if k != "cache_dir"}
+    options["root"] = str(base.resolve())
+    corpus = cached_corpus(cfg.cache_dir, "iemocap", options, inputs, lambda: _read_sessions(base, sessions, cfg))
+    if corpus.provenance["cache"]["hit"] and corpus.warnings:
+        warnings.warn(f"{base}: {len(corpus.warnings)} repairs recorded when this corpus was first read "
+                      "(cached read); see corpus.warnings or `dyad inspect`", CorpusWarning, stacklevel=2)
+    return corpus
+
+
+def _read_sessions(base: Path, sessions: Sequence[Path], cfg: IemocapConfig) -> Corpus:
     log = SkipLog(cfg.strict)
     wanted = set(cfg.dialogs)
     dialogs: list[Dialog] = []
-    for sdir in _session_dirs(base, cfg.sessions):
+    for sdir in sessions:
         tdir = sdir / "dialog" / "transcriptions"
         if not tdir.is_dir():
             log.skip(tdir, None, "session without dialog/transcriptions")
