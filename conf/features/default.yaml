@@ -27,4 +27,5 @@ pitch_ref_hz: 27.5
 min_valid_frames: 3
 empty_value: 0.0
 nonfinite: "zero"
+max_abs_amplitude: 1.0e+06
 block_frames: 4096

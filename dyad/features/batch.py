@@ -39,7 +39,7 @@ def extract_features(samples: np.ndarray, cfg: FeatureConfig | None = None, *, w
     if total == 0:
         return out
     # Causal padding: zeros before time 0, plus one sample for the pre-emphasis of frame 0.
-    padded = np.concatenate([np.zeros(win - hop + 1), x[: total * hop]])
+    padded = np.concatenate([np.zeros(win - hop + 1, dtype=np.float32), x[: total * hop]])
     pipe = FramePipeline(cfg)
     pitch = None
     if not pipe.descriptors.causal:

@@ -75,6 +75,9 @@ class FeatureConfig:
     Input handling and engineering:
         nonfinite: ``"zero"`` replaces NaN/inf samples by 0 (and warns with their count),
             ``"error"`` raises :class:`ValueError`.
+        max_abs_amplitude: samples beyond +-this are clipped to it, with a warning (float
+            audio is nominally in [-1, 1]; far larger values are mis-scaled PCM and would
+            overflow the float32 signal path).
         block_frames: frames processed per vectorised block (memory knob; results do not
             depend on it).
     """
@@ -106,6 +109,7 @@ class FeatureConfig:
     min_valid_frames: int = 3
     empty_value: float = 0.0
     nonfinite: str = "zero"
+    max_abs_amplitude: float = 1e6
     block_frames: int = 4096
 
     def __post_init__(self) -> None:
@@ -141,8 +145,11 @@ class FeatureConfig:
             raise ValueError(f"features.summary_s={self.summary_s} is not a whole number of hops")
         if self.n_mfcc < 1 or self.n_mfcc + (0 if self.include_c0 else 1) > self.n_mels:
             raise ValueError(f"features.n_mfcc={self.n_mfcc} needs at most n_mels={self.n_mels} bands")
-        if self.min_valid_frames < 1 or self.block_frames < 1:
-            raise ValueError("features.min_valid_frames and features.block_frames must be >= 1")
+        if not 1 <= self.min_valid_frames <= self.summary_frames or self.block_frames < 1:
+            raise ValueError(
+                f"features: need 1 <= min_valid_frames <= {self.summary_frames} (frames per summary window) "
+                f"and block_frames >= 1, got {self.min_valid_frames}, {self.block_frames}"
+            )
 
     @property
     def hop_samples(self) -> int:

@@ -36,11 +36,14 @@ class FrameDescriptors:
 
     def __init__(self, cfg: FeatureConfig) -> None:
         self.cfg = cfg
-        self.window = scipy.signal.get_window("hamming", cfg.win_samples, fftbins=True).astype(np.float64)
-        self.window_power = float(np.sum(self.window**2))
-        self.mel_basis = librosa.filters.mel(
+        # The signal path runs in float32 (the audio's own precision; half the memory
+        # traffic); statistics over frames run in float64.
+        self.window = scipy.signal.get_window("hamming", cfg.win_samples, fftbins=True).astype(np.float32)
+        self.window_power = float(np.sum(self.window.astype(np.float64) ** 2))
+        basis = librosa.filters.mel(
             sr=cfg.sample_rate, n_fft=cfg.n_fft, n_mels=cfg.n_mels, fmin=cfg.mel_fmin, fmax=cfg.mel_fmax
-        ).astype(np.float64)
+        ).astype(np.float32)
+        self.mel_bins, self.mel_weights, self.mel_starts = _sparse_rows(basis)
         self.amin = 10.0 ** (cfg.power_floor_db / 10.0)
         self.first_coef = 0 if cfg.include_c0 else 1
         self.pitch_fn, self.causal = get_pitch_backend(cfg.pitch_backend)
@@ -64,19 +67,30 @@ class FrameDescriptors:
         out = np.empty((n, self.n_base), dtype=np.float64)
         if n == 0:
             return out
-        ext = np.asarray(frame_view(segment, n, win + 1, hop), dtype=np.float64)
+        segment = np.asarray(segment, dtype=np.float32)
+        ext = frame_view(segment, n, win + 1, hop)
         if cfg.remove_dc:
-            ext = ext - ext[:, 1:].mean(axis=1, keepdims=True)
+            ext = ext - ext[:, 1:].mean(axis=1, keepdims=True, dtype=np.float64).astype(np.float32)
         frames = ext[:, 1:]
 
         windowed = frames * self.window
-        power = np.einsum("ij,ij->i", windowed, windowed) / self.window_power
+        power = np.einsum("ij,ij->i", windowed, windowed, dtype=np.float64) / self.window_power
         intensity = librosa.power_to_db(power, ref=1.0, amin=self.amin, top_db=None)
 
-        emph = frames - cfg.preemphasis * ext[:, :-1] if cfg.preemphasis else frames
-        spec = sfft.rfft(emph * self.window, n=cfg.n_fft, axis=1)
-        spec_power = spec.real**2 + spec.imag**2
-        log_mel = librosa.power_to_db(spec_power @ self.mel_basis.T, ref=1.0, amin=self.amin, top_db=None)
+        if cfg.preemphasis:
+            emph = frames - np.float32(cfg.preemphasis) * ext[:, :-1]
+            emph *= self.window
+        else:
+            emph = windowed
+        spec = sfft.rfft(emph, n=cfg.n_fft, axis=1)
+        spec_power = np.abs(spec)
+        spec_power *= spec_power
+        # Mel bands as a sparse gather + segment sum rather than a matmul: BLAS gemm rounds
+        # differently with the number of rows, and a row must not depend on its block.
+        mel = np.add.reduceat(spec_power[:, self.mel_bins] * self.mel_weights, self.mel_starts, axis=1)
+        np.maximum(mel, np.float32(self.amin), out=mel)
+        log_mel = np.log10(mel)
+        log_mel *= np.float32(10.0)  # = librosa.power_to_db(mel, amin, top_db=None)
         mfcc = sfft.dct(log_mel, type=2, norm="ortho", axis=1)
         out[:, : cfg.n_mfcc] = mfcc[:, self.first_coef : self.first_coef + cfg.n_mfcc]
 
@@ -88,6 +102,22 @@ class FrameDescriptors:
         out[:, cfg.n_mfcc + 1] = pitch_to_scale(f0, cfg)
         out[:, cfg.n_mfcc + 2] = conf
         return out
+
+
+def _sparse_rows(basis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nonzeros of a filterbank ``(bands, bins)`` grouped by band: (bins, weights, starts).
+
+    A band without nonzeros keeps one zero-weight entry so ``np.add.reduceat`` gives it 0.
+    """
+    bins, weights, starts = [], [], []
+    for row in basis:
+        nz = np.flatnonzero(row)
+        if nz.size == 0:
+            nz = np.array([0])
+        starts.append(len(bins))
+        bins.extend(nz.tolist())
+        weights.extend(row[nz].tolist())
+    return np.asarray(bins), np.asarray(weights, dtype=basis.dtype), np.asarray(starts)
 
 
 def pitch_to_scale(f0_hz: np.ndarray, cfg: FeatureConfig) -> np.ndarray:

@@ -55,6 +55,54 @@ def causal_functionals(
     if len(rows) < need:
         rows = np.concatenate([np.full((need - len(rows), d), np.nan), rows], axis=0)
     win = sliding_window_view(rows, length, axis=0)  # (n, D, L) view
+    gaps = np.isnan(rows).any(axis=0)
+    out = np.empty((n, d, N_FUNCTIONALS))
+    if gaps.all():
+        out[:] = _with_gaps(win, min_valid, empty_value)
+    elif not gaps.any():
+        out[:] = _complete(win)
+    else:
+        out[:, gaps] = _with_gaps(win[:, gaps], min_valid, empty_value)
+        out[:, ~gaps] = _complete(win[:, ~gaps])
+    return out.reshape(n, d * N_FUNCTIONALS)
+
+
+def _shape_stats(mean: np.ndarray, m2: np.ndarray, m3: np.ndarray, m4: np.ndarray) -> tuple[np.ndarray, ...]:
+    std = np.sqrt(m2)
+    flat = std <= _FLAT_RTOL * (1.0 + np.abs(mean))
+    m2_safe = np.where(flat, 1.0, m2)
+    skew = np.where(flat, 0.0, m3 / m2_safe**1.5)
+    kurt = np.where(flat, 0.0, m4 / (m2_safe * m2_safe) - 3.0)
+    return std, skew, kurt
+
+
+def _complete(win: np.ndarray) -> np.ndarray:
+    """Windows without invalid entries (the common case after the first second): fixed
+    quantile positions, no masking. Same arithmetic as :func:`_with_gaps` on full windows."""
+    length = win.shape[-1]
+    ordered = np.sort(win, axis=-1)
+    mean = ordered.sum(axis=-1) / length
+    dev = ordered - mean[..., None]
+    dev2 = dev * dev
+    m2 = dev2.sum(axis=-1) / length
+    m3 = (dev2 * dev).sum(axis=-1) / length
+    m4 = (dev2 * dev2).sum(axis=-1) / length
+    std, skew, kurt = _shape_stats(mean, m2, m3, m4)
+    lo, hi = ordered[..., 0], ordered[..., -1]
+
+    def quantile(q: float) -> np.ndarray:
+        pos = q * (length - 1)
+        below = int(np.floor(pos))
+        above = min(below + 1, length - 1)
+        a = ordered[..., below]
+        return a + (pos - below) * (ordered[..., above] - a)
+
+    q1, med, q3 = quantile(0.25), quantile(0.5), quantile(0.75)
+    return np.stack([mean, std, skew, kurt, hi - lo, lo, hi, q1, q3, med, q3 - q1], axis=-1)
+
+
+def _with_gaps(win: np.ndarray, min_valid: int, empty_value: float) -> np.ndarray:
+    """Windows with invalid (NaN) entries: statistics over the valid ones only."""
     # NaN sorts last, so the valid values are the first `count` of each sorted window.
     ordered = np.sort(win, axis=-1)
     valid = ~np.isnan(ordered)
@@ -67,12 +115,7 @@ def causal_functionals(
     m2 = dev2.sum(axis=-1) / safe_count
     m3 = (dev2 * dev).sum(axis=-1) / safe_count
     m4 = (dev2 * dev2).sum(axis=-1) / safe_count
-    std = np.sqrt(m2)
-    flat = std <= _FLAT_RTOL * (1.0 + np.abs(mean))
-    m2_safe = np.where(flat, 1.0, m2)
-    skew = np.where(flat, 0.0, m3 / m2_safe**1.5)
-    kurt = np.where(flat, 0.0, m4 / (m2_safe * m2_safe) - 3.0)
-
+    std, skew, kurt = _shape_stats(mean, m2, m3, m4)
     last = safe_count - 1
     lo = ordered[..., 0]
     hi = np.take_along_axis(ordered, last[..., None], axis=-1)[..., 0]
@@ -81,12 +124,11 @@ def causal_functionals(
         pos = q * last
         below = np.floor(pos).astype(np.int64)
         above = np.minimum(below + 1, last)
-        frac = pos - below
         a = np.take_along_axis(ordered, below[..., None], axis=-1)[..., 0]
         b = np.take_along_axis(ordered, above[..., None], axis=-1)[..., 0]
-        return a + frac * (b - a)
+        return a + (pos - below) * (b - a)
 
     q1, med, q3 = quantile(0.25), quantile(0.5), quantile(0.75)
     out = np.stack([mean, std, skew, kurt, hi - lo, lo, hi, q1, q3, med, q3 - q1], axis=-1)
     out[count < min_valid] = empty_value
-    return out.reshape(n, d * N_FUNCTIONALS)
+    return out

@@ -18,7 +18,7 @@ from dyad.features.functionals import causal_functionals
 
 
 def prepare_samples(samples: np.ndarray, cfg: FeatureConfig, *, where: str = "audio") -> np.ndarray:
-    """Validate mono float audio and apply the non-finite policy; returns float64 ``(n,)``.
+    """Validate mono float audio and apply the non-finite policy; returns float32 ``(n,)``.
 
     Raises:
         ValueError: not 1-D, not floating point, or non-finite samples with
@@ -34,15 +34,21 @@ def prepare_samples(samples: np.ndarray, cfg: FeatureConfig, *, where: str = "au
         )
     # Audio is float32 by contract; values beyond float32 become inf and follow the policy.
     with np.errstate(over="ignore"):
-        x = x.astype(np.float32).astype(np.float64)
-    bad = ~np.isfinite(x)
-    if bad.any():
+        x = x.astype(np.float32, copy=False)  # a copy only if it was not float32 already
+    if not np.isfinite(x).all():
+        bad = ~np.isfinite(x)
+        x = x.copy()  # never modify the caller's array
         count = int(bad.sum())
         first = int(np.argmax(bad))
         if cfg.nonfinite == "error":
             raise ValueError(f"{where}: {count} non-finite (NaN/inf) samples, first at sample {first}")
         warnings.warn(f"{where}: {count} non-finite (NaN/inf) samples replaced by 0, first at sample {first}", RuntimeWarning, stacklevel=3)
         x[bad] = 0.0
+    limit = np.float32(cfg.max_abs_amplitude)
+    if x.size and np.abs(x).max() > limit:
+        count = int((np.abs(x) > limit).sum())
+        warnings.warn(f"{where}: {count} samples beyond +-{cfg.max_abs_amplitude:g} clipped (float audio should be in [-1, 1])", RuntimeWarning, stacklevel=3)
+        x = np.clip(x, -limit, limit)
     return x
 
 

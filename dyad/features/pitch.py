@@ -76,7 +76,7 @@ def yin_frames(frames: np.ndarray, cfg: FeatureConfig) -> tuple[np.ndarray, np.n
     x = np.asarray(frames, dtype=np.float32)
     # The difference function is DC-invariant in exact arithmetic, but E0 + E_tau - 2 r
     # cancels catastrophically under an offset: remove each frame's own mean first.
-    x = x - x.mean(axis=1, keepdims=True)
+    x = x - x.mean(axis=1, keepdims=True, dtype=np.float64).astype(np.float32)
     peak = np.max(np.abs(x), axis=1)
     loud = peak > _FLOAT32_SAFE_PEAK
     if loud.any():  # YIN is scale-invariant: rescale frames whose squares would overflow

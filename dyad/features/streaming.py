@@ -39,7 +39,7 @@ class StreamingExtractor:
         """Start a new dialog at time 0."""
         cfg = self.cfg
         self._pipe.reset()
-        self._buffer = np.zeros(cfg.win_samples - cfg.hop_samples + 1)
+        self._buffer = np.zeros(cfg.win_samples - cfg.hop_samples + 1, dtype=np.float32)
         self.frames_emitted = 0
 
     @property

@@ -42,9 +42,17 @@ def test_dc_offset_changes_nothing_that_matters(signals):
     np.testing.assert_allclose(b[41:], a[41:], rtol=5e-3, atol=2e-2)
 
 
-def test_extreme_amplitude_is_finite(signals):
-    out = extract_features(signals.speechlike(2.0, seed=13) * np.float32(1e30))
+def test_extreme_amplitude_is_clipped_and_finite(signals):
+    x = signals.speechlike(2.0, seed=13)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow anywhere up to the limit
+        loud = extract_features(x * np.float32(0.999e6 / np.abs(x).max()))
+    assert np.isfinite(loud).all()
+    with pytest.warns(RuntimeWarning, match="clipped"):
+        out = extract_features(x * np.float32(1e30))
     assert np.isfinite(out).all()
+    # The level is carried by intensity, not lost: 1e30 is clipped at 1e6 = +120 dBFS.
+    assert out[-1, 13 * 11 + 6] > 100.0
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
