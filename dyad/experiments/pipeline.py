@@ -127,7 +127,7 @@ def load_corpus(rc: RunConfig, cache: ArtifactCache, *, progress: bool) -> tuple
 
 def build_tuples(rc: RunConfig, corpus: Any, cache: ArtifactCache) -> Any:
     """The memmapped tuple dataset (built once per config; see ``dyad.mdp.build_dataset``)."""
-    from dyad.mdp.wiring import build_dataset
+    from dyad.mdp import build_dataset
 
     # Features are cached per (dialog, speaker, feature config) in their own directory, so
     # datasets that differ only in reward or action space share them.
@@ -211,7 +211,7 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     timeline_fold = rc.timeline_fold if rc.timeline_fold in folds else folds[0]
     for k in folds:
         with stage(timings, "folds"):
-            from dyad.mdp.folds import loso_fold
+            from dyad.mdp import loso_fold
 
             fold = loso_fold(ds, k, n_folds=n_folds, normalize=rc.mdp.normalize, eps=rc.mdp.normalize_eps)
             norm = fold.normalizer

@@ -184,9 +184,15 @@ def fmt(x: Any, digits: int = 4) -> str:
 
 def pm(mean: float, std: float, digits: int = 4) -> str:
     """``mean ± std`` (an en dash when undefined)."""
-    if not (isinstance(mean, float) and math.isfinite(mean)):
+    if not (isinstance(mean, (float, int)) and math.isfinite(mean)):
         return "–"
-    return f"{fmt(mean, digits)} ± {fmt(std, digits)}"
+    m = fmt(float(mean), digits)
+    if not (isinstance(std, (float, int)) and math.isfinite(std)):
+        return m
+    if "e" in m:
+        return f"{m} ± {float(std):.{digits - 1}e}"
+    decimals = len(m.split(".")[1]) if "." in m else 0
+    return f"{m} ± {float(std):.{decimals}f}"
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
