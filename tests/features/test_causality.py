@@ -9,14 +9,16 @@ from dyad.timebase import frame_end_times
 
 
 @pytest.mark.parametrize("backend", ["yin", "praat"])
-@pytest.mark.parametrize("cut_s", [1.0, 1.2371, 2.9])
-def test_appending_loud_audio_leaves_past_rows_unchanged(signals, backend, cut_s):
+@pytest.mark.parametrize("cut_s, loud_s", [(1.0, 3.0), (1.2371, 0.5), (2.9, 7.3)])
+def test_appending_loud_audio_leaves_past_rows_unchanged(signals, backend, cut_s, loud_s):
     cfg = FeatureConfig(pitch_backend=backend)
     x = signals.speechlike(4.0, seed=3)
     cut = int(cut_s * signals.SR)
-    loud = np.clip(np.random.default_rng(0).standard_normal(len(x) - cut) * 3.0, -1, 1).astype(np.float32)
-    y = np.concatenate([x[:cut], loud])
+    loud = np.clip(np.random.default_rng(0).standard_normal(int(loud_s * signals.SR)) * 3.0, -1, 1).astype(np.float32)
+    y = np.concatenate([x[:cut], loud])  # the past, then loud clipped noise of another length
     a, b = extract_features(x, cfg), extract_features(y, cfg)
+    n = min(len(a), len(b))
+    a, b = a[:n], b[:n]
     past = frame_end_times(len(a), cfg.hop_s) <= cut / signals.SR + 1e-12
     assert past.sum() == int(cut_s / cfg.hop_s + 1e-9)
     np.testing.assert_allclose(b[past], a[past], rtol=0, atol=1e-6)
