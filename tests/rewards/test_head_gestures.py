@@ -9,7 +9,7 @@ from dyad.corpus.model import Event, HeadMotion, Speaker
 from dyad.rewards import HeadGestureConfig, detect_head_gestures, speaker_gestures
 from dyad.rewards.head_gestures import detrended_angles
 
-from .synthetic_head import match, synthetic_head
+from dyad.rewards.synthetic import match, synthetic_head
 
 RATE = 120.0
 

@@ -1,7 +1,16 @@
 """Synthetic head rotation with known nods and shakes, plus noise, drift, wander and posture shifts.
 
-Used by the detector tests. Ground truth per gesture: type and the times of its first and last
-extremum (a sine burst of ``cycles`` cycles at ``f`` Hz has extrema at ``(k + 0.5) / (2 f)``).
+For checking the nod/shake detector (the tests, ``benchmarks/head_gestures.py``) and for
+tuning its settings on motion like yours. Ground truth per gesture: type and the times of its
+first and last extremum (a sine burst of ``cycles`` cycles at ``f`` Hz has extrema at
+``(k + 0.5) / (2 f)``).
+
+Example:
+    >>> from dyad.rewards import detect_head_gestures
+    >>> head, truth = synthetic_head(0, minutes=2.0)
+    >>> found, false, _, _ = match(detect_head_gestures(head), truth, tol_s=0.15)
+    >>> found >= 0.95 * len(truth), false <= 2
+    (True, True)
 """
 
 from __future__ import annotations
@@ -25,7 +34,23 @@ def synthetic_head(
     amplitude_deg: tuple[float, float] = (3.0, 10.0),
     frequency_hz: tuple[float, float] = (1.5, 4.0),
 ) -> tuple[HeadMotion, list[tuple[str, float, float]]]:
-    """Return ``(head, truth)``; ``truth`` = ``[(type, first_extremum_s, last_extremum_s), ...]``."""
+    """Head motion with known gestures.
+
+    Args:
+        seed: random seed (same seed, same motion).
+        minutes: length.
+        gestures: place nods and shakes (2-6 s apart); ``False`` = gesture-free motion.
+        rate: sample rate (Hz).
+        noise_deg: white measurement noise (std).
+        drift_deg_per_min: each axis drifts linearly by up to this much per minute.
+        wander_deg: std of slow head wander (noise low-passed at 0.3 Hz).
+        posture_shifts_per_min: sigmoid posture changes of up to 8 deg per axis.
+        amplitude_deg: range of the gesture amplitude (sine peak).
+        frequency_hz: range of the gesture frequency.
+
+    Returns:
+        ``(head, truth)``; ``truth`` = ``[(type, first_extremum_s, last_extremum_s), ...]``.
+    """
     rng = np.random.default_rng(seed)
     duration = minutes * 60.0
     t = np.arange(0.0, duration, 1.0 / rate)
@@ -59,7 +84,7 @@ def synthetic_head(
     return HeadMotion(t, ang, rate=rate), truth
 
 
-def match(events, truth, tol_s: float):
+def match(events: list, truth: list[tuple[str, float, float]], tol_s: float) -> tuple[int, int, np.ndarray, np.ndarray]:
     """Greedy one-to-one match of detected events to the truth by type and first-extremum time.
 
     Returns ``(n_found, n_false, start_errors, end_errors)``.
