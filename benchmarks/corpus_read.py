@@ -7,7 +7,8 @@ forced alignment per utterance, 120 Hz MOCAP_head), then times, side by side in 
 - ``read``: the reader as shipped (headers only; IEMOCAP also probes <= 60 s per actor for the
   channel map);
 - ``eager``: the same read followed by decoding every speaker's audio (what a reader without
-  lazy audio costs; the baseline).
+  lazy audio costs; the baseline);
+- ``cached``: the read with ``cache_dir`` set, after a first read filled the cache.
 
 Usage:
     python benchmarks/corpus_read.py [--minutes-per-dialog 10] [--dialogs 6] [--repeats 3]
@@ -123,10 +124,13 @@ def main() -> None:
         write_iemocap(tmp / "IEMOCAP_full_release", args.dialogs, args.minutes_per_dialog)
         print(f"wrote {hours:.2f} h of dialogs in each layout in {time.perf_counter() - t0:.1f} s ({tmp})")
         for name, root in (("generic", tmp / "generic"), ("iemocap", tmp / "IEMOCAP_full_release")):
-            def read():
+            def read(**kw):
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    return read_corpus(name, root=root)
+                    return read_corpus(name, root=root, **kw)
+
+            def cached():
+                return read(cache_dir=str(tmp / "cache"))
 
             def eager():
                 c = read()
@@ -140,9 +144,12 @@ def main() -> None:
             n_tu = sum(len(s.turns) for d in c for s in d.speakers)
             lazy_t = _median_time(read, args.repeats)
             eager_t = _median_time(eager, args.repeats)
+            cached()  # fill the cache
+            cached_t = _median_time(cached, args.repeats)
             print(f"{name:8s} {len(c)} dialogs, {n_tu} turns, {n_ev} events, skipped {len(c.skipped)}: "
                   f"read median {lazy_t:.3f} s ({lazy_t / hours:.3f} s per hour), "
-                  f"eager median {eager_t:.3f} s, ratio eager/read {eager_t / lazy_t:.1f}x")
+                  f"eager median {eager_t:.3f} s (eager/read {eager_t / lazy_t:.1f}x), "
+                  f"cached median {cached_t:.3f} s (read/cached {lazy_t / cached_t:.1f}x)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
