@@ -244,7 +244,8 @@ def _read(base: Path, spk_table: Path, cfg: GenericConfig) -> Corpus:
             s.turns.sort(key=lambda t: (t.start, t.end))
             s.events.sort(key=lambda e: (e.start, e.end, e.type))
         if isinstance(extra.get(d.id), dict):
-            d.metadata.update(extra[d.id])
+            # corpus.json adds metadata; it cannot contradict what the reader derived itself
+            d.metadata = {**extra[d.id], **d.metadata}
     provenance = dict(meta.get("provenance", {})) if isinstance(meta.get("provenance", {}), dict) else {}
     provenance.setdefault("reader", "generic")
     provenance.setdefault("root", str(base.resolve()))

@@ -331,17 +331,19 @@ def _read_dialog(session_dir: Path, dialog_id: str, cfg: IemocapConfig, log: Ski
     duration = info.frames_16k / SAMPLE_RATE
     sess_no = dialog_id[3:5]
     ids = {"F": f"Ses{sess_no}_F", "M": f"Ses{sess_no}_M"}
-    turns: dict[str, list[Turn]] = {"F": [], "M": []}
+    turns: dict[str, list[tuple[Turn, int]]] = {"F": [], "M": []}
     laughs: dict[str, list[tuple[Event, Path, int | None]]] = {"F": [], "M": []}
     align_dir = session_dir / "sentences" / "ForcedAlignment" / dialog_id
+    # one directory listing instead of a stat per utterance (10k utterances in the release)
+    aligned = {p.name for p in align_dir.iterdir()} if align_dir.is_dir() else set()
     n_fine = n_coarse = 0
     for u in utts:
         if cfg.include_xx_turns or not u.out_of_turn:
-            turns[u.who].append(Turn(u.start, u.end, u.text, u.id))
+            turns[u.who].append((Turn(u.start, u.end, u.text, u.id), u.line))
         spans: list[tuple[float, float]] | None = None
         wd = align_dir / f"{u.id}.wdseg"
         # XX utterances have no alignment in the release; if a writer supplies one, use it.
-        if wd.is_file():
+        if wd.name in aligned:
             spans = parse_wdseg(wd, cfg.laugh_token, log, frame_s=cfg.alignment_frame_s,
                                 offset=u.start, merge_gap_s=cfg.laugh_merge_gap_s)
         if spans:
@@ -357,7 +359,7 @@ def _read_dialog(session_dir: Path, dialog_id: str, cfg: IemocapConfig, log: Ski
         decision = ChannelDecision(order, "config")
     else:
         decision = detect_channel_map(
-            info, [(t.start, t.end) for t in turns["F"]], [(t.start, t.end) for t in turns["M"]],
+            info, [(t.start, t.end) for t, _ in turns["F"]], [(t.start, t.end) for t, _ in turns["M"]],
             probe_s=cfg.channel_probe_s, ambiguous_db=cfg.channel_ambiguous_db,
         )
         if decision.ambiguous:
@@ -368,8 +370,8 @@ def _read_dialog(session_dir: Path, dialog_id: str, cfg: IemocapConfig, log: Ski
     for role in ("F", "M"):
         ch = None if info.channels < 2 else decision.channel_of(role)
         spk = Speaker(ids[role], role, audio=channel_from_file(info, ch, n))
-        spk.turns = clip_turns(sorted(turns[role], key=lambda t: (t.start, t.end)), duration,
-                               where=dialog_id, warn=log.warner(trans))
+        for t, line in sorted(turns[role], key=lambda x: (x[0].start, x[0].end)):
+            spk.turns.extend(clip_turns([t], duration, where=dialog_id, warn=log.warner(trans, line)))
         for ev, f, line in laughs[role]:
             spk.events.extend(clip_events([ev], duration, where=dialog_id, warn=log.warner(f, line)))
         speakers.append(spk)

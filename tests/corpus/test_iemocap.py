@@ -220,6 +220,8 @@ def test_utterance_past_audio_end_is_clipped(fresh):
     m = c.dialogs[0].speaker("M")
     assert m.turns[-1].end == 5.0 and m.events[-1].end == 5.0
     assert all(w.file == str(p) for w in c.warnings)
+    n = len(p.read_text().splitlines())
+    assert [w.line for w in c.warnings] == [n, n]  # the turn and the coarse laugh name the line
 
 
 def test_truncated_dialog_wav(fresh):
