@@ -121,14 +121,20 @@ def partner_backend_factory(
     hop = float(getattr(features, "hop_s", DEFAULT_HOP_S))
     reward_fn = PaceReward(reward, hop)
 
+    # A partner (and its recording) is built once per dialog and reused by later resets:
+    # ``reset`` restores it to the recording's start, so reuse changes nothing but speed.
+    backends: dict[int, SimulatedBackend] = {}
+
     def make(index: int, rng: np.random.Generator) -> SimulatedBackend:
+        if index in backends:
+            return backends[index]
         partner = make_partner(index)
         if tuple(partner.action_names) != tuple(space.action_names):
             raise MdpError(
                 f"simulated dialog {index}: the partner's actions {tuple(partner.action_names)} differ from the "
                 f"action space's {tuple(space.action_names)}"
             )
-        return SimulatedBackend(
+        backends[index] = SimulatedBackend(
             partner,
             [StreamingExtractor(features), StreamingExtractor(features)],
             n_frames=partner.n_frames,
@@ -136,6 +142,7 @@ def partner_backend_factory(
             recorded=np.asarray(partner.recorded_actions(space), dtype=np.int64),
             hop_s=hop,
         )
+        return backends[index]
 
     return make
 

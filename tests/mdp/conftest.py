@@ -24,3 +24,17 @@ def dataset(arrays, tmp_path_factory):
         arrays, feature_names=FEATURE_NAMES, action_names=ACTIONS, mdp=MdpConfig(),
         cache_dir=tmp_path_factory.mktemp("mdp"), config={"test": 1},
     )
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _builtin_cache(tmp_path_factory):
+    """Keep the built-in dialog's cache out of the user's home during tests."""
+    import os
+
+    old = os.environ.get("DYAD_CACHE")
+    os.environ["DYAD_CACHE"] = str(tmp_path_factory.mktemp("dyad-cache"))
+    yield
+    if old is None:
+        os.environ.pop("DYAD_CACHE", None)
+    else:
+        os.environ["DYAD_CACHE"] = old

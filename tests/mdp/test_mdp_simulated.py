@@ -1,0 +1,76 @@
+"""Simulated mode: the interactive partner in the loop; actions change what happens next."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from dyad.mdp.config import MdpConfig
+from dyad.mdp.env import DyadParallelEnv
+from dyad.mdp.tuples import MdpError
+
+
+def _sim(**kw):
+    return DyadParallelEnv(mode="simulated", **kw)
+
+
+def test_simulated_parallel_api_and_seed_tests():
+    from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+    parallel_api_test(_sim(max_cycles=60), num_cycles=60)
+    parallel_seed_test(lambda: _sim(max_cycles=40), num_cycles=40)
+
+
+def test_simulated_torchrl_wrapper_check_env_specs():
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(_sim(max_cycles=30), return_state=False)
+    check_env_specs(env)
+
+
+def test_actions_change_what_happens_next():
+    """Same dialog and noise; one run never laughs, the other laughs: the partner reacts."""
+
+    env = _sim()
+
+    def run(action: int, n: int = 100):
+        obs, _ = env.reset(seed=0, options={"dialog": 0})  # the same partner, restored to frame 0
+        seen = []
+        for _ in range(n):
+            obs, r, *_ = env.step({"speaker_0": action, "speaker_1": 0})
+            seen.append(obs["speaker_1"])  # what speaker_1 hears of speaker_0 (its partner)
+        return np.stack(seen)
+
+    quiet, laughing = run(0), run(1)
+    # speaker_0's own channel changes once it laughs: speaker_1's observation differs
+    assert not np.allclose(quiet, laughing)
+    # and identical actions reproduce the run exactly (common random numbers)
+    np.testing.assert_array_equal(quiet, run(0))
+
+
+def test_simulated_start_matches_recording_audio():
+    """With the behaviour policy, the simulated stream equals the built-in replay dialog."""
+    from dyad.mdp.builtin import BUILTIN_DIALOG_INDEX, builtin_dialog
+    from dyad.mdp.simulated import default_simulator
+
+    factory, _, names, _ = default_simulator(MdpConfig())
+    backend = factory(BUILTIN_DIALOG_INDEX, np.random.default_rng(0))
+    first = backend.reset(0)
+    replay = builtin_dialog().arrays
+    np.testing.assert_allclose(first[0], replay.features[0][0], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(first[1], replay.features[1][0], rtol=1e-4, atol=1e-4)
+    assert backend.recorded(0).tolist() == replay.actions[:, 0].tolist()
+
+
+def test_simulated_reward_needs_a_causal_window():
+    from dyad.mdp.simulated import PaceReward
+    from dyad.rewards import RewardConfig
+
+    with pytest.raises(MdpError, match="causal"):
+        PaceReward(RewardConfig(alignment="centred"), 0.025)
+
