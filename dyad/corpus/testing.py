@@ -6,7 +6,7 @@ produce (intervals in seconds), so tests of any stage can build a corpus in ``tm
     >>> mini = make_mini_iemocap(tmp_path / "IEMOCAP_full_release")        # doctest: +SKIP
     >>> corpus = read_corpus("iemocap", root=mini.root)                     # doctest: +SKIP
     >>> mini.dialogs["Ses01F_impro01"].laughs["F"]                          # doctest: +SKIP
-    [(1.61, 2.1, 'forced_alignment', 0.01)]
+    [(0.8, 1.1, 'forced_alignment', 0.01), (4.1, 5.7, 'transcription', 1.6)]
 
 The audio is band-limited noise in each speaker's turns with the partner's voice leaking into
 the other channel at ``leak`` amplitude (like IEMOCAP's two lapel microphones).
