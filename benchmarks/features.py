@@ -52,14 +52,17 @@ def speechlike(seconds: float, seed: int = 0) -> np.ndarray:
     return np.concatenate(parts)[:total].astype(np.float32)
 
 
-def timed(fn, repeats: int) -> float:
+def timed(fn, repeats: int) -> tuple[float, float]:
+    """Median (wall, CPU) seconds. CPU time of this single-threaded process is the cost on
+    one core; wall time also counts waiting for the core on a shared machine."""
     fn()  # warm-up (imports, numba JIT of librosa's pyin helpers)
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return float(np.median(wall)), float(np.median(cpu))
 
 
 def librosa_pyin_baseline(x: np.ndarray) -> np.ndarray:
@@ -88,12 +91,13 @@ def streaming_costs(x: np.ndarray, chunk: int) -> np.ndarray:
     ex = StreamingExtractor()
     ex.push(x[:SR])  # warm-up
     ex.reset()
-    costs = []
+    wall, cpu = [], []
     for start in range(0, len(x) - chunk + 1, chunk):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ex.push(x[start : start + chunk])
-        costs.append(time.perf_counter() - t0)
-    return np.asarray(costs)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return np.asarray(wall), np.asarray(cpu)
 
 
 def accuracy(backend: str) -> dict[str, float]:
@@ -151,27 +155,28 @@ def main() -> None:
     xb = x[: int(args.baseline_seconds * SR)]
     print(f"# features benchmark, single thread, {args.seconds:g} s speech-like audio (pyin pipelines: {args.baseline_seconds:g} s), median of {args.repeats}")
     rows = {}
-    rows["dyad yin (default)"] = args.seconds / timed(lambda: extract_features(x), args.repeats)
-    rows["dyad praat"] = args.seconds / timed(lambda: extract_features(x, FeatureConfig(pitch_backend="praat")), args.repeats)
+    rows["dyad yin (default)"] = timed(lambda: extract_features(x), args.repeats), args.seconds
+    rows["dyad praat"] = timed(lambda: extract_features(x, FeatureConfig(pitch_backend="praat")), args.repeats), args.seconds
     pyin_reps = max(1, args.repeats // 2)
-    rows["dyad pyin (non-causal)"] = args.baseline_seconds / timed(lambda: extract_features(xb, FeatureConfig(pitch_backend="pyin")), pyin_reps)
-    rows["baseline librosa+pyin"] = args.baseline_seconds / timed(lambda: librosa_pyin_baseline(xb), pyin_reps)
-    base = rows["baseline librosa+pyin"]
-    print(f"{'pipeline':28s} {'x real time':>12s} {'vs baseline':>12s}")
-    for name, rt in rows.items():
-        print(f"{name:28s} {rt:12.1f} {rt / base:11.1f}x")
-    default = rows["dyad yin (default)"]
-    print(f"target >= 300x real time: {'PASS' if default >= 300 else 'FAIL'} ({default:.0f}x); "
-          f">= 20x baseline: {'PASS' if default / base >= 20 else 'FAIL'} ({default / base:.1f}x)")
-    hours = 2.0
-    print(f"2 channel-hours at the default: {hours * 3600 / default:.1f} s on one core")
+    rows["dyad pyin (non-causal)"] = timed(lambda: extract_features(xb, FeatureConfig(pitch_backend="pyin")), pyin_reps), args.baseline_seconds
+    rows["baseline librosa+pyin"] = timed(lambda: librosa_pyin_baseline(xb), pyin_reps), args.baseline_seconds
+    rt = {k: (secs / w, secs / c) for k, ((w, c), secs) in rows.items()}
+    base_wall, base_cpu = rt["baseline librosa+pyin"]
+    print(f"{'pipeline':26s} {'x RT (CPU)':>11s} {'vs baseline':>12s} {'x RT (wall)':>12s} {'vs baseline':>12s}")
+    for name, (w, c) in rt.items():
+        print(f"{name:26s} {c:11.1f} {c / base_cpu:11.1f}x {w:12.1f} {w / base_wall:11.1f}x")
+    wall, cpu = rt["dyad yin (default)"]
+    for label, v, b in (("CPU", cpu, base_cpu), ("wall", wall, base_wall)):
+        print(f"[{label}] target >= 300x real time: {'PASS' if v >= 300 else 'FAIL'} ({v:.0f}x); "
+              f">= 20x baseline: {'PASS' if v / b >= 20 else 'FAIL'} ({v / b:.1f}x)")
+    print(f"2 channel-hours at the default: {2 * 3600 / cpu:.1f} s CPU on one core ({2 * 3600 / wall:.1f} s wall)")
 
-    print("\n# streaming, cost per push (ms)")
+    print("\n# streaming, cost per push in ms (CPU | wall)")
     for chunk, label in [(400, "one 25 ms frame per push"), (160, "10 ms pushes"), (1600, "100 ms pushes")]:
-        c = streaming_costs(x[: 60 * SR], chunk) * 1e3
-        per_frame = c * 400 / chunk
-        print(f"{label:26s} p50 {np.percentile(c, 50):.3f}  p99 {np.percentile(c, 99):.3f}  max {c.max():.3f}"
-              f"   per frame p50 {np.percentile(per_frame, 50):.3f} p99 {np.percentile(per_frame, 99):.3f}")
+        w, c = streaming_costs(x[: 60 * SR], chunk)
+        w, c = w * 1e3, c * 1e3
+        print(f"{label:26s} CPU p50 {np.percentile(c, 50):.3f} p99 {np.percentile(c, 99):.3f} max {c.max():.3f}"
+              f"  | wall p50 {np.percentile(w, 50):.3f} p99 {np.percentile(w, 99):.3f} max {w.max():.3f}")
 
     print("\n# pitch accuracy (4 known contours, harmonic + noise at -25 dB; 4 s white noise; 2 s silence)")
     print(f"{'backend':8s} {'median err %':>12s} {'p90 err %':>10s} {'voicing recall %':>17s} {'noise voiced %':>15s} {'silence voiced %':>17s}")
