@@ -48,6 +48,13 @@ def in_intervals(times: np.ndarray, intervals: Sequence[tuple[float, float]]) ->
     return np.where(pos > 0, level[np.maximum(pos - 1, 0)] > 0, False)
 
 
+def _angles(head: HeadMotion, cfg: GazeProxyConfig) -> np.ndarray:
+    missing = [a for a in cfg.axes if a not in head.names]
+    if missing:
+        raise ValueError(f"{head.source}: head motion has no {missing} column(s) for the gaze proxy (columns {head.names})")
+    return np.column_stack([head.column(a) for a in cfg.axes])
+
+
 def _wrap(deg: np.ndarray) -> np.ndarray:
     return (deg + 180.0) % 360.0 - 180.0
 
@@ -59,7 +66,7 @@ def partner_direction(head: HeadMotion, partner_turns: Sequence[Turn], cfg: Gaze
     head samples: no reliable reference, so no proxy.
     """
     c = _proxy_config(cfg)
-    x = np.column_stack([head.column(a) for a in c.axes])
+    x = _angles(head, c)
     valid = np.all(np.isfinite(x), axis=1) & in_intervals(head.times, [(t.start, t.end) for t in partner_turns])
     if valid.sum() < c.min_reference_s * head.rate:
         return None
@@ -91,7 +98,7 @@ def facing_partner(
     ref = partner_direction(head, partner_turns, c)
     if ref is None:
         return []
-    x = np.column_stack([head.column(a) for a in c.axes])
+    x = _angles(head, c)
     dist = np.sqrt(np.sum(_wrap(x - ref) ** 2, axis=1))
     valid = np.isfinite(dist)
     enter = valid & (dist <= c.enter_deg)

@@ -70,3 +70,10 @@ def test_dropouts_end_facing():
     yaw[(t >= 8) & (t < 9)] = np.nan
     spans = [(round(e.start, 2), round(e.end, 2)) for e in facing_partner(head_with_yaw(yaw, t), [Turn(0, 20)])]
     assert spans == [(0.0, 8.0), (9.0, 20.0)]
+
+
+def test_missing_columns_name_the_file():
+    t = np.arange(0, 10, 1 / RATE)
+    head = HeadMotion(t, np.zeros((t.size, 3)), names=("h1", "h2", "h3"), source="head/d1/a.tsv")
+    with pytest.raises(ValueError, match=r"head/d1/a.tsv.*gaze proxy"):
+        facing_partner(head, [Turn(0, 10)])
