@@ -39,7 +39,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from dyad.corpus.model import Dialog, Event, Speaker, Turn
+from dyad.corpus.model import Dialog, Event, Speaker
 from dyad.rewards.config import CE_TYPES, GazeProxyConfig, HeadGestureConfig, RewardConfig, validate
 from dyad.rewards.gaze import facing_partner, in_intervals
 from dyad.rewards.head_gestures import GESTURE_TYPES, speaker_gestures

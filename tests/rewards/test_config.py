@@ -36,13 +36,9 @@ def test_action_space_yaml_keys_are_the_fields(space):
 
 
 def test_every_field_is_documented():
-    import dyad.rewards.config as rc
-    import dyad.actions.config as ac
-
     for cls in (RewardConfig, HeadGestureConfig, GazeProxyConfig, ActionSpaceConfig):
         for f in dataclasses.fields(cls):
             assert f"{f.name}:" in (cls.__doc__ or ""), f"{cls.__name__}.{f.name} is not in the docstring"
-    assert rc and ac
     docs = (CONF.parent / "docs" / "rewards.md").read_text()
     for cls in (RewardConfig, HeadGestureConfig, GazeProxyConfig):
         for f in dataclasses.fields(cls):

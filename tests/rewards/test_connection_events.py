@@ -70,7 +70,7 @@ def test_whose_reward_and_party_filter():
     np.testing.assert_array_equal(r[1], pace(d, 0))
     # agent B (row 1): A's backchannels {5.5, 17.2} + joint CEs {4.0, 14.5, 16.2}
     assert r[1, t19] == pytest.approx(4 / 15)
-    # "both": A's own laughs/nods enter A's reward... i.e. B's pace counts A's backchannels too
+    # "both": B's pace, i.e. A's reward, also counts A's own backchannels (5.5, 17.2)
     both = agent_rewards(d, RewardConfig(backchannel_parties="both"))
     assert both[0, t19] == pytest.approx(4 / 15)  # {5.5, 14.5, 16.2, 17.2}
     # joint CEs restricted to the partner: only the pairs B completed count for B
