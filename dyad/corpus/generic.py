@@ -101,6 +101,10 @@ def _build_dialog(dialog_id: str, rows: list[_SpeakerRow], cfg: GenericConfig, i
         raise ParseError(rows[1].row.file, rows[1].row.line, f"the same session for both speakers of {dialog_id!r}", f"{rows[0].session} vs {rows[1].session}")
     if rows[0].speaker == rows[1].speaker:
         raise ParseError(rows[1].row.file, rows[1].row.line, f"two different speaker ids in dialog {dialog_id!r}", rows[1].speaker)
+    if rows[0].audio == rows[1].audio and rows[0].channel == rows[1].channel:
+        raise ParseError(rows[1].row.file, rows[1].row.line,
+                         f"a different audio file or channel for each speaker of {dialog_id!r}",
+                         f"both use {rows[1].audio.name} channel {rows[1].channel}")
     audio = [_audio_for(r, infos) for r in rows]
     lengths = [a.frames_16k for a in audio]
     n = min(lengths)

@@ -97,8 +97,8 @@ def read_table(
     Args:
         path: a .tsv/.csv file.
         required: columns that must be in the header.
-        optional: further columns that may be in the header; any other column is an error
-            (a misspelt column would otherwise be silently ignored).
+        optional: further columns that may be in the header; any other column is ignored
+            and reported once as a skip (so a misspelt column is visible, not silent).
         log: skip policy; a bad header is reported once for the whole file.
 
     Yields:
@@ -123,14 +123,18 @@ def read_table(
         if header is None:
             header = [h.lower() for h in fields]
             missing = [c for c in required if c not in header]
-            unknown = [c for c in header if c not in allowed]
-            if missing or unknown or len(set(header)) != len(header):
+            if missing or len(set(header)) != len(header) or "" in header:
                 sep = "TAB" if delim == "\t" else "comma"
-                expected = f"a {sep}-separated header with columns {list(required)}"
+                expected = f"a {sep}-separated header with distinct columns {list(required)}"
                 if optional:
                     expected += f" and optionally {list(optional)}"
                 log.bad(ParseError(p, i, expected, raw))
                 return
+            unknown = [c for c in header if c not in allowed]
+            if unknown:
+                # Kept readable (extra columns such as an annotator id are common) but reported,
+                # so a misspelt optional column ("precison") shows up in `dyad inspect`.
+                log.skip(p, i, f"unknown column(s) {unknown} ignored; known: {list(required) + list(optional)}")
             continue
         if len(fields) > len(header):
             log.bad(ParseError(p, i, f"{len(header)} fields ({', '.join(header)})", raw))

@@ -130,7 +130,7 @@ def test_bad_header_is_reported_for_the_file(corpus_dir):
     lines = p.read_text().splitlines()
     lines[0] = lines[0].replace("type", "kind")
     p.write_text("\n".join(lines) + "\n")
-    with pytest.raises(ParseError, match=r"events\.tsv:1: expected a TAB-separated header with columns"):
+    with pytest.raises(ParseError, match=r"events\.tsv:1: expected a TAB-separated header with distinct columns"):
         read_generic(corpus_dir, strict=True)
     corpus = read_generic(corpus_dir)
     assert [(s.line, "header" in s.reason) for s in corpus.skipped] == [(1, True)]
@@ -226,3 +226,20 @@ def test_corpus_pickles_with_lazy_audio(tmp_path):
     a = clone.dialogs[0].speakers[0]
     assert not a.audio.loaded and a.head is not None
     np.testing.assert_array_equal(a.audio.samples, corpus.dialogs[0].speakers[0].audio.samples)
+
+
+def test_unknown_column_is_reported_not_fatal(corpus_dir):
+    p = corpus_dir / "events.tsv"
+    lines = p.read_text().splitlines()
+    p.write_text("\n".join([lines[0] + "\tannotator"] + [ln + "\tAB" for ln in lines[1:]]) + "\n")
+    corpus = read_generic(corpus_dir, strict=True)
+    assert sum(len(s.events) for d in corpus for s in d.speakers) == 8
+    assert [(s.line, "unknown column(s) ['annotator'] ignored" in s.reason) for s in corpus.skipped] == [(1, True)]
+
+
+def test_two_speakers_on_one_channel_rejected(tmp_path):
+    spec = make_generic_corpus(tmp_path / "c", n_dialogs=1, stereo=True, head=False)
+    p = spec.root / "speakers.tsv"
+    p.write_text(p.read_text().replace("\t1\n", "\t0\n"))
+    with pytest.raises(ParseError, match=r"speakers\.tsv:3: expected a different audio file or channel"):
+        read_generic(spec.root, strict=True)
