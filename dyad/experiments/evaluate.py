@@ -32,6 +32,9 @@ def file_policy_result(fr: FoldResult, result: dict[str, Any]) -> None:
         fr.durations[typ] = [float(d) for d in block.get("policy_durations", [])]
     for name, rate in (result.get("greedy_action_rate") or {}).items():
         fr.metrics[f"greedy.rate.{name}"] = float(rate)
+    for key in ("n_windows", "n_dialogs", "horizon"):
+        if isinstance((result.get("windows") or {}).get(key), (int, float)):
+            fr.metrics[f"ope.{key}"] = float(result["windows"][key])
     if "greedy_matches_logged" in result:
         fr.metrics["greedy.matches_logged"] = float(result["greedy_matches_logged"])
 

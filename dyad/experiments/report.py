@@ -121,6 +121,11 @@ def render_markdown(results: RunResults, *, title: str = "dyad run report", figu
           (f"{fmt(r['ground_truth'])} ± {fmt(r['ground_truth_se'])}" if math.isfinite(r["ground_truth_se"])
            else fmt(r["ground_truth"])),
           fmt(r["paper_value"])] for r in rows]))
+    dialogs = [f.metrics.get("ope.n_dialogs") for a in results.algorithms() for f in results.of(a)]
+    dialogs = [int(d) for d in dialogs if d is not None and math.isfinite(d)]
+    if dialogs and min(dialogs) < 5:
+        lines += ["", f"Note: the test folds hold {min(dialogs)}-{max(dialogs)} dialogs; a bootstrap over so few dialogs "
+                  "understates the uncertainty (the across-fold std is the better guide here)."]
     lines.append("")
     ecols, erows = tables.estimator_table(results, OPE_ESTIMATORS)
     if erows:
