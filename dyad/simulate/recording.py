@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -107,15 +108,22 @@ class Recording:
             "dialog_index": self.dialog_index, "session_index": self.session_index,
             "dialog_id": self.dialog_id, "n_frames": self.n_frames, "event_types": list(EVENT_TYPES),
         }
+        arrays = {
+            "meta": np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8),
+            "checkpoint_frames": self.checkpoint_frames, "states": self.states, "carries": self.carries,
+            "events": self.events, "turns": self.turns, "engagement": self.engagement,
+        }
         fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
         os.close(fd)
         try:
-            with open(tmp, "wb") as f:
-                np.savez_compressed(
-                    f, meta=np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8),
-                    checkpoint_frames=self.checkpoint_frames, states=self.states, carries=self.carries,
-                    events=self.events, turns=self.turns, engagement=self.engagement,
-                )
+            # np.savez stamps each member with the current time; a fixed stamp keeps the same
+            # seed's corpus byte-identical.
+            with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+                for name, arr in arrays.items():
+                    info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                    info.compress_type = zipfile.ZIP_DEFLATED
+                    with zf.open(info, "w", force_zip64=True) as f:
+                        np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
             os.replace(tmp, p)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
