@@ -54,3 +54,17 @@ def __getattr__(name: str) -> Any:
 
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'dyad.mdp' has no attribute {name!r}")
+
+
+def _register_env() -> None:
+    """Register ``dyad/Backchannel-v0`` with PettingZoo on ``import dyad.mdp`` (cheap: the
+    entry point is a string, so torch is only imported when the env is made)."""
+    try:
+        from pettingzoo import parallel_registry, register
+    except ImportError:  # pragma: no cover - PettingZoo without the registry
+        return
+    if "dyad/Backchannel-v0" not in parallel_registry:
+        register("parallel", "dyad/Backchannel-v0", entry_point="dyad.mdp.env:make_env")
+
+
+_register_env()

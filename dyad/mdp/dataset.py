@@ -130,6 +130,37 @@ class DyadDataset:
         """One record per (dialog, agent) trajectory: ids and its row range."""
         return [dict(e) for e in self.meta["episodes"]]
 
+    def dialog_arrays(self, dialog: str) -> DialogArrays:
+        """The per-dialog arrays of one stored dialog (to replay it in the env).
+
+        Agent ``i``'s trajectory holds its partner's features at frames ``0..T-1`` (the
+        observations plus the last next observation), its actions at ``0..T-2`` and its
+        rewards at ``1..T-1``. The two values a dataset does not store, the action at the
+        last frame and the reward at frame 0, are set to 0: replay never uses them (no
+        decision follows the last frame; ``reset`` returns no reward).
+        """
+        eps = [e for e in self.meta["episodes"] if e["dialog"] == dialog]
+        if len(eps) != 2:
+            raise KeyError(f"dataset {self.path} has no dialog {dialog!r}")
+        eps.sort(key=lambda e: e["agent"])
+        T = eps[0]["stop"] - eps[0]["start"] + 1
+        feats: list[np.ndarray] = [np.empty(0), np.empty(0)]
+        actions = np.zeros((2, T), dtype=np.int64)
+        rewards = np.zeros((2, T), dtype=np.float32)
+        for e in eps:
+            rows = self.td[e["start"] : e["stop"]]
+            i = e["agent"]
+            obs = rows.get(schema.OBSERVATION).numpy()
+            last = rows.get(schema.NEXT_OBSERVATION)[-1:].numpy()
+            feats[1 - i] = np.concatenate([obs, last])  # agent i observes speaker 1 - i
+            actions[i, :-1] = rows.get(schema.ACTION).numpy()
+            rewards[i, 1:] = rows.get(schema.REWARD)[:, 0].numpy()
+        return DialogArrays(
+            dialog=dialog, session=eps[0]["session"], speakers=(eps[0]["speaker"], eps[1]["speaker"]),
+            roles=(eps[0]["role"], eps[1]["role"]), features=(feats[0], feats[1]), actions=actions,
+            rewards=rewards, hop_s=float(self.meta["hop_s"]),
+        )
+
     def index_of(self, table: str, name: str) -> int:
         """Integer id of ``name`` in ``table`` ("speaker", "role", "dialog", "session")."""
         try:

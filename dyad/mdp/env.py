@@ -165,6 +165,23 @@ class DyadParallelEnv(ParallelEnv):
         self.start_frame = 0
         self.steps = 0
 
+    @classmethod
+    def from_dataset(cls, ds: Any, *, dialogs: Sequence[str] | None = None, sessions: Sequence[str] | None = None,
+                     **kwargs: Any) -> "DyadParallelEnv":
+        """Replay dialogs of a stored :class:`~dyad.mdp.dataset.DyadDataset` (all, or some
+        dialogs / sessions, e.g. a fold's test session)."""
+        names = list(dialogs) if dialogs is not None else [
+            d for d in ds.tables["dialog"] if sessions is None
+            or next(e["session"] for e in ds.meta["episodes"] if e["dialog"] == d) in set(sessions)
+        ]
+        if not names:
+            raise MdpError(f"dataset {ds.path}: no dialogs match dialogs={dialogs} sessions={sessions}")
+        kwargs.setdefault("action_names", ds.action_names)
+        kwargs.setdefault("feature_names", ds.feature_names)
+        if bool(ds.meta.get("own_action_state")) and "mdp" not in kwargs:
+            kwargs["mdp"] = MdpConfig(own_action_state=True)
+        return cls([ds.dialog_arrays(d) for d in names], mode="replay", **kwargs)
+
     # -- spaces (cached: PettingZoo requires the identical object on every call) ---------
     def observation_space(self, agent: str) -> spaces.Box:  # type: ignore[override]
         return self._obs_space

@@ -92,3 +92,15 @@ def test_state_dict_resumes(dialogs):
     rest = torch.cat(list(col2), 0)
     k = sum(d.n_transitions for d in sorted(dialogs, key=lambda d: (d.session, d.dialog))[:2])
     assert torch.equal(rest[schema.OBSERVATION], full[k:][schema.OBSERVATION])
+
+
+def test_env_from_dataset_replays_the_dataset(dialogs, tmp_path):
+    from dyad.mdp.env import DyadParallelEnv
+
+    ds = build_dataset_from_arrays(dialogs, feature_names=[f"f{i}" for i in range(5)], action_names=ACTIONS,
+                                   cache_dir=tmp_path)
+    restored = [ds.dialog_arrays(d) for d in ds.tables["dialog"]]
+    stepped = torch.cat(list(OfflineCollector(restored, action_names=ACTIONS, fast=False, frames_per_batch=10**6)), 0)
+    _assert_identical(stepped, ds.td.to_tensordict())
+    env = DyadParallelEnv.from_dataset(ds, sessions=[ds.sessions[1]])
+    assert {d.session for d in env.dialogs} == {ds.sessions[1]} and len(env.dialogs) == 2
