@@ -213,3 +213,12 @@ def test_yaml_keys_are_exactly_the_config_fields():
     assert set(data) == set(fields)
     assert data == fields
     MdpConfig(**data)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"view": "team"}, "mdp.view"), ({"env_mode": "live"}, "mdp.env_mode"), ({"n_folds": 1}, "n_folds"),
+    ({"own_action_max_run_s": 0}, "own_action_max_run_s"), ({"env_max_steps": 0}, "env_max_steps"),
+])
+def test_config_rejects_bad_values(bad, match):
+    with pytest.raises(ValueError, match=match):
+        MdpConfig(**bad)
