@@ -25,6 +25,7 @@ from dyad.corpus.registry import available_readers, read_corpus, register_reader
 _LAZY = {
     "read_generic": "dyad.corpus.generic",
     "read_iemocap": "dyad.corpus.iemocap",
+    "write_generic": "dyad.corpus.writer",
     "load_wav": "dyad.corpus.audio",
     "write_wav": "dyad.corpus.audio",
     "wav_info": "dyad.corpus.audio",
