@@ -157,7 +157,7 @@ def main() -> None:
     rows = {}
     rows["dyad yin (default)"] = timed(lambda: extract_features(x), args.repeats), args.seconds
     rows["dyad praat"] = timed(lambda: extract_features(x, FeatureConfig(pitch_backend="praat")), args.repeats), args.seconds
-    pyin_reps = max(1, args.repeats // 2)
+    pyin_reps = max(2, args.repeats // 2)
     rows["dyad pyin (non-causal)"] = timed(lambda: extract_features(xb, FeatureConfig(pitch_backend="pyin")), pyin_reps), args.baseline_seconds
     rows["baseline librosa+pyin"] = timed(lambda: librosa_pyin_baseline(xb), pyin_reps), args.baseline_seconds
     rt = {k: (secs / w, secs / c) for k, ((w, c), secs) in rows.items()}
