@@ -11,7 +11,7 @@ from dyad.rewards.config import (
     HeadGestureConfig,
     RewardConfig,
 )
-from dyad.rewards.connection_events import ConnectionEvent, as_reward_config, connection_events
+from dyad.rewards.connection_events import ConnectionEvent, as_reward_config, connection_events, summarize_connection_events
 from dyad.rewards.gaze import facing_partner, partner_direction
 from dyad.rewards.head_gestures import detect_head_gestures, speaker_gestures
 from dyad.rewards.pace import (
@@ -20,6 +20,7 @@ from dyad.rewards.pace import (
     mtbce,
     mtbce_from_events,
     pace,
+    pace_components,
     pace_from_events,
     window_frames,
 )
@@ -40,8 +41,10 @@ __all__ = [
     "mtbce",
     "mtbce_from_events",
     "pace",
+    "pace_components",
     "pace_from_events",
     "partner_direction",
     "speaker_gestures",
+    "summarize_connection_events",
     "window_frames",
 ]

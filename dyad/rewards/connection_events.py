@@ -301,3 +301,34 @@ def connection_events(dialog: Dialog, cfg: RewardConfig | Any = None, *, include
     ces += directed_gaze(dialog, c)
     ces.sort(key=lambda e: (e.time, CE_TYPES.index(e.type), e.party))
     return ces
+
+
+def summarize_connection_events(ces: Sequence[ConnectionEvent], duration: float | None = None) -> dict[str, dict[str, float]]:
+    """Counts per CE type (and backchannel kind) and party, successes and failures.
+
+    Args:
+        ces: connection events (e.g. ``connection_events(d, include_failed=True)``).
+        duration: total seconds they cover; adds ``per_min`` rates when given.
+
+    Returns:
+        ``{"adjacency_pair": {"count": .., "party0": .., "party1": .., "failed": .., "one_sided": ..,
+        "per_min": ..}, "backchannel:laugh": {...}, ...}`` (successful CEs in ``count``).
+
+    Example:
+        >>> summarize_connection_events([ConnectionEvent("backchannel", 1.0, 1, "x", "laugh")], 60.0)
+        {'backchannel:laugh': {'count': 1, 'party0': 0, 'party1': 1, 'failed': 0, 'one_sided': 0, 'per_min': 1.0}}
+    """
+    out: dict[str, dict[str, float]] = {}
+    for ce in ces:
+        key = f"backchannel:{ce.kind}" if ce.type == "backchannel" else ce.type
+        row = out.setdefault(key, {"count": 0, "party0": 0, "party1": 0, "failed": 0, "one_sided": 0})
+        if not ce.success:
+            row["failed"] += 1
+            continue
+        row["count"] += 1
+        row[f"party{ce.party}"] += 1
+        row["one_sided"] += int(ce.one_sided)
+    if duration:
+        for row in out.values():
+            row["per_min"] = row["count"] * 60.0 / duration
+    return dict(sorted(out.items()))

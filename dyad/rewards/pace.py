@@ -272,3 +272,42 @@ def agent_rewards(
     if ces is None:
         ces = connection_events(dialog, c)
     return np.stack([pace(dialog, 1 - i, c, hop_s, ces=ces) for i in (0, 1)])
+
+
+def pace_components(
+    dialog: Dialog,
+    speaker_index: int,
+    cfg: RewardConfig | Any = None,
+    hop_s: float = DEFAULT_HOP_S,
+    *,
+    ces: Sequence[ConnectionEvent] | None = None,
+) -> dict[str, np.ndarray]:
+    """The pace of one speaker split by what produced it; the components sum to :func:`pace`.
+
+    Keys are the joint CE types (``adjacency_pair``, ``mutual_gaze``, ``directed_gaze``) and
+    ``backchannel:<kind>`` per backchannel event type (``backchannel:laugh``, ...), each a
+    float32 (T,) array. Useful to see what drives a reward (e.g. whether laughs dominate it).
+
+    Example:
+        >>> from dyad.corpus.model import Dialog, Event, Speaker, Turn
+        >>> a = Speaker("a", "F", turns=[Turn(0, 2)])
+        >>> b = Speaker("b", "M", turns=[Turn(2.2, 3)], events=[Event("laugh", 1.0, 1.5)])
+        >>> parts = pace_components(Dialog("d", "s", (a, b), 20.0), 1)
+        >>> sorted(parts)[:3], round(float(parts["backchannel:laugh"][100]), 4)
+        (['adjacency_pair', 'backchannel:laugh', 'backchannel:nod'], 0.0667)
+    """
+    c = as_reward_config(cfg)
+    if ces is None:
+        ces = connection_events(dialog, c)
+    T = count_frames(dialog.duration, hop_s)
+    groups: dict[str, list[ConnectionEvent]] = {t: [] for t in JOINT_TYPES}
+    for kind in c.backchannel_types:
+        groups[f"backchannel:{kind}"] = []
+    for ce in ces:
+        key = f"backchannel:{ce.kind}" if ce.type == "backchannel" else ce.type
+        groups.setdefault(key, []).append(ce)
+    out = {}
+    for key, members in groups.items():
+        t, w = counted_events(members, speaker_index, c)
+        out[key] = pace_from_events(t, w, T, hop_s, c.window_s, c.alignment, edge=c.edge)
+    return out

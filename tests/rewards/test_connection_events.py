@@ -192,3 +192,20 @@ def test_config_from_mapping_and_errors():
         RewardConfig(weights={"eye_roll": 1.0})
     with pytest.raises(ValueError, match="whole number of frames"):
         pace(two_party_dialog(), 0, RewardConfig(window_s=1.01))
+
+
+def test_pace_components_sum_to_the_pace_and_summary():
+    from dyad.rewards import pace_components, summarize_connection_events
+
+    d = two_party_dialog()
+    for cfg in (RewardConfig(), RewardConfig(backchannel_parties="both", joint_parties="partner")):
+        for i in (0, 1):
+            parts = pace_components(d, i, cfg)
+            np.testing.assert_allclose(sum(parts.values()), pace(d, i, cfg), atol=1e-6)
+    parts = pace_components(d, 0)
+    assert parts["backchannel:nod"][frame_at(17.2)] == pytest.approx(1 / 15)
+    assert parts["backchannel:smile"].max() == 0.0
+    summary = summarize_connection_events(connection_events(d, include_failed=True), d.duration)
+    assert summary["adjacency_pair"]["count"] == 3
+    assert summary["adjacency_pair"]["party1"] == 2 and summary["adjacency_pair"]["party0"] == 1
+    assert summary["backchannel:laugh"] == {"count": 2, "party0": 1, "party1": 1, "failed": 0, "one_sided": 0, "per_min": 3.0}
