@@ -425,17 +425,21 @@ _NESTED = {
 }
 
 
+#: Keys of the app and corpus configs that are not simulator parameters.
+NON_SIM_KEYS: tuple[str, ...] = ("out", "layout", "progress", "overwrite", "reader", "root", "cache_dir", "generate")
+
+
 def sim_config_from(options: Mapping[str, Any] | Any | None) -> SimConfig:
     """Build a :class:`SimConfig` from a mapping, an OmegaConf node, JSON text or an instance.
 
-    Unknown keys raise ``TypeError`` listing the valid ones; extra keys of the app config
-    (``out``, ``layout``, ``progress``, ``overwrite``) are ignored.
+    Unknown keys raise ``TypeError`` listing the valid ones; the extra keys of the app and
+    corpus configs (:data:`NON_SIM_KEYS`) are ignored.
 
     Examples:
         >>> sim_config_from({"seed": 3, "laugh": {"duration_mean_s": 1.0}}).laugh.duration_mean_s
         1.0
     """
-    if isinstance(options, SimConfig):
+    if type(options) is SimConfig:
         return options
     if options is None:
         return SimConfig()
@@ -448,7 +452,7 @@ def sim_config_from(options: Mapping[str, Any] | Any | None) -> SimConfig:
 
         options = OmegaConf.to_container(options, resolve=True)
     opts = dict(options)
-    for k in ("out", "layout", "progress", "overwrite"):
+    for k in NON_SIM_KEYS:
         opts.pop(k, None)
     valid = {f.name for f in fields(SimConfig)}
     unknown = sorted(set(opts) - valid)
@@ -474,8 +478,10 @@ def config_hash(cfg: SimConfig) -> str:
 
 
 @dataclass
-class SimulatedCorpusConfig:
+class SimulatedCorpusConfig(SimConfig):
     """The ``simulated`` corpus option of the main job (``conf/corpus/simulated.yaml``).
+
+    All :class:`SimConfig` fields (``corpus.seed``, ``corpus.minutes``, ...) plus:
 
     Attributes:
         reader: registry name, ``"simulated"``.
@@ -485,7 +491,6 @@ class SimulatedCorpusConfig:
         layout: ``"generic"`` or ``"iemocap"`` (the IEMOCAP tree, read by the iemocap reader).
         generate: write the corpus when it is missing (else a missing root is an error).
         progress: show a progress bar while generating.
-        sim: the simulator config.
     """
 
     reader: str = "simulated"
@@ -494,7 +499,6 @@ class SimulatedCorpusConfig:
     layout: str = "generic"
     generate: bool = True
     progress: bool = True
-    sim: SimConfig = field(default_factory=SimConfig)
 
 
 @dataclass

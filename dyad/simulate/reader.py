@@ -43,26 +43,33 @@ def read_simulated(
     generate: bool = True,
     progress: bool = True,
     reader: str | None = None,
-    **options: Any,
+    reader_options: dict[str, Any] | None = None,
+    **sim_fields: Any,
 ) -> Corpus:
     """Read (and if needed first generate) a simulated corpus.
 
     Args:
-        root: an existing simulated corpus folder; ``None``: the cached corpus of ``sim``.
-        sim: simulator config used when generating (ignored for an existing ``root``).
+        root: an existing simulated corpus folder; ``None``: the cached corpus of the
+            simulator config.
+        sim: simulator config used when generating (ignored for an existing ``root``); the
+            :class:`SimConfig` fields may instead be passed directly (``seed=3, minutes=2``),
+            as the flat ``conf/corpus/simulated.yaml`` does.
         cache_dir: folder of cached generated corpora.
         layout: layout to generate (``"generic"`` or ``"iemocap"``); an existing ``root``'s
             layout is detected.
         generate: generate a missing corpus (else raise).
         progress: progress bar while generating.
         reader: ignored (the ``reader`` key of a corpus config).
-        **options: passed to the underlying ``generic`` / ``iemocap`` reader.
+        reader_options: passed to the underlying ``generic`` / ``iemocap`` reader.
 
     Raises:
         CorpusError: ``root`` is not a simulated corpus, or is missing and ``generate`` is off.
     """
+    options = dict(reader_options or {})
     if root is None:
-        cfg = sim_config_from(sim)
+        if sim is not None and sim_fields:
+            raise TypeError("read_simulated: pass the simulator config either as sim=... or as fields, not both")
+        cfg = sim_config_from(sim if sim is not None else sim_fields)
         base = cached_corpus_root(cfg, cache_dir, layout)
         if not (base / "corpus.json").is_file():
             if not generate:

@@ -112,6 +112,8 @@ class Recording:
             "meta": np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8),
             "checkpoint_frames": self.checkpoint_frames, "states": self.states, "carries": self.carries,
             "events": self.events, "turns": self.turns, "engagement": self.engagement,
+            # laughable-cue times (s) per speaker, for reports that mark them on timelines
+            "cue_times_0": self.laughable_cues(0) * self.hop, "cue_times_1": self.laughable_cues(1) * self.hop,
         }
         fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
         os.close(fd)
