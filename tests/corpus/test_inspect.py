@@ -96,3 +96,19 @@ def test_inspect_bad_paths(tmp_path, capsys):
     assert main(["inspect", str(tmp_path / "nope")]) == 1
     assert main(["inspect", str(tmp_path), "--reader", "nosuch"]) == 1
     assert "unknown corpus reader 'nosuch'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_inspect_console_entry_point(mini):
+    """The installed `dyad` command end to end (a fresh interpreter, as a user runs it)."""
+    import shutil
+    import subprocess
+    import sys
+
+    exe = shutil.which("dyad", path=str(__import__("pathlib").Path(sys.executable).parent))
+    cmd = [exe] if exe else [sys.executable, "-m", "dyad.cli"]
+    out = subprocess.run([*cmd, "inspect", str(mini.root), "--json"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    assert s["total"]["dialogs"] == 4 and s["total"]["events"]["laugh"]["count"] == 8
+    assert out.stderr == ""  # repairs and skips are in the report, not sprayed on stderr
