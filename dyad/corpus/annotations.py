@@ -316,8 +316,8 @@ def merge_annotations(
     n = 0
     for folder in folders:
         if not folder.is_dir():
-            log.bad(CorpusError(f"{folder}: annotation folder not found"), file=folder)
-            continue
+            # a configuration mistake, not a malformed line: never silently read no annotations
+            raise CorpusError(f"{folder}: annotation folder not found (corpus.annotations.dir)")
         for table in sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in (".tsv", ".csv")):
             rows = read_events_table(
                 table,

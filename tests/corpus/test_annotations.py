@@ -143,3 +143,9 @@ def test_bad_annotation_file_in_corpus_is_counted(tmp_path):
     assert len(corpus.dialogs[0].speakers[1].events_of("smile")) == 2
     assert corpus.dialogs[1].speakers[1].events_of("smile") == []
     assert [s.file for s in corpus.skipped] == [str(bad)]
+
+
+def test_missing_annotation_folder_is_an_error(tmp_path):
+    spec = make_generic_corpus(tmp_path / "c", n_dialogs=1, head=False)
+    with pytest.raises(CorpusError, match=r"nowhere: annotation folder not found"):
+        read_generic(spec.root, annotations={"dir": str(tmp_path / "nowhere")})
