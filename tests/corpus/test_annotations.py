@@ -149,3 +149,18 @@ def test_missing_annotation_folder_is_an_error(tmp_path):
     spec = make_generic_corpus(tmp_path / "c", n_dialogs=1, head=False)
     with pytest.raises(CorpusError, match=r"nowhere: annotation folder not found"):
         read_generic(spec.root, annotations={"dir": str(tmp_path / "nowhere")})
+
+
+def test_eaf_reference_tier_takes_parent_times(tmp_path):
+    from pympi.Elan import Eaf
+
+    e = Eaf()
+    e.add_tier("F_smile")
+    e.add_annotation("F_smile", 1000, 1500, "big")
+    e.add_linguistic_type("sub", "Symbolic_Association")
+    e.add_tier("M_nod", ling="sub", parent="F_smile")
+    e.add_ref_annotation("M_nod", "F_smile", 1200, "x")
+    e.remove_tier("default")
+    e.to_file(str(tmp_path / "r.eaf"))
+    got = read_eaf(tmp_path / "r.eaf", SPEAKERS, AnnotationConfig(), SkipLog())
+    assert [(i, ev.type, ev.start, ev.end) for i, ev, _ in got] == [(0, "smile", 1.0, 1.5), (1, "nod", 1.0, 1.5)]
