@@ -109,7 +109,8 @@ def adjacency_pairs(dialog: Dialog, cfg: RewardConfig, *, include_failed: bool =
     A responder turn answers the initiator turn that ended last before it started (plus the
     allowed overlap), so each turn answers at most one turn and is answered at most once.
     A turn whose speaker resumes within ``adjacency_max_gap_s`` (pauses inside one speaker's
-    talk) or whose partner is still speaking is no transition and yields no CE. Failed
+    talk) or whose partner is still speaking is no transition and yields no CE; nor is a
+    response that starts after the initiator has resumed talking (an interjection). Failed
     (``include_failed``): the partner takes the floor later than the gap allows, or never,
     while the speaker does not resume; counted at ``end + adjacency_max_gap_s``.
     """
@@ -134,6 +135,9 @@ def adjacency_pairs(dialog: Dialog, cfg: RewardConfig, *, include_failed: bool =
                     continue
                 # the responder was already talking when the initiator stopped: no transition
                 if k > 0 and np.any((resp[:k, 0] < i_end) & (resp[:k, 1] > i_end)):
+                    continue
+                # the initiator resumed before the response began: an interjection, not an answer
+                if np.any((init[:, 0] > i_end) & (init[:, 0] <= s)):
                     continue
                 answered[ji] = True
                 out.append(ConnectionEvent("adjacency_pair", float(max(s, i_end)), responder, "turns", "turn", True, float(s - i_end)))

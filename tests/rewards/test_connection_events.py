@@ -120,6 +120,9 @@ def test_adjacency_pair_rules():
     assert ap([Turn(0, 2)], [Turn(2.2, 2.5), Turn(2.9, 5)]) == [(2.2, 1, True)]
     # A pausing inside its own talk is no transition and no failure
     assert ap([Turn(0, 2), Turn(2.5, 4)], [Turn(4.3, 6)]) == [(4.3, 1, True)]
+    # B starting after A resumed (A paused 0.5 s): an interjection, not an answer; A's resumed
+    # turn then goes unanswered
+    assert ap([Turn(0, 5), Turn(5.5, 12)], [Turn(5.8, 7)]) == [(13.0, 1, False)]
     # B speaking through A's short turn: no transition
     assert ap([Turn(2, 3)], [Turn(0, 10)]) == []
     assert ap([Turn(0, 2)], [Turn(2.5, 4)], adjacency_max_gap_s=0.3) == [(2.3, 1, False)]
