@@ -34,11 +34,8 @@ timeline_seconds: 60.0
 plugins: []
 
 hydra:
-  job:
-    # Sweep output directories are named after the swept keys, minus the noise.
-    config:
-      override_dirname:
-        exclude_keys: [overwrite, progress, cache_dir, torch_threads]
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    # one sub-directory per job, numbered; its overrides are in <job>/.hydra/overrides.yaml
+    # and `dyad report` groups the jobs by them
+    subdir: ${hydra.job.num}

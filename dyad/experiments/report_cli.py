@@ -33,9 +33,9 @@ import numpy as np
 from dyad.experiments.cache import write_json_atomic, write_text_atomic
 from dyad.experiments.report import write_csv, write_report
 from dyad.experiments.results import (
-    BEHAVIOUR, HUMAN, METRIC_BELLMAN, PAPER_ESTIMATOR, RunResults, naturalness_metric, ope_metric, truth_metric,
+    BEHAVIOUR, DISPLAY_ORDER, HUMAN, METRIC_BELLMAN, PAPER_ESTIMATOR, RunResults, naturalness_metric, ope_metric, truth_metric,
 )
-from dyad.experiments.tables import display, fmt, markdown_table
+from dyad.experiments.tables import display, fmt, markdown_table, pm
 
 RESULTS_FILE = "results.json"
 #: Keys that never define a group (replicates, or bookkeeping that does not change numbers).
@@ -114,6 +114,7 @@ def build_rows(jobs: Sequence[Job]) -> tuple[list[str], list[Row]]:
     """Group the jobs' fold results into rows keyed by (swept values, algorithm)."""
     factors = [k for k in swept_keys(jobs) if k not in NON_GROUPING_KEYS]
     rows: dict[tuple[Any, ...], Row] = {}
+    rank = {a: i for i, a in enumerate((BEHAVIOUR, *DISPLAY_ORDER))}
     for j in jobs:
         fvals = {k: j.overrides.get(k, "(default)") for k in factors}
         action_names = j.results.meta.get("action_names", ["none", "laugh"])
@@ -134,7 +135,11 @@ def build_rows(jobs: Sequence[Job]) -> tuple[list[str], list[Row]]:
                 if d:
                     row.units[f"{action}_mean"][unit] = float(np.mean(d))
                     row.durations[action].extend(d)
-    return factors, list(rows.values())
+    # factor values in the order the sweep lists them (first seen), algorithms in display order
+    seen = {k: list(dict.fromkeys(j.overrides.get(k, "(default)") for j in jobs)) for k in factors}
+    ordered = sorted(rows.values(), key=lambda r: (tuple(seen[k].index(r.factors[k]) for k in factors),
+                                                  rank.get(r.algorithm, len(rank)), r.algorithm))
+    return factors, ordered
 
 
 def _stats(values: Sequence[float]) -> tuple[float, float, int]:
@@ -233,7 +238,7 @@ def aggregate(root: Path) -> Path:
         cells = [str(rec.get(k, "")) for k in factors] + [display(rec["algorithm"])]
         for c in show:
             m, s, n = rec[f"{c}_mean"], rec[f"{c}_std"], rec[f"{c}_n"]
-            cells.append(f"{fmt(m)} ± {fmt(s)} (n={n})" if n else "–")
+            cells.append(f"{pm(m, s)} (n={n})" if n else "–")
         body.append(cells)
     lines += [markdown_table(header, body), ""]
     if comps:
