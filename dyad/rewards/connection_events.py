@@ -187,8 +187,11 @@ def _union(events: Sequence[Event]) -> list[Event]:
     return out
 
 
-def _joint_onsets(a: Sequence[Event], b: Sequence[Event]) -> list[tuple[float, int, float]]:
+def _joint_onsets(a: Sequence[Event], b: Sequence[Event], hold_a: float = 0.0, hold_b: float = 0.0) -> list[tuple[float, int, float]]:
     """Onsets of mutual state between two speakers' interval lists.
+
+    ``hold_a``/``hold_b``: how long after its start an interval is known to exist (the
+    proxy's hold time; 0 for annotations), so the CE is counted once both sides are known.
 
     Returns ``(time, party, delay)``: party = the speaker whose interval started last (the
     one who completed the mutual state; exact tie: 0), delay = the difference of the starts.
@@ -202,7 +205,7 @@ def _joint_onsets(a: Sequence[Event], b: Sequence[Event]) -> list[tuple[float, i
     ov |= (A[:, None, 0] == B[None, :, 0])  # zero-length looks at the same instant
     ia, ib = np.nonzero(ov)
     sa, sb = A[ia, 0], B[ib, 0]
-    times = np.maximum(sa, sb)
+    times = np.maximum(sa + hold_a, sb + hold_b)
     party = np.where(sb > sa, 1, 0)
     delay = np.abs(sb - sa)
     order = np.argsort(times, kind="stable")
@@ -215,9 +218,9 @@ def mutual_gaze(dialog: Dialog, cfg: RewardConfig, *, include_failed: bool = Fal
     out: list[ConnectionEvent] = []
     if g0 and g1:
         source = src0 if src0 == src1 else f"{src0}+{src1}"
-        one_sided = False
-        for t, party, delay in _joint_onsets(g0, g1):
-            out.append(ConnectionEvent("mutual_gaze", t, party, source, "gaze", True, delay, one_sided))
+        h0, h1 = (cfg.gaze_proxy.hold_s if src == cfg.gaze_proxy.source else 0.0 for src in (src0, src1))
+        for t, party, delay in _joint_onsets(g0, g1, h0, h1):
+            out.append(ConnectionEvent("mutual_gaze", t, party, source, "gaze", True, delay, False))
         if include_failed:
             for looker, (mine, theirs) in enumerate(((g0, g1), (g1, g0))):
                 T = np.asarray([(e.start, e.end) for e in theirs]).reshape(-1, 2)
@@ -272,7 +275,9 @@ def backchannels(dialog: Dialog, cfg: RewardConfig) -> list[ConnectionEvent]:
             P = np.asarray([(t.start, t.end) for t in partner], dtype=np.float64).reshape(-1, 2)
             if len(P) == 0:
                 continue
-            ok = np.any((starts[:, None] < P[None, :, 1] + cfg.backchannel_after_turn_s) & (ends[:, None] >= P[None, :, 0]), axis=1)
+            # [start, end) meets [turn start, turn end + after); a point event counts at its instant
+            reaches = (ends[:, None] > P[None, :, 0]) | ((ends == starts)[:, None] & (starts[:, None] >= P[None, :, 0]))
+            ok = np.any((starts[:, None] < P[None, :, 1] + cfg.backchannel_after_turn_s) & reaches, axis=1)
         else:
             ok = np.ones(len(events), dtype=bool)
         for e, good in zip(events, ok):

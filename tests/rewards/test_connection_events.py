@@ -212,3 +212,27 @@ def test_pace_components_sum_to_the_pace_and_summary():
     assert summary["adjacency_pair"]["count"] == 3
     assert summary["adjacency_pair"]["party1"] == 2 and summary["adjacency_pair"]["party0"] == 1
     assert summary["backchannel:laugh"] == {"count": 2, "party0": 1, "party1": 1, "failed": 0, "one_sided": 0, "per_min": 3.0}
+
+
+def test_two_sided_head_pose_gaze_counts_once_both_facings_held():
+    rate = 120.0
+    t = np.arange(0, 40, 1 / rate)
+    zeros = np.zeros_like(t)
+    yaw_a = np.where((t >= 20) & (t < 30), 30.0, 0.0)  # A looks away 20-30 s
+    yaw_b = np.where((t >= 20) & (t < 31), 30.0, 0.0)  # B looks away 20-31 s
+    a = Speaker("a", "F", turns=[Turn(0, 10)], head=HeadMotion(t, np.c_[zeros, zeros, yaw_a], rate=rate))
+    b = Speaker("b", "M", turns=[Turn(10, 20)], head=HeadMotion(t, np.c_[zeros, zeros, yaw_b], rate=rate))
+    ces = [c for c in connection_events(Dialog("d", "s", (a, b), 40.0)) if c.type == "mutual_gaze"]
+    # both face each other from 0 (known at 0.3 s); A returns at 30, B at 31: mutual from 31,
+    # known once B's facing held 0.3 s; B completed it
+    assert [(round(c.time, 3), c.party, c.one_sided, c.source) for c in ces] == [
+        (0.3, 0, False, "head_pose_proxy"),
+        (31.3, 1, False, "head_pose_proxy"),
+    ]
+
+
+def test_backchannel_ending_at_the_partner_turn_start_is_not_inside_it():
+    a = Speaker("a", "F", turns=[Turn(5, 8)])
+    b = Speaker("b", "M", events=[Event("smile", 4.0, 5.0), Event("nod", 5.0, 5.0)])
+    ces = connection_events(Dialog("d", "s", (a, b), 10.0))
+    assert [(c.kind, c.time) for c in ces if c.type == "backchannel"] == [("nod", 5.0)]
