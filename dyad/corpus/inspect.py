@@ -2,7 +2,7 @@
 
 Per session and in total: dialogs, hours of audio and of speech per speaker, turns, and for each
 event type its count, rate (events per minute of dialog) and duration mean/std/max with the
-sources it came from; then the channel maps (and how each was decided) and every skip and
+sources it came from; optionally one row per dialog; then the channel maps (and how each was decided) and every skip and
 repair with its file, line and reason. ``--json`` prints the same as one JSON object.
 
 Examples:
@@ -134,6 +134,17 @@ def summarize_corpus(corpus: Corpus, *, path: str | Path | None = None, reader: 
         for d in corpus.dialogs
         if "channel_map" in d.metadata
     }
+    per_dialog = {
+        d.id: {
+            "session": d.session,
+            "duration_s": d.duration,
+            "speakers": [s.id for s in d.speakers],
+            "turns": [len(s.turns) for s in d.speakers],
+            "events": [dict(sorted(Counter(e.type for e in s.events).items())) for s in d.speakers],
+            "head_motion": [s.head is not None for s in d.speakers],
+        }
+        for d in corpus.dialogs
+    }
     return {
         "path": None if path is None else str(path),
         "reader": reader,
@@ -141,19 +152,24 @@ def summarize_corpus(corpus: Corpus, *, path: str | Path | None = None, reader: 
         "provenance": corpus.provenance,
         "sessions": sessions,
         "total": _block(corpus.dialogs),
+        "dialogs": per_dialog,
         "channel_maps": channel_maps,
         "skipped": _skips(corpus.skipped),
         "warnings": _skips(corpus.warnings),
     }
 
 
-def _table(rows: list[list[str]], indent: str = "  ") -> list[str]:
+def _table(rows: list[list[str]], indent: str = "  ", align: str | None = None) -> list[str]:
+    """Aligned columns; ``align`` has one ``l``/``r`` per column (default: names and the last
+    free-text column left, numbers right)."""
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    if align is None:
+        last = len(widths) - 1
+        numeric_last = all(r[last].replace(".", "").isdigit() for r in rows[1:])
+        align = "l" + "r" * (last - 1) + ("r" if numeric_last else "l")
     out = []
     for r in rows:
-        last = len(r) - 1  # names and the free-text last column read best left-aligned
-        cells = [c.ljust(w) if i in (0, last) and not c.replace(".", "").isdigit() else c.rjust(w)
-                 for i, (c, w) in enumerate(zip(r, widths))]
+        cells = [c.ljust(w) if a == "l" else c.rjust(w) for c, w, a in zip(r, widths, align)]
         out.append(indent + "  ".join(cells).rstrip())
     return out
 
@@ -192,12 +208,29 @@ def _format_skips(title: str, s: dict[str, Any], limit: int) -> list[str]:
     return lines
 
 
-def format_summary(summary: dict[str, Any], *, limit: int = 20) -> str:
-    """The human-readable report of :func:`summarize_corpus` (``limit`` skip lines; -1 = all)."""
+def _format_dialogs(dialogs: dict[str, Any]) -> list[str]:
+    rows = [["dialog", "session", "minutes", "turns", "events (speaker 0 | speaker 1)", "head"]]
+    for did, d in dialogs.items():
+        ev = " | ".join(", ".join(f"{k}={v}" for k, v in e.items()) or "-" for e in d["events"])
+        head = "/".join("yes" if h else "no" for h in d["head_motion"])
+        rows.append([did, d["session"], f"{d['duration_s'] / 60:.2f}", "+".join(map(str, d["turns"])), ev, head])
+    return ["dialogs:"] + _table(rows, align="llrrll") + [""]
+
+
+def format_summary(summary: dict[str, Any], *, limit: int = 20, dialogs: bool = False) -> str:
+    """The human-readable report of :func:`summarize_corpus`.
+
+    Args:
+        summary: from :func:`summarize_corpus`.
+        limit: skip/warning lines to list (-1 = all).
+        dialogs: add one row per dialog.
+    """
     lines = [f"corpus {summary['corpus']!r} (reader {summary['reader']}) at {summary['path']}", ""]
     for name, b in summary["sessions"].items():
         lines += _format_block(name, b) + [""]
     lines += _format_block("total", summary["total"]) + [""]
+    if dialogs:
+        lines += _format_dialogs(summary["dialogs"])
     if summary["channel_maps"]:
         lines.append("channel maps:")
         for did, cm in summary["channel_maps"].items():
@@ -224,6 +257,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--reader", default=None, help=f"reader to use instead of auto-detection ({', '.join(available_readers())})")
     parser.add_argument("--strict", action="store_true", help="fail on the first malformed line instead of skipping it")
     parser.add_argument("--all", action="store_true", help="list every skip and warning (text output)")
+    parser.add_argument("--dialogs", action="store_true", help="add one row per dialog (text output; always in --json)")
     args = parser.parse_args(list(argv) if argv is not None else None)
     try:
         reader = args.reader or detect_reader(args.path)
@@ -235,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"dyad inspect: error: {exc}", file=sys.stderr)
         return 1
     summary = summarize_corpus(corpus, path=args.path, reader=reader)
-    text = json.dumps(summary, indent=2, default=str) if args.json else format_summary(summary, limit=-1 if args.all else 20)
+    text = json.dumps(summary, indent=2, default=str) if args.json else format_summary(summary, limit=-1 if args.all else 20, dialogs=args.dialogs)
     try:
         print(text)
         sys.stdout.flush()

@@ -54,15 +54,20 @@ def test_inspect_iemocap_json(mini, capsys):
     assert sum(n for k, n in s["skipped"]["by_kind"].items() if "not an utterance line" in k) == n_unmatched
     assert any("no motion capture" in it["reason"] for it in s["skipped"]["items"])
     assert all(it["line"] for it in s["skipped"]["items"] if "utterance" in it["reason"])
+    # one entry per dialog
+    d = s["dialogs"]["Ses01F_impro01"]
+    assert d["speakers"] == ["Ses01_F", "Ses01_M"] and d["turns"] == [2, 3]
+    assert d["events"] == [{"laugh": 2}, {"laugh": 2}] and d["head_motion"] == [True, False]
 
 
 def test_inspect_text_output(mini, capsys):
-    rc = main(["inspect", str(mini.root)])
+    rc = main(["inspect", str(mini.root), "--dialogs"])
     out = capsys.readouterr().out
     assert rc == 0
     for needle in ("Session1: 2 dialogs", "Session5: 1 dialog,", "total: 4 dialogs", "channel maps:",
                    "Ses01M_script01_1: Ses01_F->ch1, Ses01_M->ch0  (energy, margin", "skipped: 7",
-                   "laugh", "forced_alignment=3, transcription=2", "not an utterance line"):
+                   "laugh", "forced_alignment=3, transcription=2", "not an utterance line",
+                   "Ses05M_script01_1b  Session5"):
         assert needle in out, needle
 
 
