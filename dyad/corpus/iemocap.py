@@ -288,6 +288,7 @@ def _session_dirs(root: Path, wanted: Sequence[str]) -> list[Path]:
         found = [p for p in root.iterdir() if p.is_dir() and _SESSION_RE.match(p.name)]
     found.sort(key=lambda p: int(_SESSION_RE.match(p.name).group(1)))  # type: ignore[union-attr]
     if wanted:
+        wanted = [f"Session{w}" if str(w).isdigit() else str(w) for w in wanted]  # sessions=[1, 2] works too
         names = {p.name for p in found}
         missing = [w for w in wanted if w not in names]
         if missing:

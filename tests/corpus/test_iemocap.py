@@ -145,6 +145,7 @@ def test_emotions_metadata(corpus):
 def test_filters(mini):
     c = read_iemocap(mini.root, sessions=["Session1"])
     assert [d.id for d in c] == ["Ses01F_impro01", "Ses01M_script01_1"]
+    assert [d.id for d in read_iemocap(mini.root, sessions=[2, "5"])] == ["Ses02F_impro02", "Ses05M_script01_1b"]
     c = read_iemocap(mini.root, dialogs=["Ses05M_script01_1b"])
     assert [d.id for d in c] == ["Ses05M_script01_1b"]
     single = read_iemocap(mini.root / "Session2")  # a Session folder on its own
