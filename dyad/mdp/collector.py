@@ -30,7 +30,7 @@ from tensordict import TensorDict
 
 from dyad.mdp import schema
 from dyad.mdp.config import MdpConfig
-from dyad.mdp.dataset import DialogHeader, _tables
+from dyad.mdp.dataset import DialogHeader, DyadDataset, id_tables
 from dyad.mdp.env import DyadParallelEnv
 from dyad.mdp.tuples import DialogArrays, TrackIds, columns_to_td, dialog_tensordict
 
@@ -75,7 +75,7 @@ class OfflineCollector:
         self.n_actions = len(self.action_names)
         self.dialogs = sorted(dialogs, key=lambda d: (d.session, d.dialog))
         headers = [DialogHeader(d.dialog, d.session, d.speakers, d.roles, d.n_frames) for d in self.dialogs]
-        self.tables = _tables(headers)
+        self.tables = id_tables(headers)
         self._index = {name: {v: k for k, v in enumerate(vals)} for name, vals in self.tables.items()}
         self.frames_per_batch = int(frames_per_batch or self.mdp.collector_frames_per_batch)
         self.requested_frames_per_batch = self.frames_per_batch
@@ -89,6 +89,14 @@ class OfflineCollector:
         self._next_dialog = 0
         self._frames = 0
         self._env: DyadParallelEnv | None = None
+
+    @classmethod
+    def from_dataset(cls, ds: DyadDataset, *, dialogs: Sequence[str] | None = None, **kwargs: Any) -> "OfflineCollector":
+        """Collect (replay) the dialogs of a stored dataset, e.g. to re-derive tuples with
+        another ``mdp`` setting or to stream them through the env's step path."""
+        names = list(dialogs) if dialogs is not None else list(ds.tables["dialog"])
+        kwargs.setdefault("action_names", ds.action_names)
+        return cls([ds.dialog_arrays(d) for d in names], **kwargs)
 
     # -- torchrl collector protocol ---------------------------------------------------------
     def __len__(self) -> int:

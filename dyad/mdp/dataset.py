@@ -333,7 +333,8 @@ def _publish(tmp: Path, final: Path) -> None:
         shutil.rmtree(stale, ignore_errors=True)
 
 
-def _tables(headers: Sequence[DialogHeader]) -> dict[str, list[str]]:
+def id_tables(headers: Sequence[DialogHeader]) -> dict[str, list[str]]:
+    """The id tables of a set of dialogs: sorted speakers, roles, sessions; dialogs as given."""
     return {
         "speaker": sorted({s for h in headers for s in h.speakers}),
         "role": sorted({r for h in headers for r in h.roles}),
@@ -352,7 +353,7 @@ def _write(
 ) -> dict[str, Any]:
     order = sorted(range(len(headers)), key=lambda i: (headers[i].session, headers[i].dialog))
     sorted_headers = [headers[i] for i in order]
-    tables = _tables(sorted_headers)
+    tables = id_tables(sorted_headers)
     index = {name: {v: k for k, v in enumerate(vals)} for name, vals in tables.items()}
     n_features = len(expected["feature_names"])
     n_actions = len(expected["action_names"])

@@ -104,3 +104,12 @@ def test_env_from_dataset_replays_the_dataset(dialogs, tmp_path):
     _assert_identical(stepped, ds.td.to_tensordict())
     env = DyadParallelEnv.from_dataset(ds, sessions=[ds.sessions[1]])
     assert {d.session for d in env.dialogs} == {ds.sessions[1]} and len(env.dialogs) == 2
+
+
+def test_collector_from_dataset_with_own_action_state(dialogs, tmp_path):
+    ds = build_dataset_from_arrays(dialogs, feature_names=[f"f{i}" for i in range(5)], action_names=ACTIONS,
+                                   cache_dir=tmp_path)
+    with_own = build_dataset_from_arrays(dialogs, feature_names=[f"f{i}" for i in range(5)], action_names=ACTIONS,
+                                         cache_dir=tmp_path, mdp=MdpConfig(own_action_state=True))
+    (batch,) = list(OfflineCollector.from_dataset(ds, mdp=MdpConfig(own_action_state=True), frames_per_batch=10**6))
+    _assert_identical(batch, with_own.td.to_tensordict())
