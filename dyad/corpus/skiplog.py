@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import warnings
 from pathlib import Path
+from typing import Callable
 
 from dyad.corpus.errors import CorpusError, ParseError
 from dyad.corpus.model import Skip
@@ -75,6 +76,6 @@ class SkipLog:
         self.warnings.append(s)
         warnings.warn(str(s), CorpusWarning, stacklevel=3)
 
-    def warner(self, file: str | Path, line: int | None = None):
+    def warner(self, file: str | Path, line: int | None = None) -> Callable[[str], None]:
         """A ``warn(message)`` callable bound to one file (for ``clip_events``)."""
         return lambda message: self.warn(file, line, message)
