@@ -92,6 +92,9 @@ class DyadDataset:
         meta = read_meta(path)
         if meta is None:
             raise MdpError(f"{path}: not a dyad dataset (no readable {META_FILE})")
+        bad = verify_files(path, meta.get("files", {}))
+        if bad:
+            raise MdpError(f"{path}: damaged dataset files: {bad}")
         td = TensorDict.load_memmap(path)
         if td.batch_size != torch.Size([meta["counts"]["tuples"]]):
             raise MdpError(f"{path}: {META_FILE} says {meta['counts']['tuples']} tuples, the arrays hold {td.batch_size}")
@@ -214,6 +217,38 @@ def read_meta(path: Path) -> dict[str, Any] | None:
             return json.load(fh)
     except (OSError, ValueError):
         return None
+
+
+#: Bytes read at each end of a memmap file for its integrity digest.
+_DIGEST_BLOCK = 1 << 16
+
+
+def file_digest(path: Path) -> dict[str, Any]:
+    """Size plus a digest of the first and last 64 KiB: catches truncated, extended or
+    rewritten files without reading gigabytes on every load."""
+    size = path.stat().st_size
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        h.update(fh.read(_DIGEST_BLOCK))
+        if size > _DIGEST_BLOCK:
+            fh.seek(max(_DIGEST_BLOCK, size - _DIGEST_BLOCK))
+            h.update(fh.read(_DIGEST_BLOCK))
+    return {"size": size, "ends_sha256": h.hexdigest()[:16]}
+
+
+def verify_files(path: Path, expected: Mapping[str, Any]) -> list[str]:
+    """Relative paths of the memmap files that are missing or differ from the metadata."""
+    if not expected:
+        return ["(no file table in the metadata)"]
+    bad = []
+    for rel, want in expected.items():
+        f = path / rel
+        try:
+            if file_digest(f) != want:
+                bad.append(rel)
+        except OSError:
+            bad.append(rel)
+    return bad
 
 
 def _mismatch(meta: Mapping[str, Any] | None, expected: Mapping[str, Any]) -> str | None:
@@ -444,6 +479,7 @@ def _write(
             },
         }
     )
+    meta["files"] = {str(p.relative_to(tmp)): file_digest(p) for p in sorted(files.values())}
     with open(tmp / META_FILE, "w") as fh:
         json.dump(meta, fh, indent=1, sort_keys=True)
         fh.flush()

@@ -222,3 +222,16 @@ def test_yaml_keys_are_exactly_the_config_fields():
 def test_config_rejects_bad_values(bad, match):
     with pytest.raises(ValueError, match=match):
         MdpConfig(**bad)
+
+
+def test_damaged_arrays_are_rebuilt_not_reused(arrays, tmp_path):
+    ds = _build(arrays, tmp_path)
+    target = ds.path / "next" / "observation.memmap"
+    expected = ds.td["next", "observation"].clone()
+    os.truncate(target, 1000)  # a half-copied or truncated file
+    again = _build(arrays, tmp_path)
+    assert not again.reused
+    assert torch.equal(again.td["next", "observation"], expected)
+    with pytest.raises(MdpError, match="damaged"):
+        os.truncate(again.path / "action.memmap", 8)
+        DyadDataset.load(again.path)
