@@ -6,15 +6,15 @@
 # Experiments (conf/experiment/): smoke (< 1 min, tests), quick, paper (~10 h of audio, 3 M tuples).
 defaults:
   - run_schema
-  - optional corpus: simulated
-  - optional features: default
-  - optional reward: default
-  - optional action_space: laugh
-  - optional mdp: default
-  - optional algorithm: batch_dqn
-  - optional algorithm@baselines.nfq: nfq
-  - optional algorithm@baselines.dqn: dqn
-  - optional policy: symmetric
+  - corpus: simulated
+  - features: default
+  - reward: default
+  - action_space: laugh
+  - mdp: default
+  - algorithm: batch_dqn
+  - algorithm@baselines.nfq: nfq
+  - algorithm@baselines.dqn: dqn
+  - policy: symmetric
   - optional eval: default
   - _self_
   - experiment: null

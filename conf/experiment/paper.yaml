@@ -1,17 +1,16 @@
 # @package _global_
-# experiment=paper: the paper's scale. About 10 hours of simulated dyadic audio (5 sessions
-# x 12 dialogs x 10 min), ~1.44 M frames per speaker role, ~2.9 M tuples with the role swap;
+# experiment=paper: the paper's scale. About 10 hours of simulated dyadic audio
+# (corpus=simulated_paper: 5 sessions x 24 dialogs x 5 min), ~1.44 M frames per speaker role,
+# ~2.9 M tuples with the role swap;
 # batch-DQN, NFQ and offline DQN on all 5 LOSO folds; OPE over 250-step windows (the paper's
 # table), pynndescent behaviour index. Expect hours on a workstation; on a cluster run the
 # folds as parallel jobs (docs/recipes/slurm_sweep.md):
 #   dyad run -m experiment=paper folds=[0],[1],[2],[3],[4] hydra/launcher=submitit_slurm
 # then `dyad report MULTIRUN_DIR`. With the real corpus: experiment=paper corpus=iemocap corpus.root=...
+defaults:
+  - override /corpus: simulated_paper
+
 name: paper
-corpus:
-  sim:
-    sessions: 5
-    dialogs_per_session: 12
-    minutes: 10.0
 algorithm:
   epochs: 30
   eval_every_steps: null

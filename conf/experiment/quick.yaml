@@ -3,10 +3,9 @@
 # 5 sessions x 1 dialog x 3 min = 15 min of dyadic audio (~72 k tuples), 5 epochs.
 name: quick
 corpus:
-  sim:
-    sessions: 5
-    dialogs_per_session: 1
-    minutes: 3.0
+  sessions: 5
+  dialogs_per_session: 1
+  minutes: 3.0
 algorithm:
   epochs: 5
 baselines:

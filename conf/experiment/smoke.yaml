@@ -5,10 +5,9 @@
 # The numbers are not meaningful: use the default run (or experiment=quick) for results.
 name: smoke
 corpus:
-  sim:
-    sessions: 5
-    dialogs_per_session: 1
-    minutes: 0.75
+  sessions: 5
+  dialogs_per_session: 1
+  minutes: 0.75
 algorithm:
   epochs: 2
   iteration_epochs: 1          # NFQ: one epoch per iteration (also used when algorithm=nfq)

@@ -78,8 +78,9 @@ def stage(timings: dict[str, float], name: str) -> Iterator[None]:
     try:
         yield
     finally:
-        timings[name] = timings.get(name, 0.0) + time.perf_counter() - t0
-        log.info("stage %s done in %.1f s", name, timings[name])
+        dt = time.perf_counter() - t0
+        timings[name] = timings.get(name, 0.0) + dt
+        log.info("stage %s done in %.1f s", name, dt)
 
 
 def _bar(iterable: Any = None, **kw: Any) -> Any:

@@ -35,8 +35,8 @@ def overrides_for(combo: dict[str, str]) -> list[str]:
     ov = [f"{g}={o}" for g, o in combo.items()]
     if combo["corpus"] in ("iemocap", "generic"):
         ov.append("corpus.root=/data/corpus")  # required (???) for recorded corpora
-        if combo["experiment"] != "none":
-            ov = [o for o in ov if not o.startswith("experiment=")]  # experiments size the simulator
+        if combo["experiment"] in ("smoke", "quick"):
+            ov = [o for o in ov if not o.startswith("experiment=")]  # they size the simulated corpus
     return [o for o in ov if o != "experiment=none"]
 
 
@@ -73,7 +73,10 @@ def _check(cfg, combo) -> RunConfig:
     assert rc.algorithm.name == combo["algorithm"]
     assert rc.action_space.name == combo["action_space"]
     assert rc.policy.kind == combo["policy"]
-    assert cfg.corpus.reader == combo["corpus"]
+    expected_reader = "simulated" if combo["corpus"].startswith("simulated") else combo["corpus"]
+    if combo["experiment"] == "paper" and combo["corpus"] == "simulated":
+        assert cfg.corpus.dialogs_per_session == 24  # experiment=paper selects corpus=simulated_paper
+    assert cfg.corpus.reader == expected_reader
     assert set(rc.baselines) == {"nfq", "dqn"}
     return rc
 
@@ -104,7 +107,7 @@ def test_experiments_size_the_run(hydra_ctx):
     smoke = to_run_config(compose("run", overrides=["experiment=smoke"]))
     paper = to_run_config(compose("run", overrides=["experiment=paper"]))
     default = to_run_config(compose("run"))
-    minutes = lambda rc: rc.corpus.sim.sessions * rc.corpus.sim.dialogs_per_session * rc.corpus.sim.minutes  # noqa: E731
+    minutes = lambda rc: rc.corpus.sessions * rc.corpus.dialogs_per_session * rc.corpus.minutes  # noqa: E731
     assert minutes(smoke) < 10 < minutes(default) <= 90 < 9 * 60 <= minutes(paper)
     assert smoke.name == "smoke" and paper.eval.ope.horizon == 250
     assert smoke.baselines["nfq"].epochs == smoke.algorithm.epochs
@@ -137,7 +140,7 @@ def test_bad_overrides_rejected_at_compose(hydra_ctx, override, needle):
 @pytest.mark.parametrize("override, needle", [
     ("algorithm.gamma=1.5", "gamma"),
     ("policy.kind=both", "kind"),
-    ("corpus.sim.minutess=3", "minutess"),
+    ("corpus.minutess=3", "minutess"),
     ("action_space.head_gestures=telepathy", "head_gestures"),
 ])
 def test_invalid_values_rejected_before_any_work(hydra_ctx, override, needle):
