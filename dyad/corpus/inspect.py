@@ -43,11 +43,15 @@ def detect_reader(path: str | Path) -> str:
     p = Path(path)
     if not p.is_dir():
         raise CorpusError(f"{p}: not a folder")
-    if is_iemocap_root(p):
+    generic = (p / "speakers.tsv").is_file() or (p / "speakers.csv").is_file()
+    iemocap = is_iemocap_root(p)
+    # a simulated corpus is either layout plus sim/ (latent states) and corpus.json
+    if (generic or iemocap) and (p / "sim").is_dir() and (p / "corpus.json").is_file() \
+            and "simulated" in available_readers():
+        return "simulated"
+    if iemocap:
         return "iemocap"
-    if (p / "speakers.tsv").is_file() or (p / "speakers.csv").is_file():
-        if (p / "sim").is_dir() and "simulated" in available_readers():
-            return "simulated"
+    if generic:
         return "generic"
     raise CorpusError(
         f"{p}: unknown corpus layout: expected an IEMOCAP release (Session1/dialog/transcriptions/) "
@@ -264,7 +268,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings():
             # Repairs are part of the report; do not also spray them on stderr.
             warnings.simplefilter("ignore", CorpusWarning)
-            corpus = read_corpus(reader, root=args.path, strict=args.strict)
+            if reader == "simulated":  # it forwards options to the layout's own reader
+                corpus = read_corpus(reader, root=args.path, reader_options={"strict": args.strict})
+            else:
+                corpus = read_corpus(reader, root=args.path, strict=args.strict)
     except (CorpusError, ValueError) as exc:
         print(f"dyad inspect: error: {exc}", file=sys.stderr)
         return 1

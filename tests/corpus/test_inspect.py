@@ -117,3 +117,20 @@ def test_inspect_console_entry_point(mini):
     s = json.loads(out.stdout)
     assert s["total"]["dialogs"] == 4 and s["total"]["events"]["laugh"]["count"] == 8
     assert out.stderr == ""  # repairs and skips are in the report, not sprayed on stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("layout", ["generic", "iemocap"])
+def test_inspect_detects_simulated_corpora(tmp_path, capsys, layout):
+    writer = pytest.importorskip("dyad.simulate.writer")
+    from dyad.simulate.config import SimConfig
+
+    out = writer.simulate_corpus(SimConfig(sessions=1, dialogs_per_session=1, minutes=0.1, seed=1),
+                                 tmp_path / "sim", layout=layout, progress=False)
+    s = _json(capsys, out)
+    assert s["reader"] == "simulated" and s["total"]["dialogs"] == 1
+    if layout == "iemocap":  # read by the IEMOCAP reader underneath: the channel map was decided
+        (cm,) = s["channel_maps"].values()
+        assert cm["channel_decision"]["method"] == "energy" and not cm["channel_decision"]["ambiguous"]
+    assert main(["inspect", str(out), "--strict"]) == 0
+    capsys.readouterr()
