@@ -81,7 +81,7 @@ class DyadParallelEnv(ParallelEnv):
             built-in simulated dialog.
         mode: ``"replay"`` or ``"simulated"`` (default from ``mdp.env_mode``).
         action_names: names of the actions (index 0 = "none"); their count sizes the
-            action space. Default ``("none", "laugh")``.
+            action space. Default: the default action space of ``dyad.actions``.
         feature_names: names of the observation columns (for users; optional).
         mdp: MDP config (own-action state, episode cap).
         simulator: for ``mode="simulated"``, a callable ``(dialog_index, rng) -> backend``
@@ -141,7 +141,11 @@ class DyadParallelEnv(ParallelEnv):
             self.n_dialogs = int(n_dialogs or 1)
             n_features = len(feature_names) if feature_names is not None else None
         self._simulator = simulator
-        self.action_names = tuple(action_names or ("none", "laugh"))
+        if action_names is None:
+            from dyad.mdp.wiring import resolve_action_space
+
+            action_names = resolve_action_space(None).action_names  # the default action space
+        self.action_names = tuple(action_names)
         self.n_actions = len(self.action_names)
         if self.mode == "replay":
             top = max(int(d.actions.max()) for d in self.dialogs)
@@ -151,6 +155,8 @@ class DyadParallelEnv(ParallelEnv):
             raise ValueError("simulated mode needs feature_names")
         self.n_features = int(n_features)
         self.feature_names = tuple(feature_names) if feature_names is not None else None
+        if self.feature_names is not None and len(self.feature_names) != self.n_features:
+            raise MdpError(f"{len(self.feature_names)} feature names for {self.n_features} feature columns")
         self.max_steps = max_cycles if max_cycles is not None else self.mdp.env_max_steps
         self.possible_agents = [f"{AGENT_PREFIX}_{i}" for i in range(2)]
         self.agents: list[str] = []
