@@ -190,7 +190,20 @@ class ChannelDecision:
             "order": self.order, "method": self.method,
             "margin_db": None if self.margin_db is None else round(self.margin_db, 2),
             "ambiguous": self.ambiguous, "probed_s": {"F": round(self.probed_s[0], 3), "M": round(self.probed_s[1], 3)},
+            "evidence": self.evidence,
         }
+
+    @property
+    def evidence(self) -> str:
+        """Whose solo speech the decision rests on: ``"both"``, ``"F"``, ``"M"`` or ``"none"``.
+
+        One-sided evidence is flagged ambiguous: unlike the two-sided contrast it does not
+        cancel a gain difference between the microphones.
+        """
+        if self.method != "energy":
+            return "none"
+        f, m = (p > 0 for p in self.probed_s)
+        return "both" if f and m else "F" if f else "M" if m else "none"
 
 
 def _subtract(spans: Sequence[tuple[float, float]], other: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -364,8 +377,10 @@ def _read_dialog(session_dir: Path, dialog_id: str, cfg: IemocapConfig, log: Ski
             probe_s=cfg.channel_probe_s, ambiguous_db=cfg.channel_ambiguous_db,
         )
         if decision.ambiguous:
-            log.warn(wav, None, f"channel map of {dialog_id} is ambiguous ({decision.as_dict()}); "
-                     f"using {decision.order}; set corpus.channel_overrides.{dialog_id} to fix it")
+            margin = "n/a" if decision.margin_db is None else f"{decision.margin_db:.1f} dB"
+            log.warn(wav, None, f"channel map of {dialog_id} is ambiguous (margin {margin}, solo speech probed: "
+                     f"F {decision.probed_s[0]:.1f} s, M {decision.probed_s[1]:.1f} s); using {decision.order}; "
+                     f"set corpus.channel_overrides.{dialog_id} to fix it")
     n = info.frames_16k
     speakers = []
     for role in ("F", "M"):

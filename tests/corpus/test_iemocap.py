@@ -257,6 +257,7 @@ def test_detect_channel_map_without_solo_speech(fresh):
     assert dec.ambiguous and dec.margin_db is None and dec.probed_s == (0.0, 0.0)
     dec = detect_channel_map(info, [(0.5, 2.0)], [], probe_s=0.5, ambiguous_db=1.0)
     assert dec.order == "FM" and dec.probed_s[0] == pytest.approx(0.5) and dec.ambiguous  # one-sided evidence
+    assert dec.evidence == "F" and dec.as_dict()["evidence"] == "F"
 
 
 def test_strict_still_skips_non_utterance_lines(mini):

@@ -131,6 +131,8 @@ def test_inspect_detects_simulated_corpora(tmp_path, capsys, layout):
     assert s["reader"] == "simulated" and s["total"]["dialogs"] == 1
     if layout == "iemocap":  # read by the IEMOCAP reader underneath: the channel map was decided
         (cm,) = s["channel_maps"].values()
-        assert cm["channel_decision"]["method"] == "energy" and not cm["channel_decision"]["ambiguous"]
+        dec = cm["channel_decision"]
+        assert dec["method"] == "energy" and dec["margin_db"] > 6
+        assert dec["ambiguous"] == (dec["evidence"] != "both")  # 6 s dialogs may lack one actor's solo speech
     assert main(["inspect", str(out), "--strict"]) == 0
     capsys.readouterr()
