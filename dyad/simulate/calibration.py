@@ -70,7 +70,8 @@ class OraclePolicy:
     """Laughs at each laughable cue of the partner, with a natural (behaviour-distributed) duration.
 
     It reads the latent cue window (``partner.cue_window``), starts a laugh at the first frame
-    at or after the end of the partner's laughable turn, and never laughs otherwise.
+    of the window (``engagement.cue_pre_s`` before the end of the partner's laughable turn),
+    and never laughs otherwise.
 
     Args:
         cfg: simulator config (laugh durations).
@@ -94,11 +95,10 @@ class OraclePolicy:
         if t < self._end:
             return self.laugh_action
         first, last, used = partner.cue_window(1 - agent)
-        cue = first + partner.model._cue_pre
-        if not used and cue <= t <= last and self._cue != cue:
+        if not used and first <= t <= last and self._cue != first:
             u = FrameStream(self.seed, partner.dialog_index, agent, Stream.ORACLE, 4).block(t, 1)[0, 0]
             self._end = t + max(1, int(round(self.durations.seconds(float(u)) / self.hop)))
-            self._cue = cue
+            self._cue = first
             return self.laugh_action
         return 0
 

@@ -50,8 +50,11 @@ class TurnConfig:
         slow_gap_median_s: ... plus a log-normal extra with this median ...
         slow_gap_sigma: ... and this shape.
         p_quick: probability of a quick response at the reference engagement; it changes by
-            ``p_quick_slope`` per unit of the responder's engagement above the reference.
+            ``p_quick_slope`` per unit of the joint engagement above the reference.
         p_quick_slope: see ``p_quick``.
+        p_quick_holder_weight: the joint engagement is ``(1 - w) * e_responder + w *
+            e_current_speaker`` (a smooth exchange needs both: a disengaged speaker gives
+            weak turn-yielding cues).
         p_quick_min: lower clip of the quick-response probability.
         p_quick_max: upper clip of the quick-response probability.
         hold_pause_median_s: median pause before the same speaker's next turn (log-normal,
@@ -64,12 +67,12 @@ class TurnConfig:
         pause_max_s: longest pause inside a turn (uniform from one frame).
     """
 
-    median_s: float = 2.0
+    median_s: float = 1.5
     sigma: float = 0.55
     min_s: float = 0.6
     max_s: float = 10.0
     p_switch: float = 0.85
-    p_laughable: float = 0.5
+    p_laughable: float = 0.6
     p_question: float = 0.2
     plan_lead_s: float = 0.5
     quick_gap_min_s: float = -0.4
@@ -79,6 +82,7 @@ class TurnConfig:
     slow_gap_sigma: float = 0.6
     p_quick: float = 0.45
     p_quick_slope: float = 1.5
+    p_quick_holder_weight: float = 0.5
     p_quick_min: float = 0.05
     p_quick_max: float = 0.97
     hold_pause_median_s: float = 0.7
@@ -186,10 +190,10 @@ class BackchannelConfig:
             this long after the partner's turn.
     """
 
-    p_laugh_at_cue: float = 0.3
+    p_laugh_at_cue: float = 0.2
     laugh_delay_max_s: float = 0.8
-    random_laugh_rate_hz: float = 0.02
-    nod_rate_hz: float = 0.12
+    random_laugh_rate_hz: float = 0.03
+    nod_rate_hz: float = 0.10
     nod_min_s: float = 0.5
     nod_max_s: float = 1.1
     smile_rate_hz: float = 0.05
@@ -216,7 +220,7 @@ class GazeConfig:
         turn_time_s: time constant of the head turning toward its gaze target.
     """
 
-    on_rate_hz: float = 0.06
+    on_rate_hz: float = 0.05
     listener_factor: float = 1.5
     p_turn_end: float = 0.3
     median_s: float = 1.2
@@ -265,22 +269,22 @@ class EngagementConfig:
     reference: float = 0.5
     baseline_min: float = 0.4
     baseline_max: float = 0.6
-    tau_s: float = 10.0
+    tau_s: float = 8.0
     noise_std: float = 0.03
     cue_pre_s: float = 0.25
     cue_post_s: float = 1.5
-    good_laugh_gain: float = 0.7
+    good_laugh_gain: float = 0.9
     mistimed_laugh_loss: float = 0.2
-    missed_cue_loss: float = 0.3
+    missed_cue_loss: float = 0.45
     long_laugh_s: float = 3.0
-    long_laugh_loss_per_s: float = 0.15
+    long_laugh_loss_per_s: float = 0.4
     backchannel_gain: float = 0.03
     p_shared_laugh: float = 0.8
     shared_laugh_delay_max_s: float = 0.5
     p_return_gaze: float = 1.0
     return_gaze_delay_max_s: float = 0.8
-    rate_exponent: float = 2.0
-    max_rate_factor: float = 3.0
+    rate_exponent: float = 2.5
+    max_rate_factor: float = 4.0
 
 
 @dataclass

@@ -407,7 +407,9 @@ class DyadModel:
             if sr.in_turn or sr.onset >= 0:
                 return
             ur = u[r]
-            p = tc.p_quick + tc.p_quick_slope * (sr.e - self.cfg.engagement.reference)
+            # smooth turn exchange is joint work: the current speaker's engagement counts too
+            e_joint = (1.0 - tc.p_quick_holder_weight) * sr.e + tc.p_quick_holder_weight * s.e
+            p = tc.p_quick + tc.p_quick_slope * (e_joint - self.cfg.engagement.reference)
             p = min(tc.p_quick_max, max(tc.p_quick_min, p))
             if ur[U["gap_kind"]] < p:
                 gap = int(round((tc.quick_gap_min_s + (tc.quick_gap_max_s - tc.quick_gap_min_s) * ur[U["gap"]]) / self.hop))
