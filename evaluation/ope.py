@@ -409,10 +409,13 @@ class WindowStats:
 def window_statistics(
     rewards: Tensor, pi_e: Tensor, pi_b: Tensor, windows: Windows, gamma: float
 ) -> WindowStats:
-    """Stream over the T steps of all windows at once and accumulate :class:`WindowStats`.
+    """Accumulate :class:`WindowStats` over all windows, vectorised over windows.
 
-    Memory is O(n_windows) (a few float64 vectors), time O(n_windows * T); the only Python
-    loop is over the T steps.
+    The only Python loop is over the T steps. At step t the log-weights of *every* start
+    position p are one slice difference of the cumulative log-ratio,
+    ``log rho_t(p) = C[p + t + 1] - C[p]`` (positions that do not start a window are masked
+    to weight 0), and per-dialog sums are segment sums over contiguous position runs. Time
+    O(N * T), memory O(N + G * T): a few float64 vectors of length N.
 
     Args:
         rewards, pi_e, pi_b: ``[N]`` per-row reward and taken-action probabilities, in the
@@ -429,34 +432,65 @@ def window_statistics(
             f"({windows.n_segments} runs, all shorter): lower ope.horizon"
         )
     order = windows.order
+    n_rows = order.numel()
+    if rewards.numel() != n_rows or pi_e.numel() != n_rows or pi_b.numel() != n_rows:
+        raise ValueError(f"rewards, pi_e and pi_b must have one entry per row ({n_rows}) of the windows")
     rew = rewards.detach().reshape(-1).to(torch.float64)[order]
     if not torch.isfinite(rew).all():
         raise ValueError("rewards contain NaN or inf")
-    c, z, _ = _cumulative_log_ratio(pi_e.reshape(-1)[order], pi_b.reshape(-1)[order])
-    starts, T, G = windows.starts, windows.horizon, windows.n_groups
-    group = windows.group
-    c0, z0 = c[starts], z[starts]
-    nw = starts.numel()
-    log_scale = torch.empty(T, dtype=torch.float64)
-    stats = {k: torch.zeros(G, T, dtype=torch.float64) for k in ("w", "wr", "w2", "r")}
-    ret = torch.zeros(nw, dtype=torch.float64)
-    logw = torch.empty(nw, dtype=torch.float64)
+    e_sorted = pi_e.reshape(-1)[order]
+    c, _, _ = _cumulative_log_ratio(e_sorted, pi_b.reshape(-1)[order])
+    zero = e_sorted == 0
+    T, G = windows.horizon, windows.n_groups
+    M = n_rows - T + 1  # start positions whose window stays inside the array
+    starts = windows.starts
+    valid = torch.zeros(M, dtype=torch.bool)
+    valid[starts] = True
+    f64 = dict(dtype=torch.float64)
+    # Non-window positions get C[p] = +inf: log-weight -inf, weight exactly 0.
+    c0 = torch.where(valid, c[:M], torch.full((M,), float("inf"), **f64))
+    vmask = valid.to(torch.float64)
+    # Segments: maximal runs of positions of one group; non-window positions form runs of
+    # the extra group G, dropped after the sum.
+    pos_group = torch.full((M,), G, dtype=torch.long)
+    pos_group[starts] = windows.group
+    change = torch.ones(M, dtype=torch.bool)
+    change[1:] = pos_group[1:] != pos_group[:-1]
+    seg_start = torch.nonzero(change).squeeze(1)
+    seg_len = torch.diff(torch.cat([seg_start, torch.tensor([M])]))
+    seg_group = pos_group[seg_start]
+
+    def group_sum(x: Tensor) -> Tensor:
+        seg = torch.segment_reduce(x, "sum", lengths=seg_len)
+        return torch.zeros(G + 1, **f64).index_add_(0, seg_group, seg)[:G]
+
+    log_scale = torch.empty(T, **f64)
+    stats = {k: torch.zeros(G, T, **f64) for k in ("w", "wr", "w2", "r")}
+    ret = torch.zeros(M, **f64)
+    logw = torch.empty(M, **f64)
+    w = torch.empty(M, **f64)
+    tmp = torch.empty(M, **f64)
+    dead = torch.zeros(M, dtype=torch.bool) if bool(zero.any()) else None
     disc = 1.0
     for t in range(T):
-        idx = starts + (t + 1)
-        torch.sub(c[idx], c0, out=logw)
-        logw.masked_fill_((z[idx] - z0) > 0, float("-inf"))
+        torch.sub(c[t + 1 : t + 1 + M], c0, out=logw)
+        if dead is not None:  # a pi_e = 0 inside [p, p + t] kills the window from t on
+            dead |= zero[t : t + M]
+            logw.masked_fill_(dead, float("-inf"))
         m = logw.max()
         log_scale[t] = m
-        w = torch.exp(logw - m) if torch.isfinite(m) else torch.zeros_like(logw)
-        r_t = rew[idx - 1]
-        stats["w"][:, t] = torch.bincount(group, weights=w, minlength=G)
-        stats["wr"][:, t] = torch.bincount(group, weights=w * r_t, minlength=G)
-        stats["w2"][:, t] = torch.bincount(group, weights=w * w, minlength=G)
-        stats["r"][:, t] = torch.bincount(group, weights=r_t, minlength=G)
+        if torch.isfinite(m):
+            torch.sub(logw, m, out=w).exp_()
+        else:
+            w.zero_()
+        r_t = rew[t : t + M]
+        stats["w"][:, t] = group_sum(w)
+        stats["wr"][:, t] = group_sum(torch.mul(w, r_t, out=tmp))
+        stats["w2"][:, t] = group_sum(torch.mul(w, w, out=tmp))
+        stats["r"][:, t] = group_sum(torch.mul(vmask, r_t, out=tmp))
         ret.add_(r_t, alpha=disc)
         disc *= gamma
-    w_ret = torch.bincount(group, weights=w * ret, minlength=G)
+    w_ret = group_sum(torch.mul(w, ret, out=tmp))
     return WindowStats(
         gamma=float(gamma),
         horizon=T,
@@ -465,9 +499,9 @@ def window_statistics(
         wr=stats["wr"],
         w2=stats["w2"],
         r=stats["r"],
-        n=torch.bincount(group, minlength=G).to(torch.float64),
+        n=torch.bincount(windows.group, minlength=G).to(torch.float64),
         w_ret=w_ret,
-        final_log_weights=logw.clone(),
+        final_log_weights=logw[starts].clone(),
     )
 
 
