@@ -21,9 +21,11 @@ class MdpConfig:
             ``min(run_seconds, own_action_max_run_s) / own_action_max_run_s`` so it lies in
             [0, 1]; longer runs saturate.
         allow_agents_without_events: a speaker with no events at all (no laugh, smile, nod,
-            gaze...) usually means its annotations are missing, so by default building tuples
-            for it is an error naming the dialog. Set true to accept such agents (their
-            actions are then all "none").
+            gaze...) and no turns has no annotation, which usually means it is missing, so by
+            default building tuples for it is an error naming the dialog. Set true to accept
+            such agents (their actions are then all "none"). A speaker with turns but no
+            events is accepted and reported (``provenance["agents_without_events"]``): it
+            simply never backchannels, like an IEMOCAP speaker who never laughs.
         cache_dir: directory under which datasets are stored, one sub-directory per config
             hash. Relative paths are relative to the working directory.
         n_folds: number of leave-one-session-out folds. With exactly ``n_folds`` sessions each

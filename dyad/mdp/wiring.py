@@ -12,6 +12,7 @@ The thin layer between :mod:`dyad.corpus` + :mod:`dyad.features` + :mod:`dyad.re
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,8 @@ from dyad.mdp.config import MdpConfig
 from dyad.mdp.dataset import DialogHeader, DyadDataset, build_dataset_from_arrays, plain
 from dyad.mdp.tuples import DialogArrays, MdpError
 from dyad.timebase import DEFAULT_HOP_S, n_frames
+
+log = logging.getLogger(__name__)
 
 
 def resolve_action_space(action_space: Any) -> Any:
@@ -71,11 +74,17 @@ def check_dialog(dialog: Dialog, hop_s: float, mdp: MdpConfig) -> None:
         raise MdpError(f"{where}: needs at least 2 frames for one transition, has {T}")
     if not mdp.allow_agents_without_events:
         for i, spk in enumerate(dialog.speakers):
-            if not spk.events:
+            if not spk.events and not spk.turns:
                 raise MdpError(
-                    f"{where}: agent {i} (speaker {spk.id!r}) has no events at all, which usually means missing "
-                    "annotations; set mdp.allow_agents_without_events=true to accept it"
+                    f"{where}: agent {i} (speaker {spk.id!r}) has no events (and no turns): its annotations are "
+                    "probably missing; set mdp.allow_agents_without_events=true to accept it"
                 )
+
+
+def agents_without_events(corpus: Corpus) -> list[str]:
+    """``"dialog:speaker"`` of every speaker with turns but no events (it never backchannels:
+    legitimate, e.g. an IEMOCAP speaker who never laughs, but worth reporting)."""
+    return [f"{d.id}:{s.id}" for d in corpus.dialogs for s in d.speakers if not s.events]
 
 
 def dialog_arrays(
@@ -98,8 +107,8 @@ def dialog_arrays(
         feature_cache_dir: feature cache root (``None``: compute without caching).
 
     Raises:
-        MdpError: naming the dialog on no frames, an agent without events, or mismatched
-            feature / reward / action lengths.
+        MdpError: naming the dialog on no frames, an agent without any annotation (no events,
+            no turns), or mismatched feature / reward / action lengths.
     """
     from dyad.features import FeatureConfig, cached_features
     from dyad.rewards import RewardConfig, agent_rewards
@@ -212,8 +221,12 @@ def build_dataset(
         "action_space": action_space_config(space),
         "corpus": corpus_fingerprint(corpus),
     }
+    silent = agents_without_events(corpus)
+    if silent:
+        log.warning("%d of %d agents have no events (all their actions are 'none'): %s", len(silent),
+                    2 * len(corpus.dialogs), ", ".join(silent[:10]) + (" ..." if len(silent) > 10 else ""))
     provenance = {"corpus": corpus.name, **plain(dict(corpus.provenance)),
-                  "skipped": [str(s) for s in corpus.skipped]}
+                  "skipped": [str(s) for s in corpus.skipped], "agents_without_events": silent}
     return build_dataset_from_arrays(
         headers=headers, load=load, feature_names=feature_names(features), action_names=space.action_names,
         mdp=mdp, cache_dir=root, config=config, provenance=provenance, force=force,

@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from dyad.mdp import schema
-from dyad.mdp.config import MdpConfig
 from dyad.mdp.env import DyadParallelEnv
 from dyad.mdp.folds import loso_fold
 from dyad.mdp.simulated import simulated_backend_factory
@@ -29,8 +28,7 @@ def sim_corpus(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def sim_dataset(sim_corpus, tmp_path_factory):
-    return build_dataset(sim_corpus, action_space="laugh", cache_dir=tmp_path_factory.mktemp("simds"),
-                         mdp=MdpConfig(allow_agents_without_events=True))
+    return build_dataset(sim_corpus, action_space="laugh", cache_dir=tmp_path_factory.mktemp("simds"))
 
 
 def test_dataset_of_simulated_corpus(sim_corpus, sim_dataset):

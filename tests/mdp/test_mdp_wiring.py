@@ -88,11 +88,18 @@ def test_loso_on_wired_dataset(built):
 
 def test_agent_without_events_is_an_error(tmp_path):
     bad = Corpus("bad", [_dialog("silent_dialog", "S0", 0, laughs=False)])
-    bad.dialogs[0].speakers[1].events.clear()
+    bad.dialogs[0].speakers[0].turns.clear()  # nothing annotated for agent 0
     with pytest.raises(MdpError, match="silent_dialog.*agent 0 .*no events"):
         build_dataset(bad, cache_dir=tmp_path)
     ds = build_dataset(bad, cache_dir=tmp_path, mdp=MdpConfig(allow_agents_without_events=True))
-    assert int(ds.td[schema.ACTION].sum()) == 0
+    assert int(ds.td[schema.ACTION][ds.td[schema.AGENT] == 0].sum()) == 0
+
+
+def test_agent_with_turns_but_no_events_is_reported(tmp_path):
+    quiet = Corpus("quiet", [_dialog("quiet_dialog", "S0", 0, laughs=False)])
+    quiet.dialogs[0].speakers[1].events.clear()
+    ds = build_dataset(quiet, cache_dir=tmp_path)
+    assert ds.meta["provenance"]["agents_without_events"] == ["quiet_dialog:S0_F", "quiet_dialog:S0_M"]
 
 
 def test_dialog_without_frames_is_an_error(tmp_path):
