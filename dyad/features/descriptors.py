@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft as sfft
 import scipy.signal
+import scipy.sparse
 import librosa
 
 from dyad.features.config import FeatureConfig
@@ -43,7 +44,7 @@ class FrameDescriptors:
         basis = librosa.filters.mel(
             sr=cfg.sample_rate, n_fft=cfg.n_fft, n_mels=cfg.n_mels, fmin=cfg.mel_fmin, fmax=cfg.mel_fmax
         ).astype(np.float32)
-        self.mel_bins, self.mel_weights, self.mel_starts = _sparse_rows(basis)
+        self.mel_basis = scipy.sparse.csr_matrix(basis)
         self.amin = 10.0 ** (cfg.power_floor_db / 10.0)
         self.first_coef = 0 if cfg.include_c0 else 1
         self.pitch_fn, self.causal = get_pitch_backend(cfg.pitch_backend)
@@ -85,9 +86,10 @@ class FrameDescriptors:
         spec = sfft.rfft(emph, n=cfg.n_fft, axis=1)
         spec_power = np.abs(spec)
         spec_power *= spec_power
-        # Mel bands as a sparse gather + segment sum rather than a matmul: BLAS gemm rounds
-        # differently with the number of rows, and a row must not depend on its block.
-        mel = np.add.reduceat(spec_power[:, self.mel_bins] * self.mel_weights, self.mel_starts, axis=1)
+        # Mel bands as a sparse product (a fixed accumulation order per output) rather than
+        # a dense matmul: BLAS gemm rounds differently with the number of rows, and a row
+        # must not depend on its block (batch, streaming and block sizes agree exactly).
+        mel = np.ascontiguousarray((self.mel_basis @ spec_power.T).T)
         np.maximum(mel, np.float32(self.amin), out=mel)
         log_mel = np.log10(mel)
         log_mel *= np.float32(10.0)  # = librosa.power_to_db(mel, amin, top_db=None)
@@ -102,22 +104,6 @@ class FrameDescriptors:
         out[:, cfg.n_mfcc + 1] = pitch_to_scale(f0, cfg)
         out[:, cfg.n_mfcc + 2] = conf
         return out
-
-
-def _sparse_rows(basis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nonzeros of a filterbank ``(bands, bins)`` grouped by band: (bins, weights, starts).
-
-    A band without nonzeros keeps one zero-weight entry so ``np.add.reduceat`` gives it 0.
-    """
-    bins, weights, starts = [], [], []
-    for row in basis:
-        nz = np.flatnonzero(row)
-        if nz.size == 0:
-            nz = np.array([0])
-        starts.append(len(bins))
-        bins.extend(nz.tolist())
-        weights.extend(row[nz].tolist())
-    return np.asarray(bins), np.asarray(weights, dtype=basis.dtype), np.asarray(starts)
 
 
 def pitch_to_scale(f0_hz: np.ndarray, cfg: FeatureConfig) -> np.ndarray:

@@ -57,10 +57,11 @@ def causal_functionals(
     win = sliding_window_view(rows, length, axis=0)  # (n, D, L) view
     gaps = np.isnan(rows).any(axis=0)
     out = np.empty((n, d, N_FUNCTIONALS))
+    # Each group is materialised once (fancy indexing copies) and then sorted in place.
     if gaps.all():
-        out[:] = _with_gaps(win, min_valid, empty_value)
+        out[:] = _with_gaps(win.copy(), min_valid, empty_value)
     elif not gaps.any():
-        out[:] = _complete(win)
+        out[:] = _complete(win.copy())
     else:
         out[:, gaps] = _with_gaps(win[:, gaps], min_valid, empty_value)
         out[:, ~gaps] = _complete(win[:, ~gaps])
@@ -76,17 +77,25 @@ def _shape_stats(mean: np.ndarray, m2: np.ndarray, m3: np.ndarray, m4: np.ndarra
     return std, skew, kurt
 
 
+def _central_sums(dev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sums of dev^2, dev^3, dev^4 over the last axis (einsum: no temporaries per power)."""
+    dev2 = dev * dev
+    return (
+        dev2.sum(axis=-1),
+        np.einsum("...i,...i->...", dev2, dev),
+        np.einsum("...i,...i->...", dev2, dev2),
+    )
+
+
 def _complete(win: np.ndarray) -> np.ndarray:
-    """Windows without invalid entries (the common case after the first second): fixed
+    """(Sorts ``win`` in place.) Windows without invalid entries (the common case after the first second): fixed
     quantile positions, no masking. Same arithmetic as :func:`_with_gaps` on full windows."""
     length = win.shape[-1]
-    ordered = np.sort(win, axis=-1)
+    win.sort(axis=-1)
+    ordered = win
     mean = ordered.sum(axis=-1) / length
     dev = ordered - mean[..., None]
-    dev2 = dev * dev
-    m2 = dev2.sum(axis=-1) / length
-    m3 = (dev2 * dev).sum(axis=-1) / length
-    m4 = (dev2 * dev2).sum(axis=-1) / length
+    m2, m3, m4 = (m / length for m in _central_sums(dev))
     std, skew, kurt = _shape_stats(mean, m2, m3, m4)
     lo, hi = ordered[..., 0], ordered[..., -1]
 
@@ -102,19 +111,17 @@ def _complete(win: np.ndarray) -> np.ndarray:
 
 
 def _with_gaps(win: np.ndarray, min_valid: int, empty_value: float) -> np.ndarray:
-    """Windows with invalid (NaN) entries: statistics over the valid ones only."""
+    """(Sorts ``win`` in place.) Windows with invalid (NaN) entries: statistics over the valid ones only."""
     # NaN sorts last, so the valid values are the first `count` of each sorted window.
-    ordered = np.sort(win, axis=-1)
+    win.sort(axis=-1)
+    ordered = win
     valid = ~np.isnan(ordered)
     count = valid.sum(axis=-1)
     safe_count = np.maximum(count, 1)
     filled = np.where(valid, ordered, 0.0)
     mean = filled.sum(axis=-1) / safe_count
     dev = np.where(valid, ordered - mean[..., None], 0.0)
-    dev2 = dev * dev
-    m2 = dev2.sum(axis=-1) / safe_count
-    m3 = (dev2 * dev).sum(axis=-1) / safe_count
-    m4 = (dev2 * dev2).sum(axis=-1) / safe_count
+    m2, m3, m4 = (m / safe_count for m in _central_sums(dev))
     std, skew, kurt = _shape_stats(mean, m2, m3, m4)
     last = safe_count - 1
     lo = ordered[..., 0]

@@ -28,7 +28,11 @@ def test_pitch_tracks_the_simulated_voice(backend):
         f0 = cfg.pitch_ref_hz * 2 ** (base[:, cfg.n_mfcc + 1] / 12)
         truth = controls[:, spk, C["f0"]]
         amp = controls[:, spk, C["voicing"]]
-        voiced = (amp > 0.03) & (np.roll(amp, 1) > 0.03)  # the whole window is voiced
+        laughing = controls[:, spk, C["laugh_t"]] >= 0
+        laughing = laughing | np.roll(laughing, 1)
+        # The whole window is voiced speech (laughs are gated by a burst envelope inside the
+        # frame, so their voicing control is not the audible voicing).
+        voiced = (amp > 0.03) & (np.roll(amp, 1) > 0.03) & ~laughing
         found = voiced & np.isfinite(f0)
         assert found.sum() >= 0.85 * voiced.sum()
         assert np.median(np.abs(f0[found] - truth[found]) / truth[found]) <= 0.02
