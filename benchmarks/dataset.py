@@ -163,10 +163,26 @@ def bench_simulated(n_steps: int = 400) -> dict | None:
     env.reset(seed=0)
     n_steps = min(n_steps, env.n_frames - 2)
     t0 = time.perf_counter()
-    for _ in range(n_steps):
-        env.step({a: 0 for a in env.agents})
+    for k in range(n_steps):
+        env.step({a: int(k % 80 < 20) for a in env.agents})  # some laughs, so the partner reacts
     sps = n_steps / (time.perf_counter() - t0)
-    return {"simulated_steps_per_s": sps, "steps": n_steps}
+
+    import torch
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        wrapped = PettingZooWrapper(DyadParallelEnv(mode="simulated", max_cycles=n_steps), return_state=False)
+    td = wrapped.reset()
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        td["speaker", "action"] = torch.full((2,), int(k % 80 < 20), dtype=torch.int64)
+        td = wrapped.step(td)
+        if td["next", "done"].any():
+            break
+        td = td["next"]
+    wsps = (k + 1) / (time.perf_counter() - t0)
+    return {"simulated_steps_per_s": sps, "simulated_torchrl_steps_per_s": wsps, "steps": n_steps}
 
 
 def main() -> None:
@@ -211,7 +227,8 @@ def main() -> None:
     sim = bench_simulated()
     results["simulated"] = sim
     if sim and "simulated_steps_per_s" in sim:
-        print(f"simulated interactive steps/s: {sim['simulated_steps_per_s']:.1f} over {sim['steps']} steps (target >= 40)")
+        print(f"simulated interactive steps/s: {sim['simulated_steps_per_s']:.1f} raw, "
+              f"{sim['simulated_torchrl_steps_per_s']:.1f} through torchrl, over {sim['steps']} steps (target >= 40)")
     else:
         print(f"simulated interactive stepping: {sim['skipped']}")
     print(json.dumps(results))
