@@ -39,7 +39,7 @@ from dyad.simulate.config import SimConfig
 from dyad.simulate.model import C, FRICATIVE, N_VOWELS, SpeakerTraits
 from dyad.simulate.rng import FrameStream, Stream, uniform_from_raw
 
-__all__ = ["Synthesizer", "CARRY_FIELDS", "quantize"]
+__all__ = ["Synthesizer", "CARRY_FIELDS", "quantize", "to_pcm16"]
 
 #: Per-speaker state carried from one rendered chunk to the next.
 CARRY_FIELDS: tuple[str, ...] = (
@@ -58,12 +58,22 @@ FRICATIVE_BANDWIDTHS = np.array([600.0, 800.0, 1000.0])
 _GLOTTAL_N = 2048
 _BURST_N = 1024
 _SIN_N = 4096
-_TO_PCM = 32767.0
+_TO_PCM = 32768.0
 
 
 def quantize(x: np.ndarray) -> np.ndarray:
-    """Clip to [-1, 1] and round to the int16 grid (``k / 32767``), as float32."""
-    return (np.round(np.clip(x, -1.0, 1.0) * _TO_PCM) / _TO_PCM).astype(np.float32)
+    """Round to the int16 grid ``k / 32768``, ``k`` in [-32768, 32767], as float32.
+
+    This is exactly what reading the written int16 wav back gives (soundfile and
+    ``dyad.corpus.audio.load_wav`` divide by 32768), so interactive audio and corpus audio
+    are bit-identical.
+    """
+    return (np.clip(np.round(x * _TO_PCM), -_TO_PCM, _TO_PCM - 1.0) / _TO_PCM).astype(np.float32)
+
+
+def to_pcm16(x: np.ndarray) -> np.ndarray:
+    """int16 samples of audio on the :func:`quantize` grid (exact)."""
+    return np.clip(np.round(np.asarray(x, dtype=np.float64) * _TO_PCM), -_TO_PCM, _TO_PCM - 1.0).astype(np.int16)
 
 
 def _glottal_table(n: int) -> np.ndarray:
@@ -169,7 +179,7 @@ class Synthesizer:
 
         Returns:
             ``(audio, head, carry)``: float32 (2, n*400) microphone channels on the int16
-            grid (own voice plus crosstalk), float64 (2, n*3, 3) pitch/roll/yaw in degrees
+            grid ``k / 32768`` (own voice plus crosstalk), float64 (2, n*3, 3) pitch/roll/yaw in degrees
             (or ``None``), and the carry at frame ``start + n``.
         """
         n = controls.shape[0]

@@ -40,6 +40,7 @@ import numpy as np
 
 from dyad.simulate.config import SimConfig, sim_config_from
 from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
+from dyad.simulate.synthesis import to_pcm16
 
 __all__ = ["simulate_corpus", "dialog_plan", "DialogPlan", "LAYOUTS"]
 
@@ -181,20 +182,22 @@ def _progress(enabled: bool, total: int) -> Any:
 
 
 def _write_wav(path: Path, audio: np.ndarray) -> None:
-    """Stereo int16 PCM, atomically (``dyad.corpus.audio.write_wav`` when available)."""
-    try:
-        from dyad.corpus.audio import write_wav
-    except ImportError:  # pragma: no cover - the corpus stage always ships it
-        write_wav = None
-    if write_wav is not None:
-        write_wav(path, audio.T)
-        return
-    import soundfile as sf  # pragma: no cover
+    """Stereo int16 PCM at 16 kHz, atomically (temp file in the same folder, then rename).
 
-    path.parent.mkdir(parents=True, exist_ok=True)  # pragma: no cover
-    part = path.with_suffix(".part.wav")  # pragma: no cover
-    sf.write(str(part), audio.T, 16000, subtype="PCM_16", format="WAV")  # pragma: no cover
-    os.replace(part, path)  # pragma: no cover
+    The samples are written as integers (``to_pcm16``), not through a float conversion, so
+    reading the file back gives exactly the interactive partner's audio.
+    """
+    import soundfile as sf
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        sf.write(tmp, to_pcm16(audio).T, 16000, subtype="PCM_16", format="WAV")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 # ---------------------------------------------------------------- generic layout
@@ -228,7 +231,7 @@ def _write_head_table(path: Path, angles: np.ndarray, rate: float) -> None:
     times = np.arange(len(angles)) / rate
     with open(path, "w") as f:
         f.write("time\tpitch\troll\tyaw\n")
-        np.savetxt(f, np.column_stack([times, angles]), fmt="%.4f", delimiter="\t")
+        np.savetxt(f, np.column_stack([times, angles]), fmt=["%.6f", "%.4f", "%.4f", "%.4f"], delimiter="\t")
 
 
 # ---------------------------------------------------------------- IEMOCAP layout
@@ -321,7 +324,7 @@ def _write_iemocap_dialog(root: Path, plan: DialogPlan, rec: Recording, audio: n
         f.write("Frame# Time pitch roll yaw tra_x tra_y tra_z\n")
         f.write("# deg deg deg mm mm mm\n")
         data = np.column_stack([np.arange(1, len(ang) + 1), times, ang, np.zeros((len(ang), 3))])
-        np.savetxt(f, data, fmt=["%d", "%.4f", "%.4f", "%.4f", "%.4f", "%.1f", "%.1f", "%.1f"], delimiter=" ")
+        np.savetxt(f, data, fmt=["%d", "%.6f", "%.4f", "%.4f", "%.4f", "%.1f", "%.1f", "%.1f"], delimiter=" ")
 
 
 def iter_event_rows(rec: Recording) -> Iterator[tuple[int, str, float, float]]:
