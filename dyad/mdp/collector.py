@@ -194,7 +194,7 @@ class OfflineCollector:
         rows: dict[str, dict[Any, list]] = {a: {key: [] for key in ("obs", "act", "next", "rew", "trunc", "t")} for a in agents}
         t = 0
         while env.agents:
-            actions = self.policy(obs, infos) if self.policy is not None else {a: infos[a]["recorded_action"] for a in agents}
+            actions = self.policy(obs, infos) if self.policy is not None else {a: infos[a][schema.INFO_RECORDED_ACTION] for a in agents}
             nobs, rew, term, trunc, infos = env.step(actions)
             for a in agents:
                 r = rows[a]

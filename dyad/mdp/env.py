@@ -39,11 +39,12 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from dyad.mdp import schema
 from dyad.mdp.config import MdpConfig
 from dyad.mdp.tuples import DialogArrays, MdpError
 
 ENV_ID = "dyad/Backchannel-v0"
-AGENT_PREFIX = "speaker"
+AGENT_PREFIX = schema.ENV_AGENT_PREFIX
 #: Recorded action reported on the final (truncated) step: no decision follows it.
 NO_ACTION = -1
 
@@ -300,7 +301,8 @@ class DyadParallelEnv(ParallelEnv):
         t = self._backend.t
         rec = self._backend.recorded(t) if not done else np.full(2, NO_ACTION)
         return {
-            name: {"recorded_action": int(rec[i]), "frame": int(t), "dialog": int(self.dialog_index)}
+            name: {schema.INFO_RECORDED_ACTION: int(rec[i]), schema.INFO_FRAME: int(t),
+                   schema.INFO_DIALOG: int(self.dialog_index)}
             for i, name in enumerate(self.possible_agents)
         }
 

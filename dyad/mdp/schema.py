@@ -55,6 +55,15 @@ ID_KEYS = (AGENT, SPEAKER, ROLE, DIALOG, SESSION, EPISODE, FRAME)
 OWN_ACTION_STATE = "own_action_state"
 NEXT_OWN_ACTION_STATE = (NEXT, OWN_ACTION_STATE)
 
+# --- the two-agent env (dyad/Backchannel-v0) ---------------------------------------------
+#: PettingZoo agent names are ``f"{ENV_AGENT_PREFIX}_{i}"``; torchrl's PettingZooWrapper
+#: groups them under ``ENV_AGENT_PREFIX`` (``td["speaker", "observation"]`` is [2, F]).
+ENV_AGENT_PREFIX = "speaker"
+#: ``infos[agent]`` keys (numeric; torchrl reports them as ``(group, "info", key)``).
+INFO_RECORDED_ACTION = "recorded_action"  # the recorded (behaviour) action at the current frame, -1 at the end
+INFO_FRAME = "frame"                      # the current frame index
+INFO_DIALOG = "dialog"                    # index of the dialog being played
+
 # --- evaluator outputs -------------------------------------------------------------------
 EVAL = "eval"
 EVAL_Q = (EVAL, "q")                      # [N, A] Q(s, .)
