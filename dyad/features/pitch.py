@@ -30,9 +30,6 @@ from dyad.features.config import FeatureConfig
 #: silent or constant: its normalised difference stays 1 (no periodicity, confidence 0).
 _SILENT_RTOL = 1e-6
 
-#: Frames with a larger peak are rescaled before YIN so their float32 energies stay finite.
-_FLOAT32_SAFE_PEAK = 1e15
-
 PitchFn = Callable[[np.ndarray, int, FeatureConfig], tuple[np.ndarray, np.ndarray]]
 
 
@@ -77,25 +74,28 @@ def yin_frames(frames: np.ndarray, cfg: FeatureConfig) -> tuple[np.ndarray, np.n
     # The difference function is DC-invariant in exact arithmetic, but E0 + E_tau - 2 r
     # cancels catastrophically under an offset: remove each frame's own mean first.
     x = x - x.mean(axis=1, keepdims=True, dtype=np.float64).astype(np.float32)
-    peak = np.max(np.abs(x), axis=1)
-    loud = peak > _FLOAT32_SAFE_PEAK
-    if loud.any():  # YIN is scale-invariant: rescale frames whose squares would overflow
-        x[loud] /= peak[loud, None]
+    with np.errstate(over="ignore"):
+        energy = np.cumsum(x * x, axis=1)
+    overflow = ~np.isfinite(energy[:, -1])
+    if overflow.any():  # YIN is scale-invariant: rescale frames whose squares overflow
+        x[overflow] /= np.max(np.abs(x[overflow]), axis=1, keepdims=True)
+        energy[overflow] = np.cumsum(x[overflow] ** 2, axis=1)
     # Circular cross-correlation of x[:W] with x: no wrap-around for tau <= tau_max + 1
     # because W - 1 + tau_max + 1 < size.
     spec_a = sfft.rfft(x[:, :width], n=size, axis=1)
     spec_b = sfft.rfft(x, n=size, axis=1)
     r = sfft.irfft(np.conj(spec_a) * spec_b, n=size, axis=1)[:, : tau_max + 2]
-    csum = np.concatenate([np.zeros((n, 1), dtype=x.dtype), np.cumsum(x * x, axis=1)], axis=1)
     n_lags = tau_max + 2
     lags = np.arange(n_lags)
-    energy_tau = csum[:, width : width + n_lags] - csum[:, :n_lags]
-    diff = np.maximum(csum[:, width : width + 1] + energy_tau - 2.0 * r, 0.0)
+    # energy[:, k] = sum of x^2 over samples 0..k; E_tau = sum over tau..tau+W-1.
+    before = np.concatenate([np.zeros((n, 1), dtype=x.dtype), energy[:, : n_lags - 1]], axis=1)
+    energy_tau = energy[:, width - 1 : width - 1 + n_lags] - before
+    diff = np.maximum(energy[:, width - 1 : width] + energy_tau - 2.0 * r, 0.0)
     diff[:, 0] = 0.0
     running = np.cumsum(diff[:, 1:], axis=1)
     cmnd = np.ones_like(diff)
     # A frame of (near) digital silence has running == 0: its normalised difference stays 1.
-    ok = running > csum[:, -1:] * _SILENT_RTOL
+    ok = running > energy[:, -1:] * _SILENT_RTOL
     np.divide(diff[:, 1:] * lags[1:].astype(x.dtype), running, out=cmnd[:, 1:], where=ok)
 
     span = cmnd[:, tau_min : tau_max + 1]
