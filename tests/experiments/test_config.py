@@ -164,8 +164,13 @@ def test_bad_override_fails_fast_on_the_command_line(tmp_path):
     assert proc.returncode != 0
     assert "lrr" in proc.stderr and "AlgorithmConfig" in proc.stderr
     assert "Traceback" not in proc.stderr
+    assert time.perf_counter() - t0 < 60
+
+
+@pytest.mark.slow
+def test_invalid_value_exits_2_with_message(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "dyad.cli", "run", "algorithm.gamma=1.5", f"hydra.run.dir={tmp_path}"],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert "invalid config" in proc.stderr and "gamma" in proc.stderr
-    assert time.perf_counter() - t0 < 60
+    assert not (tmp_path / "results.json").exists()

@@ -8,6 +8,7 @@ import math
 import pytest
 
 from dyad.cli import main as dyad_main
+from dyad.experiments.cache import write_json_atomic
 from dyad.experiments.report import write_report
 from dyad.experiments.report_cli import aggregate, paired_test
 
@@ -20,7 +21,7 @@ def _fake_sweep(root):
         job = root / f"{i}_policy={policy},seed={seed}"
         r = make_results(seed=seed, shift=0.01 if policy == "asymmetric" else 0.0, algorithms=("batch_dqn",))
         r.meta["seed"] = seed
-        write_report(r, job)
+        write_json_atomic(job / "results.json", r.to_dict())  # all the aggregation reads
         (job / ".hydra").mkdir()
         (job / ".hydra" / "overrides.yaml").write_text(f"- policy={policy}\n- seed={seed}\n- experiment=smoke\n")
 
