@@ -52,8 +52,21 @@ def causal_functionals(
         return np.zeros((0, d * N_FUNCTIONALS))
     need = n + length - 1
     rows = np.asarray(rows[-need:], dtype=np.float64)
-    if len(rows) < need:
-        rows = np.concatenate([np.full((need - len(rows), d), np.nan), rows], axis=0)
+    pad = need - len(rows)
+    if pad > 0:
+        rows = np.concatenate([np.full((pad, d), np.nan), rows], axis=0)
+        if n > pad:
+            # Only the first `pad` outputs (the dialog's first second) see the padding; the
+            # rest can take the complete-window path where a column has no gaps.
+            head = _summarise(rows[: pad + length - 1], pad, length, min_valid, empty_value)
+            tail = _summarise(rows[pad:], n - pad, length, min_valid, empty_value)
+            return np.concatenate([head, tail], axis=0)
+    return _summarise(rows, n, length, min_valid, empty_value)
+
+
+def _summarise(rows: np.ndarray, n: int, length: int, min_valid: int, empty_value: float) -> np.ndarray:
+    """:func:`causal_functionals` on exactly ``n + length - 1`` rows."""
+    d = rows.shape[1]
     win = sliding_window_view(rows, length, axis=0)  # (n, D, L) view
     gaps = np.isnan(rows).any(axis=0)
     out = np.empty((n, d, N_FUNCTIONALS))
