@@ -15,12 +15,12 @@ action_names:
 - none
 - laugh
 turns:
-  median_s: 2.0
+  median_s: 1.5
   sigma: 0.55
   min_s: 0.6
   max_s: 10.0
   p_switch: 0.85
-  p_laughable: 0.5
+  p_laughable: 0.6
   p_question: 0.2
   plan_lead_s: 0.5
   quick_gap_min_s: -0.4
@@ -30,6 +30,7 @@ turns:
   slow_gap_sigma: 0.6
   p_quick: 0.45
   p_quick_slope: 1.5
+  p_quick_holder_weight: 0.5
   p_quick_min: 0.05
   p_quick_max: 0.97
   hold_pause_median_s: 0.7
@@ -69,20 +70,20 @@ laugh:
   level: 0.1
   breathiness: 0.5
 backchannels:
-  p_laugh_at_cue: 0.3
+  p_laugh_at_cue: 0.2
   laugh_delay_max_s: 0.8
-  random_laugh_rate_hz: 0.02
-  nod_rate_hz: 0.12
+  random_laugh_rate_hz: 0.03
+  nod_rate_hz: 0.14
   nod_min_s: 0.5
   nod_max_s: 1.1
-  smile_rate_hz: 0.05
+  smile_rate_hz: 0.06
   smile_median_s: 1.5
   shake_rate_hz: 0.01
   shake_min_s: 0.5
   shake_max_s: 1.1
   listen_window_s: 1.0
 gaze:
-  on_rate_hz: 0.06
+  on_rate_hz: 0.05
   listener_factor: 1.5
   p_turn_end: 0.3
   median_s: 1.2
@@ -92,24 +93,24 @@ gaze:
   turn_time_s: 0.15
 engagement:
   reference: 0.5
-  baseline_min: 0.4
-  baseline_max: 0.6
-  tau_s: 10.0
+  baseline_min: 0.415
+  baseline_max: 0.615
+  tau_s: 8.0
   noise_std: 0.03
   cue_pre_s: 0.25
   cue_post_s: 1.5
-  good_laugh_gain: 0.7
+  good_laugh_gain: 0.9
   mistimed_laugh_loss: 0.2
-  missed_cue_loss: 0.3
+  missed_cue_loss: 0.45
   long_laugh_s: 3.0
-  long_laugh_loss_per_s: 0.15
+  long_laugh_loss_per_s: 0.4
   backchannel_gain: 0.03
   p_shared_laugh: 0.8
   shared_laugh_delay_max_s: 0.5
   p_return_gaze: 1.0
   return_gaze_delay_max_s: 0.8
-  rate_exponent: 2.0
-  max_rate_factor: 3.0
+  rate_exponent: 2.5
+  max_rate_factor: 4.0
 head:
   rate_hz: 120.0
   nod_hz: 2.5

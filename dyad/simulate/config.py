@@ -193,10 +193,10 @@ class BackchannelConfig:
     p_laugh_at_cue: float = 0.2
     laugh_delay_max_s: float = 0.8
     random_laugh_rate_hz: float = 0.03
-    nod_rate_hz: float = 0.10
+    nod_rate_hz: float = 0.14
     nod_min_s: float = 0.5
     nod_max_s: float = 1.1
-    smile_rate_hz: float = 0.05
+    smile_rate_hz: float = 0.06
     smile_median_s: float = 1.5
     shake_rate_hz: float = 0.01
     shake_min_s: float = 0.5
@@ -267,8 +267,8 @@ class EngagementConfig:
     """
 
     reference: float = 0.5
-    baseline_min: float = 0.4
-    baseline_max: float = 0.6
+    baseline_min: float = 0.415
+    baseline_max: float = 0.615
     tau_s: float = 8.0
     noise_std: float = 0.03
     cue_pre_s: float = 0.25

@@ -341,14 +341,7 @@ class InteractivePartner:
         return labels
 
     def _recorded_dialog(self) -> Dialog:
-        rec = self.recording
-        roles = ("F", "M")
-        speakers = tuple(
-            Speaker(f"Ses{rec.session_index + 1:02d}_{roles[i]}", roles[i], None, rec.turn_objects(i), rec.event_objects(i))
-            for i in (0, 1)
-        )
-        return Dialog(rec.dialog_id or f"sim{rec.dialog_index}", f"Session{rec.session_index + 1}", speakers,
-                      rec.n_frames * rec.cfg.hop_s, {})
+        return self.recording.to_dialog()
 
     # ----------------------------------------------------------------- latent
     def engagement(self) -> np.ndarray:

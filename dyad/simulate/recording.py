@@ -93,6 +93,18 @@ class Recording:
             for _, s, e, _, _ in rows.tolist()
         ]
 
+    def to_dialog(self, dialog_id: str | None = None) -> "Dialog":
+        """The recorded dialog without audio (turns and events as the writer stores them)."""
+        from dyad.corpus.model import Dialog, Speaker
+
+        roles = ("F", "M")
+        speakers = tuple(
+            Speaker(f"Ses{self.session_index + 1:02d}_{roles[i]}", roles[i], None, self.turn_objects(i), self.event_objects(i))
+            for i in (0, 1)
+        )
+        return Dialog(dialog_id or self.dialog_id or f"sim{self.dialog_index}", f"Session{self.session_index + 1}",
+                      speakers, self.n_frames * self.hop, {})
+
     def laughable_cues(self, speaker: int) -> np.ndarray:
         """End frames of the speaker's laughable turns (the cues its partner can laugh at)."""
         rows = self.turns[(self.turns[:, 0] == speaker) & (self.turns[:, 3] == 1)]

@@ -1,0 +1,104 @@
+"""Calibration of the default simulator to the paper's human figures (with the platform's reward).
+
+The reward is ``dyad.rewards.agent_rewards`` with its default config (the partner's pace of
+connection events over the past 15 s); ground-truth returns come from restore + rollout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dyad.rewards import RewardConfig, agent_rewards
+from dyad.simulate import InteractivePartner, SimConfig
+from dyad.simulate.behaviour import LaughDurations
+from dyad.simulate.calibration import BEHAVIOUR, ConstantPolicy, OraclePolicy, policy_values
+from dyad.simulate.recording import EVENT_TYPES, record_dialog
+from dyad.simulate.writer import dialog_plan
+
+GAMMA, HORIZON = 0.99, 250
+LAUGH = EVENT_TYPES.index("laugh")
+RC = RewardConfig()
+
+
+def reward_fn(dialog):
+    return agent_rewards(dialog, RC)
+
+
+@pytest.fixture(scope="module")
+def hour():
+    """The default corpus (5 sessions x 2 dialogs x 6 min = 1 h), dynamics only."""
+    cfg = SimConfig()
+    recs = [record_dialog(cfg, cfg.seed, p.index, p.session_index, dialog_id=p.dialog_id, audio=False)[0]
+            for p in dialog_plan(cfg)]
+    rewards = [reward_fn(r.to_dialog()) for r in recs]
+    return cfg, recs, rewards
+
+
+def _windows(n_frames: int, every: int = 1) -> np.ndarray:
+    # start after a full pace window so that every window's reward history is complete
+    return np.arange(1250, n_frames - HORIZON, HORIZON)[::every]
+
+
+def _discounted(r: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    g = GAMMA ** np.arange(HORIZON)
+    return np.array([np.sum(r[s : s + HORIZON] * g) for s in starts])
+
+
+def test_laugh_duration_distribution_matches_the_paper() -> None:
+    d = LaughDurations(SimConfig().laugh)
+    mean, std = d.mean_std()
+    assert mean == pytest.approx(0.95, rel=0.02) and std == pytest.approx(0.89, rel=0.02)
+    assert d.seconds(1 - 1e-12) == pytest.approx(9.17)
+
+
+def test_corpus_laughs_have_human_durations(hour) -> None:
+    _, recs, _ = hour
+    dur = np.concatenate([(r.events[r.events[:, 1] == LAUGH][:, 3] - r.events[r.events[:, 1] == LAUGH][:, 2]) * 0.025 for r in recs])
+    assert len(dur) > 300
+    assert dur.mean() == pytest.approx(0.95, rel=0.15)
+    assert dur.std() == pytest.approx(0.89, rel=0.15)
+    assert dur.max() <= 9.17 + 0.025
+
+
+def test_pace_and_behaviour_value_match_the_paper(hour) -> None:
+    _, recs, rewards = hour
+    pace = np.mean([r.mean() for r in rewards])
+    assert 0.2 <= pace <= 0.35
+    values = np.concatenate([_discounted(rw[a], _windows(rec.n_frames)) for rec, rw in zip(recs, rewards) for a in (0, 1)])
+    assert values.mean() == pytest.approx(23.15, rel=0.15)
+
+
+@pytest.mark.slow
+def test_corpus_max_laugh_at_paper_scale() -> None:
+    """~10 h of laughs (the paper's corpus size) reach the human maximum of about 9 s."""
+    cfg = SimConfig(dialogs_per_session=24, minutes=5.0)
+    longest = 0.0
+    for p in dialog_plan(cfg):
+        ev = record_dialog(cfg, cfg.seed, p.index, p.session_index, audio=False)[0].events
+        lg = ev[ev[:, 1] == LAUGH]
+        if len(lg):
+            longest = max(longest, float((lg[:, 3] - lg[:, 2]).max()) * 0.025)
+    assert longest == pytest.approx(9.17, rel=0.15)
+
+
+@pytest.mark.slow
+def test_oracle_beats_behaviour_always_and_never(hour) -> None:
+    cfg, recs, rewards = hour
+    got = {"behaviour": [], "oracle": [], "always": [], "never": [], "logged": []}
+    for rec, rw in zip(recs, rewards):
+        p = InteractivePartner(cfg, rec.seed, rec.dialog_index, rec.n_frames * cfg.hop_s,
+                               session_index=rec.session_index, audio=False, recording=rec)
+        starts = _windows(rec.n_frames, every=3)
+        for a in (0, 1):
+            got["logged"].append(_discounted(rw[a], starts))
+            for name, pol in (("behaviour", BEHAVIOUR), ("oracle", OraclePolicy(cfg)), ("always", ConstantPolicy(1)),
+                              ("never", ConstantPolicy(0))):
+                got[name].append(policy_values(p, a, pol, starts, HORIZON, GAMMA, reward_fn))
+    v = {k: np.concatenate(x) for k, x in got.items()}
+    # the behaviour rollout is the recording itself
+    np.testing.assert_allclose(v["behaviour"], v["logged"], rtol=1e-6)
+    b = v["behaviour"].mean()
+    assert v["oracle"].mean() >= 1.10 * b
+    assert v["always"].mean() < v["oracle"].mean()
+    assert v["never"].mean() < v["oracle"].mean()
