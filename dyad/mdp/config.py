@@ -29,8 +29,8 @@ class MdpConfig:
         cache_dir: directory under which datasets are stored, one sub-directory per config
             hash. Relative paths are relative to the working directory.
         n_folds: number of leave-one-session-out folds. With exactly ``n_folds`` sessions each
-            fold holds out one session; with more, the sorted sessions are dealt round-robin
-            into ``n_folds`` groups.
+            fold holds out one session; with more, the sorted sessions are split into
+            ``n_folds`` contiguous groups (``dyad.mdp.folds.fold_sessions``).
         normalize: fit a per-feature standardisation on the training part of each fold (never
             on the test part) and expose it with the fold.
         normalize_eps: floor on the standard deviation used by that standardisation, so
