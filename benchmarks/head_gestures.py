@@ -7,9 +7,14 @@ their first extremum, the spurious events among gestures, the false events per m
 gesture-free motion, the share of event ends within 150 ms of the last extremum, and the
 median detection time per hour of motion.
 
+With ``--simulated`` it also scores the detector against the nods and shakes the simulator
+(``dyad.simulate``) annotates for the speakers whose head motion it renders: a gesture counts
+as found when a detected event of its type overlaps it (within the tolerance).
+
 Run:
     python benchmarks/head_gestures.py              # 5 seeds x 10 min each
     python benchmarks/head_gestures.py --wander 2 --shifts 3
+    python benchmarks/head_gestures.py --simulated  # plus 4 simulated dialogs of 4 min
 """
 
 from __future__ import annotations
@@ -32,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wander", type=float, default=1.0, help="head wander std (deg)")
     ap.add_argument("--shifts", type=float, default=1.0, help="posture shifts per minute")
     ap.add_argument("--tolerance", type=float, default=0.150)
+    ap.add_argument("--simulated", action="store_true", help="also score on the simulator's head motion")
+    ap.add_argument("--sim-sessions", type=int, default=4)
+    ap.add_argument("--sim-minutes", type=float, default=4.0)
     args = ap.parse_args(argv)
     kw = dict(minutes=args.minutes, wander_deg=args.wander, posture_shifts_per_min=args.shifts)
     gest = [synthetic_head(s, **kw) for s in range(args.seeds)]
@@ -57,7 +65,38 @@ def main(argv: list[str] | None = None) -> int:
               f"{1000 * args.tolerance:.0f} ms, {spurious} spurious, {false / total_min:.2f} false/min without gestures, "
               f"ends within tolerance {100 * np.mean(np.asarray(ends) <= args.tolerance):.1f} %, "
               f"{per_hour:.2f} s per hour of motion")
+    if args.simulated:
+        simulated(args)
     return 0
+
+
+def simulated(args: argparse.Namespace) -> None:
+    import tempfile
+    from pathlib import Path
+
+    from dyad.corpus.registry import read_corpus
+    from dyad.simulate import SimConfig, simulate_corpus
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = SimConfig(sessions=args.sim_sessions, dialogs_per_session=1, minutes=args.sim_minutes, seed=11)
+        corpus = read_corpus("simulated", root=simulate_corpus(cfg, Path(tmp) / "c", progress=False))
+        heads = [(sp.head, sp.events_of("nod", "shake")) for d in corpus for sp in d.speakers if sp.head is not None]
+        minutes = sum(h.times[-1] - h.times[0] for h, _ in heads) / 60.0
+        print(f"simulated: {len(heads)} tracked speakers, {minutes:.1f} min, {sum(len(a) for _, a in heads)} annotated gestures")
+        for causal in (False, True):
+            c = HeadGestureConfig(causal=causal)
+            found = n = unmatched = 0
+            for head, annotated in heads:
+                ev = detect_head_gestures(head, c)
+                used: set[int] = set()
+                for a in annotated:
+                    hit = [i for i, e in enumerate(ev) if i not in used and e.type == a.type
+                           and e.start < a.end + args.tolerance and e.end > a.start - args.tolerance]
+                    if hit:
+                        used.add(hit[0])
+                found, n, unmatched = found + len(used), n + len(annotated), unmatched + len(ev) - len(used)
+            print(f"{'causal' if causal else 'zero-phase':>10}: found {found}/{n} = {100 * found / max(n, 1):.1f} %, "
+                  f"{unmatched / minutes:.2f} unannotated detections/min")
 
 
 if __name__ == "__main__":

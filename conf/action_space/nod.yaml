@@ -12,12 +12,14 @@ detector:
   filter_order: ${reward.detector.filter_order}
   causal: ${reward.detector.causal}
   median_window_s: ${reward.detector.median_window_s}
+  causal_median_window_s: ${reward.detector.causal_median_window_s}
   median_rate_hz: ${reward.detector.median_rate_hz}
   min_swing_deg: ${reward.detector.min_swing_deg}
   min_prominence_deg: ${reward.detector.min_prominence_deg}
   min_relative_prominence: ${reward.detector.min_relative_prominence}
   min_interval_s: ${reward.detector.min_interval_s}
   max_interval_s: ${reward.detector.max_interval_s}
+  max_interval_ratio: ${reward.detector.max_interval_ratio}
   min_extrema: ${reward.detector.min_extrema}
   max_duration_s: ${reward.detector.max_duration_s}
   dominance_ratio: ${reward.detector.dominance_ratio}

@@ -29,12 +29,14 @@ detector:
   filter_order: 2
   causal: false
   median_window_s: 2.0
+  causal_median_window_s: 4.0
   median_rate_hz: 20.0
-  min_swing_deg: 3.0
+  min_swing_deg: 4.0
   min_prominence_deg: 1.5
   min_relative_prominence: 0.3
   min_interval_s: 0.1
   max_interval_s: 0.75
+  max_interval_ratio: 2.0
   min_extrema: 2
   max_duration_s: 1.5
   dominance_ratio: 2.0

@@ -34,8 +34,12 @@ class HeadGestureConfig:
             median, so the detector only uses the past, as a robot would online. ``False``
             (default) uses a zero-phase filter and a centred median: offline, more accurate
             timing, the same information an annotator has.
-        median_window_s: length of the moving median subtracted from each angle to remove
-            posture and slow drift.
+        median_window_s: length of the (centred) moving median subtracted from each angle to
+            remove posture and slow drift.
+        causal_median_window_s: length of the trailing moving median used with ``causal``. A
+            trailing median flips to a new head position once it has lasted half the window,
+            and a glance away that outlasts that half makes the return look like a swing the
+            other way; a longer window keeps common 1-2 s glances from flipping it.
         median_rate_hz: the moving median is computed on the angles decimated to about this
             rate (then interpolated; held in causal mode); 0 = at the full rate. The baseline
             is slow, so 20 Hz loses nothing and is about 6x cheaper at 120 Hz.
@@ -48,6 +52,9 @@ class HeadGestureConfig:
             gesture has 0.5); trims a posture wiggle chained to the start or end of a gesture.
         min_interval_s: minimum time between consecutive extrema of a gesture.
         max_interval_s: maximum time between consecutive extrema of a gesture.
+        max_interval_ratio: a gesture's rhythm is regular: a chain of extrema is split where an
+            interval exceeds this multiple of the chain's median interval (two nods in a row,
+            or a nod chained to a slower head movement, become separate candidates).
         min_extrema: minimum number of alternating extrema in a gesture.
         max_duration_s: maximum gesture length (first to last extremum); longer runs of
             alternating extrema are split into consecutive gestures.
@@ -64,12 +71,14 @@ class HeadGestureConfig:
     filter_order: int = 2
     causal: bool = False
     median_window_s: float = 2.0
+    causal_median_window_s: float = 4.0
     median_rate_hz: float = 20.0
-    min_swing_deg: float = 3.0
+    min_swing_deg: float = 4.0
     min_prominence_deg: float = 1.5
     min_relative_prominence: float = 0.3
     min_interval_s: float = 0.1
     max_interval_s: float = 0.75
+    max_interval_ratio: float = 2.0
     min_extrema: int = 2
     max_duration_s: float = 1.5
     dominance_ratio: float = 2.0

@@ -109,7 +109,8 @@ def detrended_angles(x: np.ndarray, rate: float, cfg: HeadGestureConfig) -> np.n
     # median_rate_hz) gives the same baseline at a fraction of the cost.
     step = max(1, int(rate // cfg.median_rate_hz)) if cfg.median_rate_hz > 0 else 1
     sub = x[::step]
-    w = max(1, int(round(cfg.median_window_s * rate / step)))
+    window_s = cfg.causal_median_window_s if cfg.causal else cfg.median_window_s
+    w = max(1, int(round(window_s * rate / step)))
     if cfg.causal:
         # trailing window [i - w + 1, i]: scipy's origin shifts the footprint to the past
         med = ndimage.median_filter(sub, size=(w, 1), origin=((w - 1) // 2, 0), mode="nearest")
@@ -138,14 +139,37 @@ def _prominent_extrema(d: np.ndarray, prominence: float, wlen: int) -> tuple[np.
     return idx[order], sgn[order], prom[order]
 
 
+def oscillation_amplitudes(d: np.ndarray, rate: float, first: int, last: int, n_extrema: int) -> np.ndarray:
+    """Amplitude of each column's oscillation at a gesture's frequency (a local lock-in).
+
+    The gesture's extrema ``first..last`` (sample indices, ``n_extrema`` of them) give its
+    frequency ``f = (n_extrema - 1) / (2 * (last - first) / rate)``. Over the gesture plus half
+    an interval on each side (one full period for a two-extremum gesture), every column is fit
+    by a quadratic trend plus ``A sin + B cos`` at ``f``; the amplitude is ``hypot(A, B)``. The
+    trend absorbs one-way movements (a head turn or posture shift during a nod), so only an
+    oscillation at the gesture's own rhythm counts against its dominance.
+    """
+    half = max(1, int(round((last - first) / max(1, n_extrema - 1) / 2)))
+    a, b = max(0, first - half), min(d.shape[0], last + half + 1)
+    if b - a < 6:
+        return np.std(d[a:b], axis=0) * np.sqrt(2.0)
+    t = (np.arange(a, b) - a) / rate
+    freq = (n_extrema - 1) / (2.0 * (last - first) / rate)
+    u = np.linspace(-1.0, 1.0, b - a)
+    design = np.column_stack([np.ones_like(u), u, u * u, np.sin(2 * np.pi * freq * t), np.cos(2 * np.pi * freq * t)])
+    coef, *_ = np.linalg.lstsq(design, d[a:b], rcond=None)
+    return np.hypot(coef[3], coef[4])
+
+
 def _gesture_chains(t: np.ndarray, v: np.ndarray, sgn: np.ndarray, prom: np.ndarray, cfg: HeadGestureConfig) -> list[tuple[int, int]]:
     """``(first, last)`` indices of each gesture among extrema at times ``t``, values ``v``.
 
     Consecutive extrema are linked when they alternate in sign, lie ``min_interval_s`` ..
     ``max_interval_s`` apart and swing by ``min_swing_deg``. A chain's end extrema must stand
     out by ``min_relative_prominence`` of the chain's median swing, which trims a slow posture
-    wiggle that happens to sit next to a real gesture. Chains longer than ``max_duration_s``
-    are split.
+    wiggle that happens to sit next to a real gesture. Chains are split where an interval
+    exceeds ``max_interval_ratio`` times the chain's median interval, and where they get longer
+    than ``max_duration_s``.
     """
     if t.size < cfg.min_extrema:
         return []
@@ -153,8 +177,15 @@ def _gesture_chains(t: np.ndarray, v: np.ndarray, sgn: np.ndarray, prom: np.ndar
     swing = np.abs(np.diff(v))
     link = (sgn[1:] != sgn[:-1]) & (dt >= cfg.min_interval_s) & (dt <= cfg.max_interval_s) & (swing >= cfg.min_swing_deg)
     edges = np.flatnonzero(np.diff(np.r_[0, link.astype(np.int8), 0]))
-    chains: list[tuple[int, int]] = []
+    runs: list[tuple[int, int]] = []
     for a, b in zip(edges[::2], edges[1::2]):  # links a..b-1 join extrema a..b
+        # a gesture has a regular rhythm: cut where an interval is far longer than the run's
+        # typical one (two nods in a row, or a nod chained to a slower head movement)
+        cut = np.flatnonzero(dt[a:b] > cfg.max_interval_ratio * float(np.median(dt[a:b]))) + a
+        starts, ends = np.r_[a, cut + 1], np.r_[cut, b]
+        runs += [(int(s), int(e)) for s, e in zip(starts, ends) if e - s + 1 >= cfg.min_extrema]
+    chains: list[tuple[int, int]] = []
+    for a, b in runs:
         typical = float(np.median(swing[a:b]))
         while b - a + 1 > cfg.min_extrema and prom[a] < cfg.min_relative_prominence * typical:
             a += 1
@@ -205,11 +236,8 @@ def detect_head_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | Rewar
         for k, kind in enumerate(GESTURE_TYPES):
             idx, sgn, prom = _prominent_extrema(d[:, k], c.min_prominence_deg, wlen)
             for first, last in _gesture_chains(g[idx], d[idx, k], sgn, prom, c):
-                a, b = idx[first], idx[last] + 1
-                # RMS about the span mean: a slow drift of the other axis is not an oscillation
-                own = float(np.std(d[a:b, k]))
-                other = float(np.std(d[a:b, 1 - k]))
-                if own < c.dominance_ratio * other:
+                amp = oscillation_amplitudes(d, rate, int(idx[first]), int(idx[last]), last - first + 1)
+                if amp[k] < c.dominance_ratio * amp[1 - k]:
                     continue
                 events.append(Event(kind, float(g[idx[first]]), float(g[idx[last]]), c.source, 1.0 / rate))
     events.sort(key=lambda e: (e.start, e.type))
