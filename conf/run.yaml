@@ -31,6 +31,8 @@ progress: true
 torch_threads: 1
 timeline_fold: 0
 timeline_seconds: 60.0
+# simulator rollouts for the ground truth cost seconds per window: one fold by default
+ground_truth_folds: [0]
 plugins: []
 
 hydra:

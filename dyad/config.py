@@ -124,6 +124,10 @@ class RunConfig:
         torch_threads: torch intra-op threads (``null`` = torch's default).
         timeline_fold: fold whose test dialog is drawn in the timeline figure.
         timeline_seconds: length of the timeline window (s).
+        ground_truth_folds: on a simulated corpus, the folds whose policies also get their
+            true value by simulator rollouts (``eval.ground_truth`` sizes it); ``null`` = every
+            fold, ``[]`` = none. Rollouts step the simulator with streaming features (a few
+            hundred frames per second), so the default limits them to fold 0.
         plugins: Python modules imported before anything else, so that their registrations
             (``register_reader``, ``register_action_space``, ``register_corpus_schema``)
             take effect, e.g. ``plugins=[my_lab.backchannels]`` (see ``docs/recipes/``).
@@ -148,6 +152,7 @@ class RunConfig:
     torch_threads: Optional[int] = None
     timeline_fold: int = 0
     timeline_seconds: float = 60.0
+    ground_truth_folds: Optional[list[int]] = None
     plugins: list[str] = field(default_factory=list)
 
 

@@ -39,6 +39,20 @@ def file_policy_result(fr: FoldResult, result: dict[str, Any]) -> None:
         fr.metrics["greedy.matches_logged"] = float(result["greedy_matches_logged"])
 
 
+def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any]) -> None:
+    """The simulator's truth for this policy, and every estimator's error against it."""
+    from evaluation.ground_truth import estimator_errors
+
+    for k, v in gt.items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            fr.metrics[f"ground_truth.{k}"] = float(v)
+    truth = float(gt.get("value", float("nan")))
+    if math.isfinite(truth):
+        for est, err in estimator_errors(result.get("ope", {}), truth).items():
+            for stat, v in err.items():
+                fr.metrics[f"ope.{est}.{stat}"] = float(v)
+
+
 def behaviour_metrics(policy_metrics: dict[str, float], behaviour_report: dict[str, Any] | None) -> dict[str, float]:
     """The behaviour policy's row: its own OPE value (+CI) and the quality of the pi_b model."""
     out = {k: v for k, v in policy_metrics.items() if k.startswith(BEHAVIOUR_PREFIX)}
@@ -77,4 +91,4 @@ def greedy_actions(eval_td: TensorDictBase) -> Tensor:
     return eval_td.get(schema.EVAL_POLICY_ACTION).reshape(-1)
 
 
-__all__ = ["file_policy_result", "behaviour_metrics", "human_durations", "greedy_actions", "BEHAVIOUR_PREFIX"]
+__all__ = ["file_policy_result", "file_ground_truth", "behaviour_metrics", "human_durations", "greedy_actions", "BEHAVIOUR_PREFIX"]

@@ -126,6 +126,22 @@ def load_corpus(rc: RunConfig, cache: ArtifactCache, *, progress: bool) -> tuple
     return corpus, info
 
 
+def extract_features(rc: RunConfig, corpus: Any, cache: ArtifactCache, *, progress: bool) -> None:
+    """Compute (or find cached) the features of every speaker channel, with a progress bar.
+
+    ``build_dataset`` would compute them too; doing it here first shows the work and its
+    speed, and leaves ``build_dataset`` only cache reads.
+    """
+    from dyad.features import cached_features
+
+    channels = [(d, i) for d in corpus.dialogs for i in (0, 1)]
+    seconds = sum(d.duration for d, _ in channels)
+    with _bar(total=round(seconds / 60.0, 1), desc="features (channel-minutes)", unit="min", disable=not progress) as bar:
+        for d, i in channels:
+            cached_features(d, i, rc.features, cache.dir("features"))
+            bar.update(round(d.duration / 60.0, 3))
+
+
 def build_tuples(rc: RunConfig, corpus: Any, cache: ArtifactCache) -> Any:
     """The memmapped tuple dataset (built once per config; see ``dyad.mdp.build_dataset``)."""
     from dyad.mdp import build_dataset
@@ -180,8 +196,10 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
 
     with stage(timings, "corpus"):
         corpus, corpus_info = load_corpus(rc, cache, progress=rc.progress)
-    with stage(timings, "dataset"):
-        with cache.lock("datasets", config_hash(corpus_info, rc.features, rc.reward, rc.action_space)):
+    with cache.lock("datasets", config_hash(corpus_info, rc.features, rc.reward, rc.action_space)):
+        with stage(timings, "features"):
+            extract_features(rc, corpus, cache, progress=rc.progress)
+        with stage(timings, "dataset"):
             ds = build_tuples(rc, corpus, cache)
     from dyad.actions import get_action_space
 
@@ -202,7 +220,10 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         "name": rc.name, "seed": rc.seed, "action_names": action_names, "ope_horizon": rc.eval.ope.horizon,
         "algorithms": list(algos), "folds": folds, "corpus": corpus_info, "dataset": _dataset_summary(ds),
     })
-    from dyad.experiments.evaluate import behaviour_metrics, file_policy_result, greedy_actions, human_durations
+    from dyad.experiments.evaluate import (behaviour_metrics, file_ground_truth, file_policy_result, greedy_actions,
+                                           human_durations)
+
+    simulated = all((getattr(d, "metadata", {}) or {}).get("sim_state") for d in corpus.dialogs)
 
     eval_cfg = dataclasses.replace(
         rc.eval, behaviour=dataclasses.replace(rc.eval.behaviour, cache_dir=str(cache.dir("behaviour_index"))))
@@ -252,6 +273,11 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
                 result, eval_td = evaluate_policy(res.qnet.q_values, ctx, eval_cfg, action_names=action_names,
                                                   hop_s=hop_s, action_space=action_space)
                 file_policy_result(fr, result)
+                if simulated and (rc.ground_truth_folds is None or k in rc.ground_truth_folds):
+                    with stage(timings, f"ground truth {name}"):
+                        gt = _ground_truth(rc, res.qnet, test, ctx, corpus, ds, norm, action_names, hop_s)
+                        if gt:
+                            file_ground_truth(fr, gt, result)
                 if res.history and "train_bellman_residual" in res.history[-1]:
                     fr.metrics["bellman_residual_train"] = float(res.history[-1]["train_bellman_residual"])
                 fr.seconds = time.perf_counter() - t0
@@ -262,6 +288,9 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         first = next((f for f in results.of(next(iter(algos))) if f.fold == k), None)
         beh = FoldResult(algorithm=BEHAVIOUR, fold=k, test_session=fold.test_session, seed=rc.seed)
         beh.metrics = behaviour_metrics(first.metrics if first else {}, ctx.behaviour_report if ctx else None)
+        if first is not None and "ground_truth.behaviour_value" in first.metrics:
+            # the logged policy's true value on the same windows is its recorded return
+            beh.metrics["ground_truth.value"] = first.metrics["ground_truth.behaviour_value"]
         results.add(beh)
         if k == timeline_fold:
             tl_path = fold_dir / f"timeline_fold_{k}.json"
@@ -286,6 +315,29 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     primary = next(iter(algos))
     vals = results.values(primary, METRIC_BELLMAN)
     return float(np.mean(vals)) if vals else None
+
+
+def _ground_truth(rc: RunConfig, qnet: Any, test: Any, ctx: Any, corpus: Any, ds: Any, norm: Any,
+                  action_names: list[str], hop_s: float) -> dict[str, Any] | None:
+    """The simulator's true value of the policy on a sample of this fold's OPE windows."""
+    from dyad.simulate import InteractivePartner
+    from evaluation.ground_truth import ground_truth_value
+
+    if getattr(qnet, "recurrent", False):
+        log.warning("ground truth skipped: recurrent Q-functions are not supported by evaluation.ground_truth")
+        return None
+    by_id = {d.id: d for d in corpus.dialogs}
+    names = ds.tables["dialog"]
+
+    def make_partner(dialog_index: int) -> Any:
+        return InteractivePartner.from_dialog(by_id[names[dialog_index]], action_names=action_names)
+
+    transform = None
+    if norm is not None:
+        transform = lambda x: torch.as_tensor(norm.transform(x), dtype=torch.float32)  # noqa: E731
+    return ground_truth_value(qnet.q_values, test, ctx.windows, make_partner, rc.eval.ground_truth,
+                              gamma=rc.eval.ope.gamma, greedy_prob=rc.eval.ope.greedy_prob, reward_cfg=rc.reward,
+                              feature_cfg=rc.features, observation_transform=transform, hop_s=hop_s)
 
 
 def _history_row(h: dict[str, Any]) -> dict[str, float]:
