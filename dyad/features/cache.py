@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dyad.corpus.model import Dialog
+from dyad.corpus.model import SAMPLE_RATE, Dialog
 from dyad.features.batch import extract_features
 from dyad.features.config import FeatureConfig, config_hash
 from dyad.features.names import feature_names
@@ -79,6 +79,8 @@ def cached_features(
     speaker = dialog.speakers[speaker_index]
     if speaker.audio is None:
         raise ValueError(f"dialog {dialog.id}: speaker {speaker.id} (index {speaker_index}) has no audio channel")
+    if cfg.sample_rate != SAMPLE_RATE:
+        raise ValueError(f"features.sample_rate={cfg.sample_rate}, but corpus audio is at {SAMPLE_RATE} Hz")
     shape = (n_frames(dialog.duration, cfg.hop_s), len(feature_names(cfg)))
     path = None
     if cache_dir is not None:

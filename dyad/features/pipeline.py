@@ -76,11 +76,6 @@ class FramePipeline:
         self._previous: np.ndarray | None = None
         self._history = np.zeros((0, self.descriptors.n_base + 3), dtype=np.float64)
 
-    @property
-    def segment_samples_per_block(self) -> int:
-        """Extra samples a block of ``n`` frames needs beyond ``(n - 1) * hop``."""
-        return self.cfg.win_samples + 1
-
     def process(
         self, segment: np.ndarray, n: int, pitch: tuple[np.ndarray, np.ndarray] | None = None
     ) -> np.ndarray:
