@@ -95,7 +95,9 @@ class DyadDataset:
         bad = verify_files(path, meta.get("files", {}))
         if bad:
             raise MdpError(f"{path}: damaged dataset files: {bad}")
-        td = TensorDict.load_memmap(path)
+        # Copy-on-write mapping: an in-place edit of a loaded dataset (say, normalising
+        # observations) stays in that process's memory and never reaches the shared cache.
+        td = TensorDict.load_memmap(path, mode="r")
         if td.batch_size != torch.Size([meta["counts"]["tuples"]]):
             raise MdpError(f"{path}: {META_FILE} says {meta['counts']['tuples']} tuples, the arrays hold {td.batch_size}")
         return cls(td=td, meta=meta, path=path, reused=reused)

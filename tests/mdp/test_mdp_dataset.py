@@ -235,3 +235,12 @@ def test_damaged_arrays_are_rebuilt_not_reused(arrays, tmp_path):
     with pytest.raises(MdpError, match="damaged"):
         os.truncate(again.path / "action.memmap", 8)
         DyadDataset.load(again.path)
+
+
+def test_in_place_edits_never_reach_the_cache(arrays, tmp_path):
+    ds = _build(arrays, tmp_path)
+    before = ds.td[schema.OBSERVATION][:10].clone()
+    ds.td[schema.OBSERVATION][:10] += 100.0  # e.g. a careless in-place normalisation
+    assert torch.equal(DyadDataset.load(ds.path).td[schema.OBSERVATION][:10], before)
+    again = _build(arrays, tmp_path)
+    assert again.reused and torch.equal(again.td[schema.OBSERVATION][:10], before)
