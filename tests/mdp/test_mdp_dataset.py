@@ -12,7 +12,7 @@ import torch
 from dyad.mdp import schema
 from dyad.mdp.config import MdpConfig
 from dyad.mdp.dataset import META_FILE, DyadDataset, build_dataset_from_arrays
-from dyad.mdp.synthetic import synthetic_corpus_arrays, synthetic_dialog
+from dyad.mdp.synthetic import synthetic_dialog
 from dyad.mdp.tuples import DialogArrays, MdpError, own_action_features
 
 from conftest import ACTIONS, FEATURE_NAMES, N_FEATURES

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from dyad.mdp import schema
 from dyad.mdp.env import DyadParallelEnv

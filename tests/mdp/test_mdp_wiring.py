@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from dyad.corpus.model import SAMPLE_RATE, AudioChannel, Corpus, Dialog, Event, Speaker, Turn
 from dyad.mdp import schema
