@@ -105,6 +105,14 @@ class DyadDataset:
     def __len__(self) -> int:
         return int(self.td.batch_size[0])
 
+    def __repr__(self) -> str:
+        c = self.meta["counts"]
+        return (
+            f"DyadDataset({str(self.path)!r}, tuples={c['tuples']}, dialogs={c['dialogs']}, "
+            f"sessions={c['sessions']}, features={self.meta['n_features']}, actions={self.action_names}, "
+            f"own_action_state={self.meta.get('own_action_state', False)}, reused={self.reused})"
+        )
+
     @property
     def feature_names(self) -> tuple[str, ...]:
         return tuple(self.meta["feature_names"])

@@ -94,6 +94,13 @@ class Fold:
     normalizer: Standardizer | None = None
     _train: TensorDict | None = field(default=None, repr=False)
 
+    def __repr__(self) -> str:
+        return (
+            f"Fold({self.fold}/{self.n_folds}, test={self.test_session!r}, n_train={len(self.train_index)}, "
+            f"n_test={len(self.test_index)}, train_is_view={self.train_is_view}, "
+            f"normalized={self.normalizer is not None})"
+        )
+
     @property
     def test_session(self) -> str:
         """The held-out session (sessions joined with ``+`` when a fold holds out several)."""
