@@ -38,3 +38,25 @@ def test_pitch_tracks_the_simulated_voice(backend):
         assert np.median(np.abs(f0[found] - truth[found]) / truth[found]) <= 0.02
         quiet = (amp == 0) & (np.roll(amp, 1) == 0) & (np.roll(amp, 2) == 0)
         assert np.median(base[voiced, cfg.n_mfcc + 2]) > np.median(base[quiet, cfg.n_mfcc + 2]) + 0.5
+
+
+@pytest.mark.slow
+def test_state_carries_the_laughable_turn_cue():
+    """Laughable turns end with a pitch rise and an intensity burst (the simulator's cue):
+    the rows at their last frame differ from the rows at plain turn ends."""
+    from dyad.features import extract_features, feature_names
+
+    recording_mod = pytest.importorskip("dyad.simulate.recording")
+    rec, audio, _ = recording_mod.record_dialog(config_mod.SimConfig(), 0, 0, 0, n_frames=40 * 300)
+    names = feature_names()
+    margins = {"d_pitch_st__q3": 0.1, "pitch_st__q3": 1.5, "intensity_db__q3": 1.0, "d_intensity_db__mean": 0.05}
+    for spk in (0, 1):
+        feats = extract_features(audio[spk])
+        turns = rec.turns[rec.turns[:, 0] == spk]  # (speaker, start, end, laughable, question)
+        laughable = turns[turns[:, 3] == 1][:, 2] - 1  # the turn's last frame
+        plain = turns[(turns[:, 3] == 0) & (turns[:, 4] == 0)][:, 2] - 1
+        laughable, plain = laughable[laughable < len(feats)], plain[plain < len(feats)]
+        assert len(laughable) >= 10 and len(plain) >= 10
+        for name, margin in margins.items():
+            col = names.index(name)
+            assert np.median(feats[laughable, col]) > np.median(feats[plain, col]) + margin, (spk, name)
