@@ -144,3 +144,15 @@ def test_bad_env_input():
         DyadParallelEnv([d], action_names=("none", "laugh"))
     with pytest.raises(MdpError, match="at least one dialog"):
         DyadParallelEnv([], action_names=ACTIONS)
+
+
+def test_torchrl_wrapper_asymmetric_groups_and_state(dialogs):
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.envs.utils import MarlGroupMapType, check_env_specs
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(_env(dialogs), group_map=MarlGroupMapType.ONE_GROUP_PER_AGENT, return_state=True)
+    check_env_specs(env)
+    td = env.reset()
+    assert td["state"].shape == (2 * 6,) and td["speaker_1", "observation"].shape == (6,)
