@@ -138,7 +138,9 @@ class GroupedQNetwork(nn.Module):
                 hid_out = tuple(x.new_zeros(x.shape[0], observation.shape[0], x.shape[-1]) for x in hs)
             out = out.index_put((mask,), q)
             hs = h if isinstance(h, tuple) else (h,)
-            hid_out = tuple(ho.index_put((slice(None), mask), x) for ho, x in zip(hid_out, hs))
+            # hidden states are [layers, batch, H]: route along the batch dimension
+            hid_out = tuple(ho.transpose(0, 1).index_put((mask,), x.transpose(0, 1)).transpose(0, 1)
+                            for ho, x in zip(hid_out, hs))
         if out is None:
             raise ValueError(f"group ids {group.unique().tolist()} outside [0, {self.n_groups})")
         hid = hid_out if len(hid_out) == 2 else hid_out[0]

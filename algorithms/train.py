@@ -279,6 +279,10 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
         learning_starts = cfg.learning_starts or cfg.batch_size
         eps_decay_steps = round(cfg.eps_decay_fraction * total_steps)
     nfq_targets = torch.zeros(0)
+    # what a minibatch needs: NFQ regresses on precomputed targets and never reads s'
+    fit_data = data
+    if cfg.target == "iteration" or cfg.objective == "bc":
+        fit_data = data.select(schema.OBSERVATION, schema.ACTION, *id_keys)
 
     # fixed, seeded subset for the train residual (independent of the training draws)
     residual_td = train_td
@@ -352,20 +356,19 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
             pass                                              # the whole set, in chunks (below)
         elif cfg.sampling == "uniform":
             idx = torch.randint(n, (cfg.batch_size,), generator=rng)
-            batch = data[idx]
+            batch = fit_data[idx]
         elif cfg.sampling == "epoch":
             idx = epoch_sampler.next()
-            batch = data[idx]
+            batch = fit_data[idx]
         elif cfg.sampling == "slices":
             batch = slices.sample().reshape(num_slices, slice_len)
         else:                                                 # batch-DQN
             idx = torch.randint(n, (push_batch,), generator=rng)
-            candidates = data[idx]
             with torch.no_grad():
-                greedy = qnet(candidates.get(schema.OBSERVATION),
-                              candidates.get(group_key) if group_key else None).argmax(-1)
+                greedy = qnet(data.get(schema.OBSERVATION)[idx],
+                              data.get(group_key)[idx] if group_key else None).argmax(-1)
             epsilon = linear_epsilon(step, start=cfg.eps_start, end=cfg.eps_end, decay_steps=eps_decay_steps)
-            info.update(replay.offer(candidates, greedy, epsilon), epsilon=epsilon)
+            info.update(replay.offer_indices(data, idx, greedy, epsilon), epsilon=epsilon)
             if len(replay) >= learning_starts:
                 batch = replay.sample(cfg.batch_size)
         if batch is not None and cfg.target == "iteration":

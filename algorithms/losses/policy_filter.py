@@ -81,9 +81,21 @@ class PolicyFilteredReplay:
         """
         logged = candidates.get(schema.ACTION)
         mask = self.admit_mask(logged, greedy_action, epsilon)
+        return self._push(lambda: candidates[mask], logged, greedy_action, mask)
+
+    @torch.no_grad()
+    def offer_indices(self, data: TensorDictBase, idx: torch.Tensor, greedy_action: torch.Tensor,
+                      epsilon: float) -> dict[str, float]:
+        """:meth:`offer` for the rows ``idx`` of ``data``, gathering only the admitted ones
+        (the same draws and result as ``offer(data[idx], ...)``, cheaper)."""
+        logged = data.get(schema.ACTION)[idx]
+        mask = self.admit_mask(logged, greedy_action, epsilon)
+        return self._push(lambda: data[idx[mask]], logged, greedy_action, mask)
+
+    def _push(self, admitted, logged, greedy_action, mask) -> dict[str, float]:
         n_admit = int(mask.sum())
         if n_admit:
-            self.buffer.extend(candidates[mask])
+            self.buffer.extend(admitted())
         self.offered += logged.numel()
         self.admitted += n_admit
         return {

@@ -1,0 +1,95 @@
+"""DRQN: slices with burn-in, and a memory task a feed-forward Q-network cannot solve."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from algorithms import PolicyConfig, algorithm_preset, train
+
+T = 6  # frames per episode
+
+
+def _cue_episodes(n_episodes: int, seed: int) -> TensorDict:
+    """At frame 0 the observation shows a cue c in {0, 1}; afterwards it is blank. Every frame
+    pays 1 for action c. The behaviour policy is uniform. Only memory of frame 0 tells what to
+    do on blank frames."""
+    g = torch.Generator().manual_seed(seed)
+    cue = torch.randint(0, 2, (n_episodes,), generator=g)
+    obs = torch.zeros(n_episodes, T + 1, 3)
+    obs[torch.arange(n_episodes), 0, cue] = 1.0
+    obs[:, 1:, 2] = 1.0
+    action = torch.randint(0, 2, (n_episodes, T), generator=g)
+    reward = (action == cue[:, None]).float()
+    n = n_episodes * T
+    last = torch.zeros(n_episodes, T, 1, dtype=torch.bool)
+    last[:, -1] = True
+    return TensorDict({
+        "observation": obs[:, :-1].reshape(n, 3),
+        "action": action.reshape(n),
+        "episode": torch.arange(n_episodes).repeat_interleave(T),
+        "frame": torch.arange(T).repeat(n_episodes),
+        "role": torch.zeros(n, dtype=torch.int64),
+        "cue": cue.repeat_interleave(T),
+        "next": TensorDict({
+            "observation": obs[:, 1:].reshape(n, 3),
+            "reward": reward.reshape(n, 1),
+            "terminated": torch.zeros(n, 1, dtype=torch.bool),
+            "truncated": last.reshape(n, 1),
+            "done": last.reshape(n, 1),
+        }, [n]),
+    }, [n])
+
+
+def _blank_accuracy(res, td) -> float:
+    greedy = res.qnet.q_values(td).argmax(-1)
+    blank = td["frame"] > 0
+    return float((greedy[blank] == td["cue"][blank]).float().mean())
+
+
+COMMON = dict(gamma=0.5, progress=False, lr=1e-2, logger="none", target_update_interval=20)
+
+
+@pytest.mark.slow
+def test_drqn_remembers_what_an_mlp_cannot():
+    train_td, test_td = _cue_episodes(300, 0), _cue_episodes(100, 1)
+    drqn = train(train_td, algorithm_preset("drqn", **COMMON, epochs=40, batch_size=96, seq_len=T,
+                                            burn_in=0, rnn_hidden=16, hidden=[16]),
+                 PolicyConfig(), n_actions=2)
+    mlp = train(train_td, algorithm_preset("dqn", **COMMON, epochs=40, batch_size=96, hidden=[16]),
+                PolicyConfig(), n_actions=2)
+    assert _blank_accuracy(drqn, test_td) > 0.95
+    assert abs(_blank_accuracy(mlp, test_td) - 0.5) < 0.15
+
+
+def test_drqn_slices_and_burn_in_train_and_evaluate():
+    td = _cue_episodes(40, 0)
+    res = train(td, algorithm_preset("drqn", **COMMON, epochs=3, batch_size=24, seq_len=4, burn_in=2,
+                                     rnn_hidden=8, hidden=[8]), PolicyConfig(), n_actions=2, eval_td=td)
+    # one epoch = N / (slices per step * seq_len) steps: 240 / (4 * 4)
+    assert res.steps_per_epoch == 15
+    assert all(torch.isfinite(torch.tensor(res.column("train_bellman_residual"))))
+    q, q_next = res.qnet.q_and_next(td)
+    # inside an episode Q(s') of a row is Q(s) of the next row (the same history)
+    inner = td["frame"] < T - 1
+    torch.testing.assert_close(q_next[inner], q[1:][inner[:-1]])
+
+
+def test_drqn_asymmetric_routes_by_role():
+    td = torch.cat([_cue_episodes(20, 0), _cue_episodes(20, 1)])
+    td["role"][len(td) // 2:] = 1
+    td["episode"][len(td) // 2:] += 1000
+    res = train(td, algorithm_preset("drqn", **COMMON, epochs=1, batch_size=24, seq_len=4, burn_in=2,
+                                     rnn_hidden=8, hidden=[8]),
+                PolicyConfig(kind="asymmetric", group_key="role"), n_actions=2)
+    assert res.qnet.net.n_groups == 2
+    assert res.qnet.q_values(td).shape == (len(td), 2)
+
+
+def test_drqn_needs_episode_and_frame():
+    td = _cue_episodes(10, 0)
+    del td["frame"]
+    with pytest.raises(KeyError, match="frame"):
+        train(td, algorithm_preset("drqn", **COMMON, epochs=1, batch_size=24, seq_len=4, burn_in=2),
+              n_actions=2)
