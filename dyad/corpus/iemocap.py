@@ -38,6 +38,7 @@ from dyad.corpus.audio import WavInfo, channel_from_file, wav_info
 from dyad.corpus.config import AnnotationConfig, IemocapConfig, coerce_config
 from dyad.corpus.errors import AudioError, CorpusError, ParseError
 from dyad.corpus.headmotion import read_mocap_head
+from dyad.corpus.layout import SESSION_RE, is_iemocap_root
 from dyad.corpus.model import SAMPLE_RATE, Corpus, Dialog, Event, Speaker, Turn, clip_events, clip_turns
 from dyad.corpus.registry import register_reader
 from dyad.corpus.skiplog import CorpusWarning, SkipLog
@@ -58,7 +59,7 @@ DIALOG_RE = re.compile(r"Ses\d{2}[MF]_(?:impro|script)\d{2}[ab]?(?:_\d[ab]?)?")
 _LINE_RE = re.compile(r"^(?P<utt>Ses\S+)\s+\[(?P<times>[^\]]*)\]:?\s?(?P<text>.*)$")
 _TIMES_RE = re.compile(r"^\s*(?P<start>[0-9]+(?:\.[0-9]*)?)\s*-\s*(?P<end>[0-9]+(?:\.[0-9]*)?)\s*$")
 UTTERANCE_RE = re.compile(r"^(?P<dialog>.+)_(?P<who>[MF])(?P<num>[X\d]{2}\d)$")
-_SESSION_RE = re.compile(r"^Session(\d+)$")
+_SESSION_RE = SESSION_RE
 _EMO_RE = re.compile(r"^\[(?P<start>[\d.]+)\s*-\s*(?P<end>[\d.]+)\]\t(?P<utt>\S+)\t(?P<cat>\S+)\t\[(?P<vad>[^\]]*)\]")
 _VARIANT_RE = re.compile(r"\(\d+\)$")
 
@@ -285,13 +286,6 @@ def detect_channel_map(
     margin = contrast / len(terms)
     order = "FM" if contrast >= 0 else "MF"
     return ChannelDecision(order, "energy", abs(margin), abs(margin) < ambiguous_db or len(terms) < 2, (probed[0], probed[1]))
-
-
-def is_iemocap_root(path: str | Path) -> bool:
-    """True if ``path`` is an IEMOCAP release folder or one of its ``Session<k>`` folders."""
-    p = Path(path)
-    candidates = [p] if _SESSION_RE.match(p.name) else [c for c in p.glob("Session*") if _SESSION_RE.match(c.name)]
-    return any((c / "dialog" / "transcriptions").is_dir() for c in candidates)
 
 
 def _session_dirs(root: Path, wanted: Sequence[str]) -> list[Path]:

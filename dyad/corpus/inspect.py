@@ -26,37 +26,11 @@ import numpy as np
 
 from dyad.corpus.errors import CorpusError
 from dyad.corpus.model import Corpus, Dialog, Skip
-from dyad.corpus.registry import available_readers, read_corpus
+from dyad.corpus.layout import detect_reader, is_iemocap_root
+from dyad.corpus.registry import BUILTIN_READERS, read_corpus
 from dyad.corpus.skiplog import CorpusWarning
 
 __all__ = ["detect_reader", "summarize_corpus", "format_summary", "main"]
-
-
-def detect_reader(path: str | Path) -> str:
-    """The reader for a folder: ``iemocap``, ``simulated`` (generic layout + ``sim/``) or ``generic``.
-
-    Raises:
-        CorpusError: the folder matches no known layout.
-    """
-    from dyad.corpus.iemocap import is_iemocap_root
-
-    p = Path(path)
-    if not p.is_dir():
-        raise CorpusError(f"{p}: not a folder")
-    generic = (p / "speakers.tsv").is_file() or (p / "speakers.csv").is_file()
-    iemocap = is_iemocap_root(p)
-    # a simulated corpus is either layout plus sim/ (latent states) and corpus.json
-    if (generic or iemocap) and (p / "sim").is_dir() and (p / "corpus.json").is_file() \
-            and "simulated" in available_readers():
-        return "simulated"
-    if iemocap:
-        return "iemocap"
-    if generic:
-        return "generic"
-    raise CorpusError(
-        f"{p}: unknown corpus layout: expected an IEMOCAP release (Session1/dialog/transcriptions/) "
-        "or a generic corpus (speakers.tsv); pass --reader to choose one"
-    )
 
 
 def _stats(durations: list[float]) -> dict[str, float]:
@@ -253,26 +227,47 @@ def format_summary(summary: dict[str, Any], *, limit: int = 20, dialogs: bool = 
     return "\n".join(lines)
 
 
+def _parse_override(text: str) -> tuple[str, str]:
+    dialog, sep, order = text.partition("=")
+    order = order.strip().upper()
+    if not sep or not dialog.strip() or order not in ("FM", "MF"):
+        raise argparse.ArgumentTypeError(f"expected DIALOG=FM or DIALOG=MF, got {text!r}")
+    return dialog.strip(), order
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``dyad inspect``; returns the exit code (0 ok, 1 bad corpus, 2 usage)."""
     parser = argparse.ArgumentParser(prog="dyad inspect", description="Summarise a corpus folder: dialogs, hours, turns, events, channel maps, skips.")
     parser.add_argument("path", help="corpus folder (IEMOCAP release, generic or simulated layout)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-    parser.add_argument("--reader", default=None, help=f"reader to use instead of auto-detection ({', '.join(available_readers())})")
+    parser.add_argument("--reader", default=None, help=f"reader to use instead of auto-detection ({', '.join(BUILTIN_READERS)} or a plugin's)")
     parser.add_argument("--strict", action="store_true", help="fail on the first malformed line instead of skipping it")
+    parser.add_argument("--annotations", metavar="DIR", default=None,
+                        help="extra annotation folder merged in (<dialog>.eaf, <dialog>.TextGrid, events tables): "
+                             "e.g. your IEMOCAP smiles and gaze (= corpus.annotations.dir)")
+    parser.add_argument("--override", metavar="DIALOG=FM|MF", action="append", type=_parse_override, default=[],
+                        help="IEMOCAP channel map of one dialog (FM: channel 0 = female actor); repeatable "
+                             "(= corpus.channel_overrides)")
     parser.add_argument("--all", action="store_true", help="list every skip and warning (text output)")
     parser.add_argument("--dialogs", action="store_true", help="add one row per dialog (text output; always in --json)")
     args = parser.parse_args(list(argv) if argv is not None else None)
     try:
         reader = args.reader or detect_reader(args.path)
+        options: dict[str, Any] = {"strict": args.strict}
+        if args.annotations is not None:
+            options["annotations"] = {"dir": args.annotations}
+        if args.override:
+            if reader != "iemocap" and not (reader == "simulated" and is_iemocap_root(args.path)):
+                raise CorpusError(f"--override sets IEMOCAP channel maps; a {reader} corpus takes its channels from its speakers table")
+            options["channel_overrides"] = dict(args.override)
         with warnings.catch_warnings():
             # Repairs are part of the report; do not also spray them on stderr.
             warnings.simplefilter("ignore", CorpusWarning)
             if reader == "simulated":  # it forwards options to the layout's own reader
-                corpus = read_corpus(reader, root=args.path, reader_options={"strict": args.strict})
+                corpus = read_corpus(reader, root=args.path, reader_options=options)
             else:
-                corpus = read_corpus(reader, root=args.path, strict=args.strict)
-    except (CorpusError, ValueError) as exc:
+                corpus = read_corpus(reader, root=args.path, **options)
+    except (CorpusError, ValueError, TypeError) as exc:
         print(f"dyad inspect: error: {exc}", file=sys.stderr)
         return 1
     summary = summarize_corpus(corpus, path=args.path, reader=reader)

@@ -1,13 +1,42 @@
-"""Registry of corpus readers, selected by config (``corpus.reader``)."""
+"""Registry of corpus readers, selected by config (``corpus.reader``).
+
+The built-in readers are imported on demand, one at a time: asking for ``iemocap`` imports
+only ``dyad.corpus.iemocap``. A reader module that fails to import (a sibling stage being
+edited, a missing optional dependency) therefore never breaks another reader; asking for
+that reader raises a :class:`~dyad.corpus.errors.CorpusError` naming the module and the
+cause, and :func:`available_readers` leaves it out.
+
+Examples:
+    >>> "generic" in available_readers()
+    True
+    >>> corpus = read_corpus("generic", root="my_corpus")  # doctest: +SKIP
+"""
 
 from __future__ import annotations
 
+import importlib
+import logging
 from typing import Any, Callable
 
+from dyad.corpus.errors import CorpusError
 from dyad.corpus.model import Corpus
+
+__all__ = ["BUILTIN_READERS", "available_readers", "load_reader", "read_corpus", "reader_error", "register_reader"]
+
+log = logging.getLogger("dyad.corpus")
 
 Reader = Callable[..., Corpus]
 _READERS: dict[str, Reader] = {}
+
+#: Built-in reader name -> the module whose import registers it.
+BUILTIN_READERS: dict[str, str] = {
+    "generic": "dyad.corpus.generic",
+    "iemocap": "dyad.corpus.iemocap",
+    "simulated": "dyad.simulate.reader",
+}
+
+#: Built-in readers whose module failed to import: name -> the exception.
+_FAILED: dict[str, BaseException] = {}
 
 
 def register_reader(name: str) -> Callable[[Reader], Reader]:
@@ -22,29 +51,68 @@ def register_reader(name: str) -> Callable[[Reader], Reader]:
     return deco
 
 
+def _import_builtin(name: str) -> None:
+    """Import the module of built-in reader ``name``; remember (not raise) a failure."""
+    module = BUILTIN_READERS[name]
+    try:
+        importlib.import_module(module)
+    except Exception as exc:  # ImportError, or a SyntaxError/NameError of a module mid-edit
+        _FAILED[name] = exc
+        log.debug("corpus reader %r unavailable: importing %s failed: %r", name, module, exc)
+    else:
+        _FAILED.pop(name, None)
+
+
+def reader_error(name: str) -> BaseException | None:
+    """Why built-in reader ``name`` could not be loaded (``None`` if it loads)."""
+    load_reader(name, required=False)
+    return _FAILED.get(name)
+
+
+def load_reader(name: str, *, required: bool = True) -> Reader | None:
+    """The reader registered as ``name``, importing only its own module if needed.
+
+    Args:
+        name: reader name.
+        required: raise when the reader is unknown or does not load (else return ``None``).
+
+    Raises:
+        CorpusError: ``name`` is unknown, or its module fails to import (the message names
+            the module and the cause).
+    """
+    if name not in _READERS and name in BUILTIN_READERS:
+        _import_builtin(name)
+    reader = _READERS.get(name)
+    if reader is None and required:
+        if name in _FAILED:
+            exc = _FAILED[name]
+            raise CorpusError(
+                f"corpus reader {name!r} is unavailable: importing {BUILTIN_READERS[name]} failed "
+                f"({type(exc).__name__}: {exc})"
+            ) from exc
+        known = sorted(set(_READERS) | set(BUILTIN_READERS))
+        raise CorpusError(f"unknown corpus reader {name!r}; known: {', '.join(known)}")
+    return reader
+
+
 def available_readers() -> list[str]:
-    _load_builtin()
+    """Names of the readers that load (registered ones plus built-ins that import)."""
+    for name in BUILTIN_READERS:
+        if name not in _READERS:
+            _import_builtin(name)
     return sorted(_READERS)
 
 
 def read_corpus(name: str, **options: Any) -> Corpus:
-    """Read a corpus with the reader registered as ``name``."""
-    _load_builtin()
-    try:
-        reader = _READERS[name]
-    except KeyError:
-        raise ValueError(f"unknown corpus reader {name!r}; known: {', '.join(sorted(_READERS))}") from None
+    """Read a corpus with the reader registered as ``name``.
+
+    Args:
+        name: ``"generic"``, ``"iemocap"``, ``"simulated"`` or a plugin's reader.
+        **options: the reader's keyword arguments (``root``, ``strict``, ...).
+
+    Raises:
+        CorpusError: unknown or unavailable reader, or bad input (see the reader).
+    """
+    reader = load_reader(name)
+    assert reader is not None
     return reader(**options)
-
-
-def _load_builtin() -> None:
-    # Imported lazily so that `import dyad` stays cheap; each module registers itself.
-    import importlib
-
-    for mod in ("dyad.corpus.generic", "dyad.corpus.iemocap", "dyad.simulate.reader"):
-        try:
-            importlib.import_module(mod)
-        except ModuleNotFoundError as exc:  # a reader still being written must not break the others
-            # Missing = the module or one of its parent packages (dyad.simulate) is absent.
-            if exc.name is None or not (mod == exc.name or mod.startswith(exc.name + ".")):
-                raise
