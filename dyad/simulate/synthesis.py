@@ -59,6 +59,7 @@ _GLOTTAL_N = 2048
 _BURST_N = 1024
 _SIN_N = 4096
 _TO_PCM = 32768.0
+_DITHER = 1e-7
 
 
 def quantize(x: np.ndarray) -> np.ndarray:
@@ -224,7 +225,9 @@ class Synthesizer:
             src = pulses * av * mv + white * an * mn
         else:
             src = pulses * av + white * an
-        src = src.ravel()
+        # A faint dither keeps the all-pole filters out of subnormal numbers during silence
+        # (an exactly silent input lets their state decay into denormals, 30x slower).
+        src = (src + white * _DITHER).ravel()
         vowel = c[:, C["vowel"]].astype(np.int64)
         y = np.empty_like(src)
         cuts = np.flatnonzero(np.diff(vowel)) + 1
