@@ -145,6 +145,8 @@ class FeatureConfig:
             raise ValueError(f"features.summary_s={self.summary_s} is not a whole number of hops")
         if self.n_mfcc < 1 or self.n_mfcc + (0 if self.include_c0 else 1) > self.n_mels:
             raise ValueError(f"features.n_mfcc={self.n_mfcc} needs at most n_mels={self.n_mels} bands")
+        if not -300.0 <= self.power_floor_db < 0.0:
+            raise ValueError(f"features.power_floor_db must be in [-300, 0) dB (float32 range), got {self.power_floor_db}")
         if not 1 <= self.min_valid_frames <= self.summary_frames or self.block_frames < 1:
             raise ValueError(
                 f"features: need 1 <= min_valid_frames <= {self.summary_frames} (frames per summary window) "

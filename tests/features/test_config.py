@@ -49,6 +49,9 @@ def test_hash_is_stable_and_sensitive():
         ({"pitch_scale": "mel"}, "pitch_scale"),
         ({"nonfinite": "ignore"}, "nonfinite"),
         ({"summary_s": 1.01}, "summary_s"),
+        ({"power_floor_db": -400.0}, "power_floor_db"),
+        ({"min_valid_frames": 41}, "min_valid_frames"),
+        ({"pitch_backend": "praat", "f0_min_hz": 70.0}, "praat backend"),
     ],
 )
 def test_bad_configs_are_rejected(kwargs, match):
