@@ -155,4 +155,4 @@ def test_torchrl_wrapper_asymmetric_groups_and_state(dialogs):
         env = PettingZooWrapper(_env(dialogs), group_map=MarlGroupMapType.ONE_GROUP_PER_AGENT, return_state=True)
     check_env_specs(env)
     td = env.reset()
-    assert td["state"].shape == (2 * 6,) and td["speaker_1", "observation"].shape == (6,)
+    assert td["state"].shape == (2 * 6,) and td["speaker_1", "observation"].shape == (1, 6)
