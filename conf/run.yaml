@@ -33,6 +33,21 @@ timeline_fold: 0
 timeline_seconds: 60.0
 # simulator rollouts for the ground truth cost seconds per window: one fold by default
 ground_truth_folds: [0]
+
+# The main job's budget (about 15 minutes on 2 cores for the 1-hour simulated corpus).
+# experiment=... and the command line override it (e.g. algorithm.epochs=30).
+algorithm:
+  epochs: 10
+baselines:
+  nfq:
+    epochs: 10
+    iteration_epochs: 2
+  dqn:
+    epochs: 10
+eval:
+  ground_truth:
+    n_windows: 12
+    n_rollouts: 1
 plugins: []
 
 hydra:

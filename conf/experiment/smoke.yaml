@@ -32,6 +32,6 @@ eval:
   behaviour:
     recall_sample: 100
   ground_truth:
-    n_windows: 1                 # one simulator rollout window per policy on fold 0
+    n_windows: 2                 # two simulator rollout windows per policy, fold 0 only
     n_rollouts: 1
 timeline_seconds: 30.0
