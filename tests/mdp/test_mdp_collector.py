@@ -113,3 +113,33 @@ def test_collector_from_dataset_with_own_action_state(dialogs, tmp_path):
                                          cache_dir=tmp_path, mdp=MdpConfig(own_action_state=True))
     (batch,) = list(OfflineCollector.from_dataset(ds, mdp=MdpConfig(own_action_state=True), frames_per_batch=10**6))
     _assert_identical(batch, with_own.td.to_tensordict())
+
+
+def test_torchrl_rollout_with_recorded_actions_equals_fast_path(dialogs):
+    import warnings
+
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    from dyad.mdp.env import DyadParallelEnv
+
+    col = OfflineCollector(dialogs, action_names=ACTIONS)
+    k = 1
+    fast = col.collect_dialog(k)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(DyadParallelEnv([col.dialogs[k]], action_names=ACTIONS), return_state=False)
+
+    def recorded_policy(td):
+        return td.set(("speaker", "action"), td.get(("speaker", "info", "recorded_action")).long())
+
+    roll = env.rollout(10**6, policy=recorded_policy, break_when_any_done=True)
+    n = col.dialogs[k].n_frames - 1
+    assert roll.shape[0] == n
+    for agent in (0, 1):
+        rows = fast[fast[schema.AGENT] == agent]
+        assert torch.equal(roll["speaker", "observation"][:, agent], rows[schema.OBSERVATION])
+        assert torch.equal(roll["speaker", "action"][:, agent], rows[schema.ACTION])
+        assert torch.equal(roll["next", "speaker", "observation"][:, agent], rows[schema.NEXT_OBSERVATION])
+        assert torch.equal(roll["next", "speaker", "reward"][:, agent], rows[schema.REWARD])
+        assert torch.equal(roll["next", "speaker", "truncated"][:, agent], rows[schema.TRUNCATED])
+        assert not roll["next", "speaker", "terminated"].any()
