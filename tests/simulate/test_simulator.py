@@ -255,3 +255,30 @@ def test_fresh_partner_records_lazily_and_matches_writer() -> None:
     out = np.concatenate([p.step([-1, -1]).audio for _ in range(20)], axis=1)
     assert np.array_equal(out, audio[:, 100 * 400 : 120 * 400])
     assert np.array_equal(p.recording.events, rec.events)
+
+
+def test_laughable_turns_end_with_an_audible_cue() -> None:
+    """The last 0.25 s of a laughable turn is louder and higher than the turn's body (the cue the
+    speech features must carry); plain turns fall (declination)."""
+    librosa = pytest.importorskip("librosa")
+    rec, audio, _ = record_dialog(SimConfig(minutes=2.0), 0, 0, 0)
+    hop = 400
+    by_kind: dict[str, list[tuple[float, float]]] = {"laughable": [], "plain": []}
+    for i in (0, 1):
+        x = audio[i].astype(np.float64)
+        f0 = librosa.yin(x, fmin=70, fmax=600, sr=16000, frame_length=1024, hop_length=hop, center=False)
+        level = 10 * np.log10(np.convolve(x**2, np.ones(hop) / hop, mode="valid")[::hop] + 1e-12)
+        for _, a, b, laughable, question in rec.turns[rec.turns[:, 0] == i].tolist():
+            if b - a < 40 or b >= rec.n_frames or question:
+                continue
+            end, body = slice(b - 10, b), slice(a + 5, b - 25)
+            ok_end, ok_body = (f0[end] > 70) & (f0[end] < 590), (f0[body] > 70) & (f0[body] < 590)
+            if ok_end.sum() < 3 or ok_body.sum() < 3:
+                continue
+            d_level = np.percentile(level[end], 90) - np.percentile(level[body], 90)
+            ratio = np.median(f0[end][ok_end]) / np.median(f0[body][ok_body])
+            by_kind["laughable" if laughable else "plain"].append((d_level, ratio))
+    lf, pl = np.array(by_kind["laughable"]), np.array(by_kind["plain"])
+    assert len(lf) >= 10 and len(pl) >= 5
+    assert np.median(lf[:, 0]) > np.median(pl[:, 0]) + 5.0  # dB
+    assert np.median(lf[:, 1]) > 1.15 * np.median(pl[:, 1])  # pitch rise
