@@ -261,6 +261,8 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
                 from algorithms.train import train as train_algorithm
 
                 ckpt = run_dir / CHECKPOINT_DIR / name / f"fold_{k}"
+                if not rc.progress and getattr(algo_cfg, "progress", False):
+                    algo_cfg = dataclasses.replace(algo_cfg, progress=False)  # progress=false silences every bar
                 res = train_algorithm(train, algo_cfg, rc.policy, n_actions=n_actions, eval_td=test,
                                       ckpt_dir=ckpt, seed=rc.seed)
                 if norm is not None:  # the model is only usable with its training-fold standardisation
