@@ -62,8 +62,21 @@ def _wrap(deg: np.ndarray) -> np.ndarray:
 def partner_direction(head: HeadMotion, partner_turns: Sequence[Turn], cfg: GazeProxyConfig | RewardConfig | None = None) -> np.ndarray | None:
     """Median head direction (one value per ``cfg.axes``) while the partner speaks.
 
-    Returns ``None`` when the partner speaks for less than ``min_reference_s`` with valid
-    head samples: no reliable reference, so no proxy.
+    Args:
+        head: head rotation of the tracked speaker.
+        partner_turns: the partner's turns.
+        cfg: :class:`GazeProxyConfig` or a :class:`RewardConfig` (its ``gaze_proxy``).
+
+    Returns:
+        degrees, shape ``(len(cfg.axes),)``; ``None`` when the partner speaks for less than
+        ``min_reference_s`` with valid head samples (no reliable reference, so no proxy).
+
+    Example:
+        >>> import numpy as np
+        >>> t = np.arange(0, 10, 1 / 120)
+        >>> head = HeadMotion(t, np.c_[np.full_like(t, -2.0), 0 * t, np.full_like(t, 20.0)])
+        >>> partner_direction(head, [Turn(0, 8)]).tolist()
+        [-2.0, 20.0]
     """
     c = _proxy_config(cfg)
     x = _angles(head, c)

@@ -45,7 +45,12 @@ _WHOLE = 1e-6  # tolerance of "window_s is a whole number of frames"
 
 
 def window_frames(window_s: float, hop_s: float = DEFAULT_HOP_S) -> int:
-    """The window length in whole frames; raise ``ValueError`` if it is not a whole number."""
+    """The window length in whole frames; raise ``ValueError`` if it is not a whole number.
+
+    Example:
+        >>> window_frames(15.0, 0.025)
+        600
+    """
     w = window_s / hop_s
     if not (w >= 1 and abs(w - round(w)) < _WHOLE):
         raise ValueError(f"window_s={window_s} must be a positive whole number of frames of {hop_s} s")
@@ -157,10 +162,22 @@ def mtbce_from_events(
     *,
     edge: str = "full_window",
 ) -> np.ndarray:
-    """Mean time between CEs (s) at every frame: ``1 / pace``, ``inf`` where the window is empty."""
-    p = pace_from_events(ce_times, ce_weights, n_frames, hop_s, window_s, alignment, edge=edge).astype(np.float64)
-    with np.errstate(divide="ignore"):
-        return np.where(p > 0, 1.0 / np.where(p > 0, p, 1.0), math.inf).astype(np.float32)
+    """Mean time between CEs (s) at every frame: ``1 / pace``, ``inf`` where the window is empty.
+
+    Arguments as :func:`pace_from_events`; returns float32 (T,).
+
+    Example:
+        >>> mtbce_from_events([1.0, 2.0], None, 4, hop_s=1.0, window_s=2.0).tolist()   # stamps 1, 2, 3, 4
+        [2.0, 1.0, 2.0, inf]
+    """
+    if edge not in EDGE_MODES:
+        raise ValueError(f"edge={edge!r}: expected one of {list(EDGE_MODES)}")
+    counts = windowed_sum(ce_times, ce_weights, n_frames, hop_s, window_s, alignment)
+    span = np.full(n_frames, window_s) if edge == "full_window" else covered_seconds(n_frames, hop_s, window_s, alignment)
+    # span / count in float64 (not 1 / float32 pace), so 15 s / 1 CE is exactly 15
+    out = np.full(n_frames, math.inf)
+    np.divide(span, counts, out=out, where=counts > 0)
+    return out.astype(np.float32)
 
 
 def ce_weight(ce: ConnectionEvent, cfg: RewardConfig) -> float:
@@ -177,6 +194,21 @@ def counted_events(ces: Sequence[ConnectionEvent], speaker_index: int, cfg: Rewa
     The pace of speaker B is the reward of its partner A. ``backchannel_parties="partner"``
     keeps only B's own backchannels (never A's, which A produces by acting);
     ``joint_parties="partner"`` keeps only the joint CEs B completed. Failed CEs never count.
+
+    Args:
+        ces: connection events of one dialog.
+        speaker_index: 0 or 1, whose engagement.
+        cfg: the reward config (party filters and weights).
+
+    Returns:
+        ``(times, weights)``, float64 arrays.
+
+    Example:
+        >>> ces = [ConnectionEvent("backchannel", 1.0, 0, "x", "laugh"), ConnectionEvent("backchannel", 2.0, 1, "x", "laugh")]
+        >>> counted_events(ces, 1, RewardConfig())[0].tolist()
+        [2.0]
+        >>> counted_events(ces, 1, RewardConfig(backchannel_parties="both"))[0].tolist()
+        [1.0, 2.0]
     """
     if speaker_index not in (0, 1):
         raise ValueError(f"speaker_index must be 0 or 1, got {speaker_index}")
@@ -236,7 +268,16 @@ def mtbce(
     *,
     ces: Sequence[ConnectionEvent] | None = None,
 ) -> np.ndarray:
-    """Mean time between connection events of one speaker (s), float32 (T,); ``inf`` = none in the window."""
+    """Mean time between connection events of one speaker (s), float32 (T,); ``inf`` = none in the window.
+
+    Arguments as :func:`pace`.
+
+    Example:
+        >>> from dyad.corpus.model import Dialog, Speaker, Turn
+        >>> d = Dialog("d", "s", (Speaker("a", "F", turns=[Turn(0, 2)]), Speaker("b", "M", turns=[Turn(2.2, 3)])), 20.0)
+        >>> float(mtbce(d, 1)[100])   # one CE in the 15 s window
+        15.0
+    """
     c = as_reward_config(cfg)
     if ces is None:
         ces = connection_events(dialog, c)
