@@ -31,7 +31,7 @@ def extract_features(samples: np.ndarray, cfg: FeatureConfig | None = None, *, w
         >>> extract_features(x).shape
         (40, 209)
     """
-    cfg = cfg or FeatureConfig()
+    cfg = FeatureConfig.coerce(cfg)
     x = prepare_samples(samples, cfg, where=where)
     hop, win = cfg.hop_samples, cfg.win_samples
     total = n_frames(len(x) / cfg.sample_rate, cfg.hop_s)

@@ -75,7 +75,7 @@ def cached_features(
     Examples:
         >>> feats = cached_features(dialog, 0, FeatureConfig(), "cache/")  # doctest: +SKIP
     """
-    cfg = cfg or FeatureConfig()
+    cfg = FeatureConfig.coerce(cfg)
     speaker = dialog.speakers[speaker_index]
     if speaker.audio is None:
         raise ValueError(f"dialog {dialog.id}: speaker {speaker.id} (index {speaker_index}) has no audio channel")

@@ -166,6 +166,21 @@ class FeatureConfig:
         return int(round(self.summary_s / self.hop_s))
 
     @classmethod
+    def coerce(cls, cfg: "FeatureConfig | Mapping[str, Any] | None") -> "FeatureConfig":
+        """``None`` -> defaults; a mapping or OmegaConf node -> validated config; else as is."""
+        if cfg is None:
+            return cls()
+        if isinstance(cfg, cls):
+            return cfg
+        if hasattr(cfg, "_metadata") and hasattr(cfg, "keys"):  # OmegaConf DictConfig
+            from omegaconf import OmegaConf
+
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+        if isinstance(cfg, Mapping):
+            return cls.from_dict(cfg)
+        raise TypeError(f"expected a FeatureConfig or a mapping of its fields, got {type(cfg).__name__}")
+
+    @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> "FeatureConfig":
         """Build from a mapping (e.g. a Hydra/OmegaConf node); unknown keys are an error."""
         d = dict(d or {})
@@ -181,7 +196,7 @@ def config_hash(cfg: FeatureConfig) -> str:
 
     ``block_frames`` is excluded (results do not depend on it).
     """
-    d = asdict(cfg)
+    d = asdict(FeatureConfig.coerce(cfg))
     d.pop("block_frames")
     d["_version"] = FEATURES_VERSION
     blob = json.dumps(d, sort_keys=True, default=str).encode()

@@ -29,7 +29,7 @@ def descriptor_names(cfg: FeatureConfig | None = None) -> list[str]:
         >>> descriptor_names()[:2], descriptor_names()[-3:]
         (['mfcc1', 'mfcc2'], ['d_intensity_db', 'd_pitch_st', 'd_pitch_conf'])
     """
-    cfg = cfg or FeatureConfig()
+    cfg = FeatureConfig.coerce(cfg)
     first = 0 if cfg.include_c0 else 1
     mfcc = [f"mfcc{k}" for k in range(first, first + cfg.n_mfcc)]
     pitch = f"pitch_{_PITCH_UNIT[cfg.pitch_scale]}"

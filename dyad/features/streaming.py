@@ -25,7 +25,7 @@ class StreamingExtractor:
     """
 
     def __init__(self, cfg: FeatureConfig | None = None) -> None:
-        self.cfg = cfg or FeatureConfig()
+        self.cfg = FeatureConfig.coerce(cfg)
         self._pipe = FramePipeline(self.cfg)
         if not self._pipe.descriptors.causal:
             raise ValueError(

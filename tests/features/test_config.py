@@ -62,3 +62,20 @@ def test_bad_configs_are_rejected(kwargs, match):
 def test_unknown_keys_are_rejected():
     with pytest.raises(ValueError, match="unknown feature config keys"):
         FeatureConfig.from_dict({"n_mfccs": 13})
+
+
+def test_omegaconf_nodes_and_mappings_are_accepted(signals):
+    from omegaconf import OmegaConf
+
+    from dyad.features import StreamingExtractor
+
+    node = OmegaConf.structured(FeatureConfig(pitch_scale="log"))
+    x = signals.speechlike(1.0, seed=31)
+    want = extract_features(x, FeatureConfig(pitch_scale="log"))
+    np.testing.assert_array_equal(extract_features(x, node), want)
+    np.testing.assert_array_equal(extract_features(x, {"pitch_scale": "log"}), want)
+    np.testing.assert_array_equal(StreamingExtractor(node).push(x), want)
+    assert config_hash(node) == config_hash(FeatureConfig(pitch_scale="log"))
+    assert feature_names(node)[14 * 11] == "pitch_logHz__mean"
+    with pytest.raises(TypeError, match="FeatureConfig or a mapping"):
+        extract_features(x, 3)
