@@ -36,10 +36,15 @@ def _synthetic_fold(n_frames: int, episode_len: int, n_features: int, seed: int)
     episode = np.repeat(np.arange(n_ep), episode_len)
     frame = np.tile(np.arange(episode_len), n_ep)
     dialog = episode // 2
-    actions = (rng.random(n) < 0.1).astype(np.int64)
+    # Realistic log-ratios: a smoothed k-NN pi_b(laugh|s) in [1/42, 41/42] around a 10 % rate,
+    # logged actions drawn from it, and a 0.9-greedy evaluation policy whose greedy action
+    # agrees with the state's propensity 70 % of the time.
+    p1 = np.clip(rng.beta(0.6, 5.0, n), 1 / 42, 41 / 42)
+    actions = (rng.random(n) < p1).astype(np.int64)
+    greedy = np.where(rng.random(n) < 0.7, (p1 > 0.3).astype(np.int64), 1 - (p1 > 0.3))
     reward = (0.2 + 0.1 * np.sin(frame / 100.0)).astype(np.float32)
-    pi_e = np.where(rng.random(n) < 0.8, 0.9, 0.1)
-    pi_b = rng.uniform(0.05, 0.95, n)
+    pi_e = np.where(actions == greedy, 0.9, 0.1)
+    pi_b = np.where(actions == 1, p1, 1 - p1)
     return (torch.from_numpy(x) for x in (episode, frame, dialog, actions, reward, pi_e, pi_b))
 
 
@@ -54,22 +59,25 @@ def naive_step_wis(rewards: np.ndarray, pi_e: np.ndarray, pi_b: np.ndarray, star
     return float(np.sum(gamma ** np.arange(T) * num / den))
 
 
-def bench_wis(n_frames: int, T: int, repeats: int, naive_windows: int) -> None:
+def bench_wis(n_frames: int, T: int, repeats: int, naive_windows: int, threads_list: list[int] | None = None) -> None:
     from evaluation.ope import estimates, make_windows, window_statistics
 
     ep, fr, dia, _, r, pe, pb = _synthetic_fold(n_frames, episode_len=12_000, n_features=0, seed=0)
     t0 = time.perf_counter()
     w = make_windows(ep, fr, T, group=dia)
     t_win = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        est = estimates(window_statistics(r, pe, pb, w, 0.99))
-        times.append(time.perf_counter() - t0)
-    med = statistics.median(times)
-    print(f"[wis] frames={ep.numel():,} windows={w.n_windows:,} T={T} dialogs={w.n_groups}: make_windows {t_win:.2f} s, "
-          f"window_statistics+estimates median {med:.2f} s over {repeats} (target <= 60 s at 3 M frames)  "
-          f"step_wis={float(est['step_wis']):.4f}")
+    meds = {}
+    for threads in (threads_list or [1]):
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            est = estimates(window_statistics(r, pe, pb, w, 0.99, num_threads=threads))
+            times.append(time.perf_counter() - t0)
+        meds[threads] = statistics.median(times)
+        print(f"[wis] frames={ep.numel():,} windows={w.n_windows:,} T={T} dialogs={w.n_groups} threads={threads}: "
+              f"make_windows {t_win:.2f} s, window_statistics+estimates median {meds[threads]:.2f} s over {repeats} "
+              f"(target <= 60 s at 3 M frames)  step_wis={float(est['step_wis']):.6f}", flush=True)
+    med = min(meds.values())
     # naive baseline on a subset: first `naive_windows` windows of the first trajectory(ies)
     sub = w.starts[:naive_windows].numpy()
     o = w.order
@@ -85,7 +93,7 @@ def bench_wis(n_frames: int, T: int, repeats: int, naive_windows: int) -> None:
     ws.starts, ws.group = ws.starts[keep], ws.group[keep]
     assert ws.n_windows == n_sub
     t0 = time.perf_counter()
-    v_vec = float(estimates(window_statistics(r[o][:last], pe[o][:last], pb[o][:last], ws, 0.99))["step_wis"])
+    v_vec = float(estimates(window_statistics(r[o][:last], pe[o][:last], pb[o][:last], ws, 0.99, num_threads=1))["step_wis"])
     t_vec = time.perf_counter() - t0
     per_naive, per_vec = t_naive / n_sub, med / w.n_windows
     print(f"[wis] naive per-window loop on {n_sub:,} windows: {t_naive:.2f} s ({per_naive * 1e6:.1f} us/window); "
@@ -146,10 +154,11 @@ def main() -> None:
     ap.add_argument("--skip-wis", action="store_true")
     ap.add_argument("--k", type=int, default=20)
     ap.add_argument("--recall-sample", type=int, default=1000)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch threads for the WIS kernel (each is timed)")
     args = ap.parse_args()
     print(f"scale={args.scale} torch threads={torch.get_num_threads()}")
     if not args.skip_wis:
-        bench_wis(int(3_000_000 * args.scale), args.horizon, args.repeats, args.naive_windows)
+        bench_wis(int(3_000_000 * args.scale), args.horizon, args.repeats, args.naive_windows, args.threads)
     if not args.skip_index:
         bench_index(int(2_400_000 * args.scale), int(600_000 * args.scale), 209, args.k, args.recall_sample)
 

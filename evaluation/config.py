@@ -67,6 +67,11 @@ class OPEConfig:
             1 - greedy_prob, is spread evenly over the other N - 1 actions (paper: 0.9).
         weight_quantiles: quantiles reported for the final-step importance weights.
         q_batch_size: rows per forward pass of the Q-network.
+        block_elems: window-steps per chunk of the windowed statistics (memory bound).
+        num_threads: torch threads while computing the windowed statistics (None = leave
+            torch's setting). Default 1: the kernels are many small matrix-vector products
+            and OpenMP oversubscription on a shared machine made 2 threads 15x slower in
+            our measurements (see docs/evaluation.md).
     """
 
     gamma: float = 0.99
@@ -76,6 +81,8 @@ class OPEConfig:
         default_factory=lambda: [0.0, 0.01, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99, 1.0]
     )
     q_batch_size: int = 65536
+    block_elems: int = 524288
+    num_threads: Optional[int] = 1
 
 
 @dataclass
@@ -122,11 +129,18 @@ class GroundTruthConfig:
         n_rollouts: Monte-Carlo rollouts per window start (the evaluation policy is
             stochastic; the simulator's exogenous noise is common-random-number keyed).
         seed: seed of the window sample and of the evaluation policy's action draws.
+        warmup_s: behaviour replay before a window start that rebuilds the streaming
+            feature state (must cover the extractor's history: 40 ms window + 1 s
+            functionals by default).
+        tail_s: behaviour frames simulated after a window before its rewards are computed
+            (so turns and events that start inside the window are known).
     """
 
     n_windows: Optional[int] = 64
     n_rollouts: int = 8
     seed: int = 0
+    warmup_s: float = 1.5
+    tail_s: float = 2.0
 
 
 @dataclass

@@ -149,7 +149,10 @@ def evaluate_policy(
     out.set(schema.EVAL_POLICY_ACTION, out.get(schema.EVAL_GREEDY_ACTION))
 
     rewards = _col(td, schema.REWARD)
-    stats = window_statistics(rewards, pi_e_taken, ctx.pi_b_taken, ctx.windows, cfg.ope.gamma)
+    stats = window_statistics(
+        rewards, pi_e_taken, ctx.pi_b_taken, ctx.windows, cfg.ope.gamma,
+        block_elems=cfg.ope.block_elems, num_threads=cfg.ope.num_threads,
+    )
     ci = bootstrap_ci(stats, cfg.bootstrap, counts=ctx.counts)
     gain = paired_difference_ci(
         ci["step_wis"]["replicates"], ci["behaviour"]["replicates"],

@@ -384,7 +384,8 @@ class WindowStats:
 
     Attributes:
         gamma, horizon: as used.
-        log_scale: ``[T]`` max over windows of log rho_t (``-inf`` where no support).
+        log_scale: ``[T]`` common log scale of step t's weights (about the log of their sum;
+            ``-inf`` where every weight is 0).
         w: ``[G, T]`` sum of rescaled rho_t over the group's windows.
         wr: ``[G, T]`` sum of rescaled rho_t * r_t.
         w2: ``[G, T]`` sum of squared rescaled rho_t (effective sample size).
@@ -406,26 +407,107 @@ class WindowStats:
     final_log_weights: Tensor
 
 
-def window_statistics(
-    rewards: Tensor, pi_e: Tensor, pi_b: Tensor, windows: Windows, gamma: float
-) -> WindowStats:
-    """Accumulate :class:`WindowStats` over all windows, vectorised over windows.
+#: Largest spread (nats) of the cumulative log-ratio inside one chunk for the factorised path:
+#: weights are exp(C[q] - C[p]) = exp(ref) * u[p] * v[q] with u, v in [exp(-300), 1], so no
+#: product underflows (exp(-600) > 1e-308) and none overflows.
+_FACTOR_RANGE = 300.0
 
-    The only Python loop is over the T steps. At step t the log-weights of *every* start
-    position p are one slice difference of the cumulative log-ratio,
-    ``log rho_t(p) = C[p + t + 1] - C[p]`` (positions that do not start a window are masked
-    to weight 0), and per-dialog sums are segment sums over contiguous position runs. Time
-    O(N * T), memory O(N + G * T): a few float64 vectors of length N.
+
+def _chunk_factorised(cs: Tensor, r_seq: Tensor, T: int) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor] | None:
+    """Per-step sums over the K windows of a zero-free chunk as matrix-vector products.
+
+    ``cs`` = C[a .. b + T - 1] (K + T values), ``r_seq`` = r[a .. b + T - 2]. The linear
+    trend beta of C is removed first: ``C[q] - C[p] = beta (q - p) + (D[q] - D[p])`` and
+    ``q - p = t + 1`` depends on the step only, so ``exp(D[q] - D[p])`` factorises without the
+    drift inflating the spread. Returns per-step (scale [T], W, WR, W2) and the final-step
+    weights [K] (same scale), or ``None`` if the detrended spread exceeds ``_FACTOR_RANGE``.
+    """
+    K = cs.numel() - T
+    n = cs.numel()
+    beta = (cs[-1] - cs[0]) / (n - 1)
+    d = cs - beta * torch.arange(n, dtype=torch.float64)
+    if float(d.max() - d.min()) > _FACTOR_RANGE:
+        return None
+    dmin = d[:K].min()
+    dmax = d[1:].max()
+    u = torch.exp(dmin - d[:K])
+    v = torch.exp(d[1:] - dmax)  # v[j] <-> C[a + 1 + j]
+    W = u @ v.unfold(0, T, 1)  # [K, T] Hankel view: v[p + t]
+    WR = u @ (v * r_seq).unfold(0, T, 1)
+    W2 = (u * u) @ (v * v).unfold(0, T, 1)
+    scale = (dmax - dmin) + beta * torch.arange(1, T + 1, dtype=torch.float64)
+    return scale, W, WR, W2, u * v[T - 1 : T - 1 + K]
+
+
+def _chunk_stepwise(cs: Tensor, zs: Tensor, r_seq: Tensor, T: int) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """The same sums by an exact loop over steps (chunks with pi_e = 0 or a wide spread)."""
+    K = cs.numel() - T
+    c0, z0 = cs[:K], zs[:K]
+    scale = torch.empty(T, dtype=torch.float64)
+    W, WR, W2 = (torch.empty(T, dtype=torch.float64) for _ in range(3))
+    w = torch.zeros(K, dtype=torch.float64)
+    for t in range(T):
+        logw = cs[t + 1 : t + 1 + K] - c0
+        logw.masked_fill_((zs[t + 1 : t + 1 + K] - z0) > 0, float("-inf"))
+        m = logw.max()
+        if torch.isfinite(m):
+            w = torch.exp(logw - m)
+            scale[t] = m
+        else:
+            w = torch.zeros(K, dtype=torch.float64)
+            scale[t] = 0.0
+        r_t = r_seq[t : t + K]
+        W[t], WR[t], W2[t] = w.sum(), (w * r_t).sum(), (w * w).sum()
+    return scale, W, WR, W2, w
+
+
+def window_statistics(
+    rewards: Tensor,
+    pi_e: Tensor,
+    pi_b: Tensor,
+    windows: Windows,
+    gamma: float,
+    *,
+    block_elems: int = 1 << 19,
+    factorise: bool = True,
+    num_threads: int | None = None,
+) -> WindowStats:
+    """Accumulate :class:`WindowStats` over all windows from the cumulative log-ratio.
+
+    Windows are processed in chunks of consecutive starts (one trajectory, one dialog). The
+    weight of window p at step t is ``exp(C[p + t + 1] - C[p])``; inside a chunk it factorises
+    as ``exp(ref) * u[p] * v[p + t]``, so the per-step sums over the chunk's windows are
+    matrix-vector products with the unfolded (Hankel) view of ``v``: no Python loop over
+    windows, and none over steps (after removing the chunk's linear trend of C, which only
+    rescales each step). A chunk whose detrended spread exceeds 300 nats is halved until it
+    fits; chunks containing a ``pi_e = 0`` action, or still too wide at 64 windows, use an
+    exact per-step loop instead. Chunk results are
+    merged with a running per-step log scale (as in a streaming log-sum-exp), so nothing
+    overflows whatever T is.
 
     Args:
         rewards, pi_e, pi_b: ``[N]`` per-row reward and taken-action probabilities, in the
             *original* row order (``windows.order`` is applied here).
         windows: from :func:`make_windows` on the same rows.
         gamma: discount factor.
+        block_elems: window-steps per chunk (``chunk = block_elems // T`` windows), which
+            bounds memory and keeps the working set in cache.
+        factorise: use the matrix-vector path where it is safe (``False`` = per-step loop
+            everywhere, the reference the tests compare against).
+        num_threads: torch intra-op threads during the call (restored after); ``None``
+            keeps the current setting. The kernels are many small matrix-vector products,
+            which OpenMP oversubscription on a shared machine slows down badly.
 
     Returns:
         :class:`WindowStats`.
     """
+    if num_threads is not None and num_threads != torch.get_num_threads():
+        saved = torch.get_num_threads()
+        torch.set_num_threads(num_threads)
+        try:
+            return window_statistics(rewards, pi_e, pi_b, windows, gamma, block_elems=block_elems, factorise=factorise)
+        finally:
+            torch.set_num_threads(saved)
     if windows.n_windows == 0:
         raise ValueError(
             f"no window of length {windows.horizon} fits in any trajectory "
@@ -435,73 +517,70 @@ def window_statistics(
     n_rows = order.numel()
     if rewards.numel() != n_rows or pi_e.numel() != n_rows or pi_b.numel() != n_rows:
         raise ValueError(f"rewards, pi_e and pi_b must have one entry per row ({n_rows}) of the windows")
-    rew = rewards.detach().reshape(-1).to(torch.float64)[order]
+    rew = rewards.detach().reshape(-1).to(torch.float64)[order].contiguous()
     if not torch.isfinite(rew).all():
         raise ValueError("rewards contain NaN or inf")
-    e_sorted = pi_e.reshape(-1)[order]
-    c, _, _ = _cumulative_log_ratio(e_sorted, pi_b.reshape(-1)[order])
-    zero = e_sorted == 0
+    c, z, _ = _cumulative_log_ratio(pi_e.reshape(-1)[order], pi_b.reshape(-1)[order])
     T, G = windows.horizon, windows.n_groups
-    M = n_rows - T + 1  # start positions whose window stays inside the array
-    starts = windows.starts
-    valid = torch.zeros(M, dtype=torch.bool)
-    valid[starts] = True
+    starts, group = windows.starts, windows.group
+    nw = starts.numel()
+    disc = _discounts(T, gamma)
     f64 = dict(dtype=torch.float64)
-    # Non-window positions get C[p] = +inf: log-weight -inf, weight exactly 0.
-    c0 = torch.where(valid, c[:M], torch.full((M,), float("inf"), **f64))
-    vmask = valid.to(torch.float64)
-    # Segments: maximal runs of positions of one group; non-window positions form runs of
-    # the extra group G, dropped after the sum.
-    pos_group = torch.full((M,), G, dtype=torch.long)
-    pos_group[starts] = windows.group
-    change = torch.ones(M, dtype=torch.bool)
-    change[1:] = pos_group[1:] != pos_group[:-1]
-    seg_start = torch.nonzero(change).squeeze(1)
-    seg_len = torch.diff(torch.cat([seg_start, torch.tensor([M])]))
-    seg_group = pos_group[seg_start]
-
-    def group_sum(x: Tensor) -> Tensor:
-        seg = torch.segment_reduce(x, "sum", lengths=seg_len)
-        return torch.zeros(G + 1, **f64).index_add_(0, seg_group, seg)[:G]
-
-    log_scale = torch.empty(T, **f64)
-    stats = {k: torch.zeros(G, T, **f64) for k in ("w", "wr", "w2", "r")}
-    ret = torch.zeros(M, **f64)
-    logw = torch.empty(M, **f64)
-    w = torch.empty(M, **f64)
-    tmp = torch.empty(M, **f64)
-    dead = torch.zeros(M, dtype=torch.bool) if bool(zero.any()) else None
-    disc = 1.0
-    for t in range(T):
-        torch.sub(c[t + 1 : t + 1 + M], c0, out=logw)
-        if dead is not None:  # a pi_e = 0 inside [p, p + t] kills the window from t on
-            dead |= zero[t : t + M]
-            logw.masked_fill_(dead, float("-inf"))
-        m = logw.max()
-        log_scale[t] = m
-        if torch.isfinite(m):
-            torch.sub(logw, m, out=w).exp_()
-        else:
-            w.zero_()
-        r_t = rew[t : t + M]
-        stats["w"][:, t] = group_sum(w)
-        stats["wr"][:, t] = group_sum(torch.mul(w, r_t, out=tmp))
-        stats["w2"][:, t] = group_sum(torch.mul(w, w, out=tmp))
-        stats["r"][:, t] = group_sum(torch.mul(vmask, r_t, out=tmp))
-        ret.add_(r_t, alpha=disc)
-        disc *= gamma
-    w_ret = group_sum(torch.mul(w, ret, out=tmp))
+    R = torch.full((T,), float("-inf"), **f64)  # running per-step log scale
+    acc = {k: torch.zeros(G, T, **f64) for k in ("w", "wr", "w2")}
+    acc_r = torch.zeros(G, T, **f64)
+    w_ret = torch.zeros(G, **f64)
+    # Chunks: runs of consecutive starts of one group, cut every `block` windows.
+    brk = torch.ones(nw, dtype=torch.bool)
+    brk[1:] = (starts[1:] != starts[:-1] + 1) | (group[1:] != group[:-1])
+    run_first = torch.nonzero(brk).squeeze(1).tolist()
+    run_end = [*run_first[1:], nw]
+    block = max(1, block_elems // T)
+    cuts = [(i, min(i + block, e)) for f, e in zip(run_first, run_end) for i in range(f, e, block)]
+    cuts.reverse()
+    s_list, g_list = starts.tolist(), group.tolist()
+    while cuts:
+        i0, i1 = cuts.pop()
+        a, k = s_list[i0], i1 - i0
+        g = g_list[i0]
+        cs = c[a : a + k + T]
+        r_seq = rew[a : a + k + T - 1]
+        zero_free = bool(z[a + k + T - 1] == z[a])
+        res = _chunk_factorised(cs, r_seq, T) if (factorise and zero_free) else None
+        if res is None and factorise and zero_free and k >= 64:
+            # too wide a spread for one factorisation: halve the chunk and retry
+            mid = i0 + k // 2
+            cuts.extend([(mid, i1), (i0, mid)])
+            continue
+        scale, W, WR, W2, w_last = res if res is not None else _chunk_stepwise(cs, z[a : a + k + T], r_seq, T)
+        cr = torch.cat([torch.zeros(1, **f64), torch.cumsum(r_seq, 0)])
+        acc_r[g] += cr[k : k + T] - cr[:T]  # sum over the chunk's windows of r[p + t]
+        total = torch.where(W > 0, scale + torch.log(torch.where(W > 0, W, torch.ones_like(W))), torch.full_like(W, float("-inf")))
+        R_new = torch.maximum(R, total)
+        ok = torch.isfinite(R_new)
+        ref = torch.where(ok, R_new, torch.zeros_like(R_new))
+        k_old = torch.where(ok, torch.exp(R - ref), torch.zeros_like(ref))
+        k_new = torch.where(ok & (W > 0), torch.exp(scale - ref), torch.zeros_like(ref))
+        for key, val, kk_old, kk_new in (("w", W, k_old, k_new), ("wr", WR, k_old, k_new), ("w2", W2, k_old * k_old, k_new * k_new)):
+            acc[key].mul_(kk_old)
+            acc[key][g] += kk_new * val
+        w_ret.mul_(k_old[-1])
+        returns = r_seq.unfold(0, T, 1) @ disc  # discounted return of each window of the chunk
+        w_ret[g] += k_new[-1] * (w_last @ returns)
+        R = R_new
+    final = c[starts + T] - c[starts]
+    final = final.masked_fill((z[starts + T] - z[starts]) > 0, float("-inf"))
     return WindowStats(
         gamma=float(gamma),
         horizon=T,
-        log_scale=log_scale,
-        w=stats["w"],
-        wr=stats["wr"],
-        w2=stats["w2"],
-        r=stats["r"],
-        n=torch.bincount(windows.group, minlength=G).to(torch.float64),
+        log_scale=R,
+        w=acc["w"],
+        wr=acc["wr"],
+        w2=acc["w2"],
+        r=acc_r,
+        n=torch.bincount(group, minlength=G).to(torch.float64),
         w_ret=w_ret,
-        final_log_weights=logw[starts].clone(),
+        final_log_weights=final,
     )
 
 

@@ -200,9 +200,13 @@ def _random_fold(seed: int, lengths=(40, 25, 9, 60), n_actions=3, zero_frac=0.02
     return ep[perm], fr[perm], dialog[perm], r[perm], pe[perm], pb[perm]
 
 
-@pytest.mark.parametrize("horizon", [1, 5, 20])
-def test_streaming_statistics_match_pure_estimators(horizon):
-    ep, fr, dialog, r, pe, pb = _random_fold(3)
+@pytest.mark.parametrize(
+    "horizon,block_elems,factorise,zero_frac",
+    [(1, 1 << 19, True, 0.02), (5, 1 << 19, True, 0.02), (20, 1 << 19, True, 0.0), (20, 1 << 19, False, 0.02),
+     (5, 7, True, 0.0), (20, 45, True, 0.02), (20, 45, False, 0.0)],
+)
+def test_streaming_statistics_match_pure_estimators(horizon, block_elems, factorise, zero_frac):
+    ep, fr, dialog, r, pe, pb = _random_fold(3, zero_frac=zero_frac)
     w = make_windows(ep, fr, horizon, group=dialog)
     o = w.order
     R, E, B = gather_windows(r[o], w), gather_windows(pe[o], w), gather_windows(pb[o], w)
@@ -212,7 +216,7 @@ def test_streaming_statistics_match_pure_estimators(horizon):
     finite = torch.isfinite(direct)
     assert torch.equal(finite, torch.isfinite(cum))
     assert torch.allclose(direct[finite], cum[finite], rtol=0, atol=1e-10)
-    est = estimates(window_statistics(r, pe, pb, w, 0.97))
+    est = estimates(window_statistics(r, pe, pb, w, 0.97, block_elems=block_elems, factorise=factorise))
     assert float(est["step_wis"]) == pytest.approx(float(step_wis(R, E, B, 0.97)), rel=1e-10)
     assert float(est["per_decision_is"]) == pytest.approx(float(per_decision_is(R, E, B, 0.97)), rel=1e-10)
     assert float(est["ordinary_is"]) == pytest.approx(float(ordinary_is(R, E, B, 0.97)), rel=1e-10, abs=1e-12)
@@ -266,3 +270,26 @@ def test_bootstrap_ci_resamples_whole_dialogs():
     # same seed -> same interval
     again = bootstrap_ci(stats, BootstrapConfig(n_resamples=400, level=0.9, seed=1))["step_wis"]
     assert (again["ci_low"], again["ci_high"]) == (wis["ci_low"], wis["ci_high"])
+
+
+def test_windowed_long_horizon_matches_pure_and_does_not_overflow():
+    # Drifting log-ratios (spread > 300 nats inside a chunk) take the exact per-step path;
+    # mixed with well-behaved episodes that take the factorised one, merged across chunks.
+    T = 400
+    g = torch.Generator().manual_seed(7)
+    lengths = [T + 30, T + 5, T + 60]
+    ep = torch.cat([torch.full((n,), i) for i, n in enumerate(lengths)])
+    fr = torch.cat([torch.arange(n) for n in lengths])
+    n = ep.numel()
+    r = torch.rand(n, generator=g, dtype=torch.float64)
+    pb = torch.full((n,), 0.5, dtype=torch.float64)
+    pe = torch.where(ep == 0, 0.9, torch.rand(n, generator=g, dtype=torch.float64) * 0.4 + 0.3)  # episode 0: 1.8^t
+    w = make_windows(ep, fr, T, group=ep)
+    o = w.order
+    R, E, B = gather_windows(r[o], w), gather_windows(pe[o], w), gather_windows(pb[o], w)
+    for block in (1 << 19, 3 * T):
+        est = estimates(window_statistics(r, pe, pb, w, 0.999, block_elems=block))
+        assert float(est["step_wis"]) == pytest.approx(float(step_wis(R, E, B, 0.999)), rel=1e-10)
+        assert float(est["weighted_is"]) == pytest.approx(float(weighted_is(R, E, B, 0.999)), rel=1e-10)
+        assert est["ess"].tolist() == pytest.approx(effective_sample_size(E, B).tolist(), rel=1e-9)
+        assert math.isfinite(float(est["step_wis"]))
