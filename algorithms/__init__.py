@@ -11,7 +11,7 @@ Examples:
 """
 
 from algorithms.bellman import residual_stats
-from algorithms.checkpoint import load_checkpoint, save_checkpoint
+from algorithms.checkpoint import load_checkpoint, load_qfunction, save_checkpoint, save_qfunction
 from algorithms.config import AlgorithmConfig, PolicyConfig
 from algorithms.networks import GroupedQNetwork, QFunction, RecurrentQNetwork, make_mlp
 from algorithms.presets import algorithm_preset
@@ -19,4 +19,4 @@ from algorithms.train import TIMING_KEYS, TrainResult, build_qnetwork, train
 
 __all__ = ["AlgorithmConfig", "PolicyConfig", "train", "TrainResult", "QFunction", "GroupedQNetwork",
            "RecurrentQNetwork", "make_mlp", "build_qnetwork", "residual_stats", "save_checkpoint",
-           "load_checkpoint", "algorithm_preset", "TIMING_KEYS"]
+           "load_checkpoint", "save_qfunction", "load_qfunction", "algorithm_preset", "TIMING_KEYS"]

@@ -59,3 +59,54 @@ def load_checkpoint(ckpt_dir: str | os.PathLike) -> dict[str, Any] | None:
         return torch.load(path, map_location="cpu", weights_only=False)
     except Exception as err:  # a corrupt file must not be silently ignored
         raise RuntimeError(f"{path}: unreadable checkpoint ({err}); delete it to start over") from err
+
+
+def save_qfunction(path: str | os.PathLike, result) -> Path:
+    """Save a trained Q-function (weights plus what rebuilds it) atomically to ``path``.
+
+    Args:
+        path: target file.
+        result: a :class:`~algorithms.train.TrainResult`.
+
+    Examples:
+        >>> save_qfunction("runs/fold0/qfunction.pt", result)           # doctest: +SKIP
+        >>> qf = load_qfunction("runs/fold0/qfunction.pt")               # doctest: +SKIP
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    qf = result.qnet
+    state = {"config": result.config.to_dict(), "policy": result.policy.to_dict(),
+             "in_features": _in_features(qf.net), "n_actions": qf.n_actions,
+             "group_key": qf.group_key, "state_dict": qf.net.state_dict()}
+    fd, tmp = tempfile.mkstemp(prefix=".qfunction-", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(state, f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_qfunction(path: str | os.PathLike):
+    """The :class:`~algorithms.networks.QFunction` saved by :func:`save_qfunction`."""
+    from algorithms.config import AlgorithmConfig
+    from algorithms.networks import QFunction
+    from algorithms.train import build_qnetwork
+
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:
+        raise RuntimeError(f"{path}: unreadable Q-function file ({err})") from err
+    cfg = AlgorithmConfig(**state["config"])
+    net = build_qnetwork(cfg, state["in_features"], state["n_actions"], state["policy"]["n_groups"])
+    net.load_state_dict(state["state_dict"])
+    return QFunction(net, state["group_key"], state["n_actions"], chunk_size=cfg.eval_chunk_size)
+
+
+def _in_features(net) -> int:
+    base = net.nets[0]
+    first = base.rnn if hasattr(base, "rnn") else base[0]
+    return int(first.input_size if hasattr(first, "input_size") else first.in_features)

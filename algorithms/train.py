@@ -215,6 +215,12 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
         if int(seen.max()) >= n_groups:
             raise ValueError(f"train_td: {group_key!r} id {int(seen.max())} >= PolicyConfig.n_groups={n_groups}")
     policy_cfg = dataclasses.replace(policy_cfg, n_groups=n_groups)
+    if group_key is not None and eval_td is not None:
+        unseen = set(eval_td.get(group_key).unique().tolist()) - set(data.get(group_key).unique().tolist())
+        if unseen:
+            raise ValueError(f"eval_td: {group_key!r} ids {sorted(unseen)[:10]} have no training data, so an "
+                             f"asymmetric policy on {group_key!r} has no network for them (for held-out "
+                             "speakers use group_key='role' or a symmetric policy)")
 
     # ---- seeding: network init from the global RNG, every draw from our own generators --------
     torch.manual_seed(seed)
@@ -329,6 +335,8 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
             "epoch_sampler": epoch_sampler.state_dict() if epoch_sampler is not None else None,
             "replay": replay.state_dict() if replay is not None else None,
             "nfq_targets": nfq_targets,
+            "epsilon": (linear_epsilon(step, start=cfg.eps_start, end=cfg.eps_end, decay_steps=eps_decay_steps)
+                        if replay is not None else None),
         })
 
     if logger is None:

@@ -164,3 +164,69 @@ def test_accepts_a_mapping_config(data):
     assert res.config.name == "bc"
     with pytest.raises(ValueError, match="unknown fields"):
         train(td, {"epoch": 3}, n_actions=2)
+
+
+@pytest.mark.parametrize("kill_at, resumed_from", [(5, 5), (7, 5), (14, 10), (40, 40)])
+def test_batch_dqn_resumes_from_any_kill_point(data, tmp_path, kill_at, resumed_from):
+    """Kill right at a checkpoint, at an epoch boundary, after an evaluation, near the end."""
+    td, test = data
+    cfg = _cfg("batch_dqn")
+    reference = train(td, cfg, n_actions=2, eval_td=test, seed=2)
+    with pytest.raises(_Killed):
+        train(td, cfg, n_actions=2, eval_td=test, seed=2, ckpt_dir=tmp_path, on_step=_kill_at(kill_at))
+    resumed = train(td, cfg, n_actions=2, eval_td=test, seed=2, ckpt_dir=tmp_path)
+    assert resumed.resumed_from_step == resumed_from
+    assert _numbers(resumed)[0] == _numbers(reference)[0]
+
+
+_KILL_SCRIPT = """
+import os, signal, sys
+sys.path[:0] = [{root!r}, {here!r}]
+import numpy as np, torch
+from alg_tabular import chain_mdp, sample_tuples
+from algorithms import algorithm_preset, train
+P, R = chain_mdp(5)
+td = sample_tuples(P, R, np.tile([0.6, 0.4], (5, 1)), {n}, seed=3, episode_len=40)
+cfg = algorithm_preset("batch_dqn", **{base!r})
+def on_step(step):
+    if step == int(sys.argv[2]):
+        os.kill(os.getpid(), signal.SIGKILL)
+res = train(td, cfg, n_actions=2, ckpt_dir=sys.argv[1], seed=4, on_step=on_step)
+torch.save([p.detach() for p in res.qnet.parameters()], os.path.join(sys.argv[1], "final.pt"))
+"""
+
+
+@pytest.mark.slow
+def test_sigkilled_process_resumes_to_the_same_weights(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+    here = Path(__file__).resolve().parent
+    script = tmp_path / "run.py"
+    script.write_text(_KILL_SCRIPT.format(root=str(here.parents[1]), here=str(here), n=N, base=BASE))
+    ref_dir, run_dir = tmp_path / "ref", tmp_path / "run"
+    subprocess.run([sys.executable, str(script), str(ref_dir), "-1"], check=True)
+    killed = subprocess.run([sys.executable, str(script), str(run_dir), "17"])
+    assert killed.returncode == -9 and not (run_dir / "final.pt").exists()
+    subprocess.run([sys.executable, str(script), str(run_dir), "-1"], check=True)
+    for a, b in zip(torch.load(ref_dir / "final.pt"), torch.load(run_dir / "final.pt")):
+        assert torch.equal(a, b)
+
+
+def test_save_and_load_qfunction(data, tmp_path):
+    from algorithms import load_qfunction, save_qfunction
+    td, test = data
+    res = train(td, _cfg("dqn", epochs=1), PolicyConfig(kind="asymmetric", group_key="role"), n_actions=2)
+    path = save_qfunction(tmp_path / "q.pt", res)
+    qf = load_qfunction(path)
+    assert torch.equal(qf.q_values(test), res.qnet.q_values(test))
+    assert qf.group_key == "role"
+
+
+def test_asymmetric_eval_on_unseen_groups_fails_before_training(data):
+    td, test = data
+    test = test.clone()
+    test["speaker"] = torch.full_like(test["speaker"], 7)
+    with pytest.raises(ValueError, match="eval_td: 'speaker' ids \\[7\\]"):
+        train(td, _cfg("dqn", epochs=1), PolicyConfig(kind="asymmetric", group_key="speaker"),
+              n_actions=2, eval_td=test)
