@@ -131,6 +131,10 @@ def test_interactive_rollout_with_recorded_actions_reproduces_dialog(generic_cor
     partner = InteractivePartner.from_dialog(dialog)
     labels = partner.recorded_actions()
     assert labels.shape == (2, partner.n_frames) and labels.max() == 1  # the corpus has laughs
+    # the platform's action space labels the read-back dialog identically
+    from dyad.actions import ActionSpaceConfig, get_action_space
+
+    np.testing.assert_array_equal(partner.recorded_actions(get_action_space(ActionSpaceConfig())), labels)
     partner.restore(0)
     audio = [partner.step(labels[:, t]).audio for t in range(partner.n_frames)]
     rolled = partner.dialog_so_far(include_open=True)
