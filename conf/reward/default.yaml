@@ -17,6 +17,7 @@ backchannel_parties: partner
 joint_parties: both
 adjacency_max_gap_s: 1.0
 adjacency_max_overlap_s: 0.5
+nonverbal_turn_pattern: ^\s*(\[[^\]]+\]\s*)+$
 backchannel_after_turn_s: 1.0
 backchannel_requires_partner_turn: true
 gaze_response_s: 2.0

@@ -7,6 +7,7 @@ holds the same keys with the same defaults. The reasoning behind each default is
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 #: The four connection-event types of Rich et al. (2010).
@@ -140,6 +141,10 @@ class RewardConfig:
         adjacency_max_gap_s: a turn transition counts when the next speaker starts within
             this many seconds after the previous turn ends ...
         adjacency_max_overlap_s: ... or at most this many seconds before it ends.
+        nonverbal_turn_pattern: regular expression; turns whose text matches it (only
+            non-verbal tags such as ``[LAUGHTER]`` or ``[BREATHING]``, as in IEMOCAP
+            transcriptions) take no part in adjacency pairs: a laugh does not take the floor,
+            and it is counted once, as a backchannel. Empty = every turn takes part.
         backchannel_after_turn_s: a backchannel counts when it overlaps the partner's turn
             or starts within this many seconds after the turn ends.
         backchannel_requires_partner_turn: ``False`` counts every backchannel event
@@ -172,6 +177,7 @@ class RewardConfig:
     joint_parties: str = "both"
     adjacency_max_gap_s: float = 1.0
     adjacency_max_overlap_s: float = 0.5
+    nonverbal_turn_pattern: str = r"^\s*(\[[^\]]+\]\s*)+$"
     backchannel_after_turn_s: float = 1.0
     backchannel_requires_partner_turn: bool = True
     gaze_response_s: float = 2.0
@@ -207,6 +213,10 @@ def validate(cfg: RewardConfig) -> RewardConfig:
     for name in ("adjacency_max_gap_s", "adjacency_max_overlap_s", "backchannel_after_turn_s", "gaze_response_s"):
         if getattr(cfg, name) < 0:
             raise ValueError(f"reward.{name}={getattr(cfg, name)}: must be >= 0")
+    try:
+        re.compile(cfg.nonverbal_turn_pattern)
+    except re.error as exc:
+        raise ValueError(f"reward.nonverbal_turn_pattern={cfg.nonverbal_turn_pattern!r}: not a regular expression ({exc})") from None
     d = cfg.detector
     if d.min_interval_s >= d.max_interval_s:
         raise ValueError("reward.detector: min_interval_s must be < max_interval_s")

@@ -34,6 +34,7 @@ Example:
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -98,8 +99,11 @@ def as_reward_config(cfg: Any = None) -> RewardConfig:
 
 # --- adjacency pairs -----------------------------------------------------------------------
 
-def _sorted_turns(speaker: Speaker) -> np.ndarray:
-    iv = np.asarray([(t.start, t.end) for t in speaker.turns], dtype=np.float64).reshape(-1, 2)
+def _floor_turns(speaker: Speaker, nonverbal: str) -> np.ndarray:
+    """The speaker's turns that take the floor (not only non-verbal tags), (n, 2) sorted by start."""
+    skip = re.compile(nonverbal).match if nonverbal else None
+    iv = np.asarray([(t.start, t.end) for t in speaker.turns if not (skip and t.text and skip(t.text))],
+                    dtype=np.float64).reshape(-1, 2)
     return iv[np.argsort(iv[:, 0], kind="stable")]
 
 
@@ -112,10 +116,11 @@ def adjacency_pairs(dialog: Dialog, cfg: RewardConfig, *, include_failed: bool =
     talk) or whose partner is still speaking is no transition and yields no CE; nor is a
     response that starts after the initiator has resumed talking (an interjection). Failed
     (``include_failed``): the partner takes the floor later than the gap allows, or never,
-    while the speaker does not resume; counted at ``end + adjacency_max_gap_s``.
+    while the speaker does not resume; counted at ``end + adjacency_max_gap_s``. Turns whose
+    text is only non-verbal tags (``nonverbal_turn_pattern``, e.g. ``[LAUGHTER]``) take no part.
     """
     gap, overlap = cfg.adjacency_max_gap_s, cfg.adjacency_max_overlap_s
-    turns = [_sorted_turns(s) for s in dialog.speakers]
+    turns = [_floor_turns(s, cfg.nonverbal_turn_pattern) for s in dialog.speakers]
     out: list[ConnectionEvent] = []
     for responder in (0, 1):
         init, resp = turns[1 - responder], turns[responder]

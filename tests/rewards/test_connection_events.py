@@ -236,3 +236,16 @@ def test_backchannel_ending_at_the_partner_turn_start_is_not_inside_it():
     b = Speaker("b", "M", events=[Event("smile", 4.0, 5.0), Event("nod", 5.0, 5.0)])
     ces = connection_events(Dialog("d", "s", (a, b), 10.0))
     assert [(c.kind, c.time) for c in ces if c.type == "backchannel"] == [("nod", 5.0)]
+
+
+def test_a_laugh_only_turn_is_one_backchannel_not_also_an_adjacency_pair():
+    a = Speaker("a", "F", turns=[Turn(0, 3, "So I told him no.")])
+    b = Speaker("b", "M", turns=[Turn(3.2, 4.0, "[LAUGHTER]"), Turn(6.0, 8.0, "Really? [LAUGHTER]")],
+                events=[Event("laugh", 3.2, 4.0, "transcription")])
+    d = Dialog("d", "s", (a, b), 10.0)
+    got = [(c.type, c.time) for c in connection_events(d)]
+    assert got == [("backchannel", 4.0)]  # B's 6.0 turn: 3 s after A's turn, no pair
+    keep_all = [(c.type, c.time) for c in connection_events(d, RewardConfig(nonverbal_turn_pattern=""))]
+    assert keep_all == [("adjacency_pair", 3.2), ("backchannel", 4.0)]
+    with pytest.raises(ValueError, match="nonverbal_turn_pattern"):
+        RewardConfig(nonverbal_turn_pattern="[")
