@@ -253,3 +253,55 @@ def _split(pending: list[TensorDict], n: int) -> tuple[TensorDict, list[TensorDi
             rest.append(td[need:])
             need = 0
     return torch.cat(out, 0), rest, sum(t.shape[0] for t in rest)
+
+
+def grouped_to_schema(td: TensorDict, *, hop_s: float = 0.025, group: str = schema.ENV_AGENT_PREFIX,
+                      n_features: int | None = None) -> TensorDict:
+    """Flatten a torchrl rollout/collection of the wrapped env into schema rows.
+
+    torchrl's ``PettingZooWrapper`` groups both agents (``td[group, "observation"]`` is
+    ``[n, 2, F]``); the learners read the schema's flat rows. This turns ``[n]`` steps into
+    ``[2n]`` rows, agent 0's then agent 1's, with ``agent``, ``frame``, ``time``, ``dialog``
+    and ``episode`` (``2 * dialog + agent``) from the infos. ``speaker``, ``role`` and
+    ``session`` are not known to the env and are set to ``-1``. With the own-action state on,
+    pass ``n_features`` to split it off the observation.
+
+    Examples:
+        >>> roll = wrapped_env.rollout(1000, policy)                          # doctest: +SKIP
+        >>> rows = grouped_to_schema(roll)                                    # doctest: +SKIP
+    """
+    obs = td.get((group, schema.OBSERVATION))
+    nxt = td.get((schema.NEXT, group, schema.OBSERVATION))
+    n, n_agents = obs.shape[0], obs.shape[1]
+    F = n_features if n_features is not None else obs.shape[-1]
+    frame = td.get((group, "info", schema.INFO_FRAME)).round().long()
+    dialog = td.get((group, "info", schema.INFO_DIALOG)).round().long()
+    parts = []
+    for a in range(n_agents):
+        trunc = td.get((schema.NEXT, group, "truncated"))[:, a].bool()
+        term = td.get((schema.NEXT, group, "terminated"))[:, a].bool()
+        out = TensorDict(
+            {
+                schema.OBSERVATION: obs[:, a, :F],
+                schema.ACTION: td.get((group, schema.ACTION))[:, a].long(),
+                schema.NEXT_OBSERVATION: nxt[:, a, :F],
+                schema.REWARD: td.get((schema.NEXT, group, "reward"))[:, a].float(),
+                schema.DONE: trunc | term,
+                schema.TERMINATED: term,
+                schema.TRUNCATED: trunc,
+                schema.AGENT: torch.full((n,), a, dtype=torch.int64),
+                schema.SPEAKER: torch.full((n,), -1, dtype=torch.int64),
+                schema.ROLE: torch.full((n,), -1, dtype=torch.int64),
+                schema.SESSION: torch.full((n,), -1, dtype=torch.int64),
+                schema.DIALOG: dialog[:, a],
+                schema.EPISODE: 2 * dialog[:, a] + a,
+                schema.FRAME: frame[:, a],
+                schema.TIME: ((frame[:, a] + 1).double() * hop_s).float(),
+            },
+            batch_size=[n],
+        )
+        if F < obs.shape[-1]:
+            out.set(schema.OWN_ACTION_STATE, obs[:, a, F:])
+            out.set(schema.NEXT_OWN_ACTION_STATE, nxt[:, a, F:])
+        parts.append(out)
+    return torch.cat(parts, 0)

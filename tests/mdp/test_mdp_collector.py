@@ -143,3 +143,30 @@ def test_torchrl_rollout_with_recorded_actions_equals_fast_path(dialogs):
         assert torch.equal(roll["next", "speaker", "reward"][:, agent], rows[schema.REWARD])
         assert torch.equal(roll["next", "speaker", "truncated"][:, agent], rows[schema.TRUNCATED])
         assert not roll["next", "speaker", "terminated"].any()
+
+
+def test_grouped_rollout_flattens_to_schema(dialogs):
+    import warnings
+
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    from dyad.mdp.collector import grouped_to_schema
+    from dyad.mdp.env import DyadParallelEnv
+
+    col = OfflineCollector(dialogs, action_names=ACTIONS, mdp=MdpConfig(own_action_state=True))
+    k = 0
+    fast = col.collect_dialog(k)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(DyadParallelEnv([col.dialogs[k]], action_names=ACTIONS,
+                                                mdp=MdpConfig(own_action_state=True)), return_state=False)
+    roll = env.rollout(10**6, policy=lambda td: td.set(("speaker", "action"),
+                                                       td.get(("speaker", "info", "recorded_action")).long()),
+                       break_when_any_done=True)
+    rows = grouped_to_schema(roll, n_features=5)
+    for key in (schema.OBSERVATION, schema.ACTION, schema.NEXT_OBSERVATION, schema.REWARD, schema.DONE,
+                schema.TERMINATED, schema.TRUNCATED, schema.AGENT, schema.FRAME, schema.TIME,
+                schema.OWN_ACTION_STATE, schema.NEXT_OWN_ACTION_STATE):
+        assert torch.equal(rows[key], fast[key]), key
+    assert (rows[schema.EPISODE] == rows[schema.AGENT]).all()  # dialog 0 of this env
+    assert (rows[schema.SPEAKER] == -1).all()
