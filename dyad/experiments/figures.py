@@ -78,6 +78,9 @@ def bellman_curve_figure(
                 x, y = zip(*pts)
                 ax.plot(x, y, style, color=color, marker="o" if len(pts) < 30 else None, ms=3,
                         label=f"{display(algo)} ({label})")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("epoch")
     ax.set_ylabel("Bellman residual (eq. 2)")
     ax.set_yscale("log")
@@ -147,8 +150,8 @@ def timeline_figure(timeline: dict[str, Any], path: Path) -> Path | None:
     ax.plot([], [], color="C0", lw=6, alpha=0.5, label="partner speech")
     ax.set_yticks([])
     ax.set_ylim(0, 1)
-    ax.set_title(f"dialog {timeline.get('dialog', '?')}, agent {timeline.get('agent', '?')}")
-    ax.legend(loc="upper right", fontsize=7, ncol=4)
+    fig.suptitle(f"dialog {timeline.get('dialog', '?')}, agent {timeline.get('agent', '?')}: partner, actions, reward")
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), fontsize=7, ncol=6, frameon=False)
 
     ax = axes[1]
     tracks = [("recorded (behaviour)", timeline.get("recorded_action", []))] + [(display(a), v) for a, v in policies.items()]
@@ -173,5 +176,5 @@ def timeline_figure(timeline: dict[str, Any], path: Path) -> Path | None:
     ax.set_ylabel("reward\n(partner pace, CE/s)", fontsize=8)
     ax.set_xlabel("time (s)")
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     return _save(fig, path)
