@@ -373,6 +373,10 @@ class SimConfig:
     audio: AudioConfig = field(default_factory=AudioConfig)
 
     def __post_init__(self) -> None:
+        for name, cls in _NESTED.items():  # accept plain mappings for the nested groups
+            value = getattr(self, name)
+            if isinstance(value, Mapping):
+                setattr(self, name, _nested(cls, name, value))
         validate(self)
 
     @property
@@ -464,15 +468,18 @@ def sim_config_from(options: Mapping[str, Any] | Any | None) -> SimConfig:
         raise TypeError(f"SimConfig: unknown option(s) {unknown}; valid: {sorted(valid)}")
     for name, cls in _NESTED.items():
         if name in opts and not isinstance(opts[name], cls):
-            sub = dict(opts[name] or {})
-            sv = {f.name for f in fields(cls)}
-            bad = sorted(set(sub) - sv)
-            if bad:
-                raise TypeError(f"SimConfig.{name}: unknown option(s) {bad}; valid: {sorted(sv)}")
-            opts[name] = cls(**sub)
+            opts[name] = _nested(cls, name, dict(opts[name] or {}))
     if "action_names" in opts:
         opts["action_names"] = list(opts["action_names"])
     return SimConfig(**opts)
+
+
+def _nested(cls: type, name: str, value: Mapping[str, Any]) -> Any:
+    valid = {f.name for f in fields(cls)}
+    bad = sorted(set(value) - valid)
+    if bad:
+        raise TypeError(f"SimConfig.{name}: unknown option(s) {bad}; valid: {sorted(valid)}")
+    return cls(**dict(value))
 
 
 def config_hash(cfg: SimConfig) -> str:

@@ -286,3 +286,22 @@ def test_laughable_turns_end_with_an_audible_cue() -> None:
     assert len(lf) >= 10 and len(pl) >= 5
     assert np.median(lf[:, 0]) > np.median(pl[:, 0]) + 5.0  # dB
     assert np.median(lf[:, 1]) > 1.15 * np.median(pl[:, 1])  # pitch rise
+
+
+def test_laughs_are_breathy_bursts_at_4_to_5_hz_and_raised_pitch() -> None:
+    librosa = pytest.importorskip("librosa")
+    cfg = SimConfig(minutes=1.0, audio={"crosstalk": 0.0})
+    p = InteractivePartner(cfg, seed=0, dialog_index=1, action_names=("none", "laugh"))
+    p.restore(0)
+    # speaker 0 laughs for 3 s while both are otherwise silent at the dialog start (first turn at 0.5 s
+    # belongs to one of them: use the channel of the laugher and compare with its later speech)
+    laugh = np.concatenate([p.step([1, 0]).audio[0] for _ in range(120)])
+    speech = np.concatenate([p.step([0, 0]).audio[0] for _ in range(1200)])
+    env = np.sqrt(np.convolve(laugh.astype(np.float64) ** 2, np.ones(160) / 160, mode="same"))[::160]  # 100 Hz
+    spec = np.abs(np.fft.rfft(env[20:] - env[20:].mean()))
+    freqs = np.fft.rfftfreq(len(env[20:]), 0.01)
+    assert 4.0 <= freqs[np.argmax(spec[1:]) + 1] <= 5.0
+    f0_l = librosa.yin(laugh.astype(np.float64), fmin=70, fmax=600, sr=16000, frame_length=1024, hop_length=400, center=False)
+    f0_s = librosa.yin(speech.astype(np.float64), fmin=70, fmax=600, sr=16000, frame_length=1024, hop_length=400, center=False)
+    voiced_s = f0_s[(f0_s > 80) & (f0_s < 590)]
+    assert np.median(f0_l[(f0_l > 80) & (f0_l < 590)]) > 1.3 * np.median(voiced_s)
