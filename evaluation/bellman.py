@@ -67,9 +67,10 @@ def bellman_errors(q_fn: QFunction, td: TensorDictBase, gamma: float, *, batch_s
         TensorDict [N] with ``EVAL_Q`` [N, A], ``EVAL_Q_TAKEN`` [N, 1], ``EVAL_TD_TARGET`` [N, 1],
         ``EVAL_BELLMAN_ERROR`` [N, 1] and ``EVAL_GREEDY_ACTION`` [N].
     """
-    if hasattr(q_fn, "q_and_next"):
+    owner = getattr(q_fn, "__self__", q_fn)  # a bound ``QFunction.q_values`` counts too
+    if hasattr(owner, "q_and_next"):
         # algorithms.QFunction: handles recurrent networks (episodes run in frame order).
-        q, q_next = (x.detach().float().cpu() for x in q_fn.q_and_next(td))
+        q, q_next = (x.detach().float().cpu() for x in owner.q_and_next(td))
     else:
         q = q_values_batched(q_fn, td, batch_size)
         q_next = q_values_batched(q_fn, _next_view(td), batch_size)

@@ -106,10 +106,6 @@ def prepare_fold(train_td: TensorDictBase, test_td: TensorDictBase, n_actions: i
     return FoldContext(test_td, behaviour, pi_b, taken_probs(pi_b, actions), windows, counts, report)
 
 
-def _strip(ci: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    return {k: {kk: vv for kk, vv in v.items() if kk != "replicates"} for k, v in ci.items()}
-
-
 def evaluate_policy(
     q_fn: QFunction,
     ctx: FoldContext,
@@ -168,7 +164,9 @@ def evaluate_policy(
         "bellman_residual": float(out.get(schema.EVAL_BELLMAN_ERROR).double().mean()),
         "greedy_matches_logged": float((greedy == actions).double().mean()),
         "greedy_action_rate": {name: float((greedy == k).double().mean()) for k, name in enumerate(action_names)},
-        "ope": _strip(ci),
+        # "replicates" (bootstrap values, a Tensor) stay for estimator_errors' RMSE;
+        # save_results leaves them out of the JSON.
+        "ope": ci,
         "ope_gain_over_behaviour": gain,
         "diagnostics": weight_diagnostics(stats, cfg.ope.weight_quantiles),
         "windows": {
@@ -250,9 +248,15 @@ def _finite(x: Any) -> Any:
     if isinstance(x, float) and not math.isfinite(x):
         return None  # strict JSON has no NaN/inf
     if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
+        return {k: _finite(v) for k, v in x.items() if k != "replicates"}
     if isinstance(x, (list, tuple)):
         return [_finite(v) for v in x]
+    return x
+
+
+def _drop_replicates(x: Any) -> Any:
+    if isinstance(x, Mapping):
+        return {k: _drop_replicates(v) for k, v in x.items() if k != "replicates"}
     return x
 
 
@@ -282,7 +286,7 @@ def save_results(result: Mapping[str, Any], out_dir: str | Path, stem: str = "ev
         ``(json_path, csv_path)``.
     """
     out_dir = Path(out_dir)
-    doc = json.loads(json.dumps(result, default=_json_default))
+    doc = json.loads(json.dumps(_drop_replicates(result), default=_json_default))
     jpath, cpath = out_dir / f"{stem}.json", out_dir / f"{stem}.csv"
     _atomic_write(jpath, json.dumps(_finite(doc), indent=1, allow_nan=False))
     policies = result.get("policies", {"policy": result})

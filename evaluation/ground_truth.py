@@ -184,7 +184,7 @@ def ground_truth_value(
     from dyad.rewards import RewardConfig
 
     cfg = cfg or GroundTruthConfig()
-    if getattr(q_fn, "recurrent", False):
+    if getattr(getattr(q_fn, "__self__", q_fn), "recurrent", False):
         raise ValueError("ground_truth_value: recurrent Q-functions need a sequence state; not supported")
     reward_cfg = reward_cfg if reward_cfg is not None else RewardConfig()
     feature_cfg = feature_cfg if feature_cfg is not None else FeatureConfig()
@@ -263,8 +263,10 @@ def estimator_errors(ope: Mapping[str, Mapping[str, Any]], truth: float, replica
     Args:
         ope: ``{estimator: {"value": ...}}``.
         truth: the true value (:func:`ground_truth_value` ``["value"]``).
-        replicates: optional bootstrap replicates per estimator; then
-            ``rmse = sqrt(mean_b (V_b - truth)^2)`` (bias and bootstrap spread together).
+        replicates: optional bootstrap replicates per estimator (default: the
+            ``"replicates"`` entry of each ``ope`` block, which :func:`evaluation.evaluate.
+            evaluate_policy` keeps); then ``rmse = sqrt(mean_b (V_b - truth)^2)`` (bias and
+            bootstrap spread together).
 
     Returns:
         ``{estimator: {"bias": V - truth, "rmse": ...}}`` (``rmse = |bias|`` without replicates).
@@ -273,8 +275,9 @@ def estimator_errors(ope: Mapping[str, Mapping[str, Any]], truth: float, replica
     for name, res in ope.items():
         bias = float(res["value"]) - truth
         rmse = abs(bias)
-        if replicates is not None and name in replicates:
-            r = replicates[name].double()
+        reps = replicates.get(name) if replicates is not None else res.get("replicates")
+        if reps is not None:
+            r = torch.as_tensor(reps).double()
             r = r[torch.isfinite(r)]
             if r.numel():
                 rmse = float(torch.sqrt(((r - truth) ** 2).mean()))

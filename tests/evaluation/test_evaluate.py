@@ -82,3 +82,19 @@ def test_evaluate_fold_and_save_results(tmp_path):
     assert float(m[("f0", "ope.step_wis.value")]) == pytest.approx(res["policies"]["f0"]["ope"]["step_wis"]["value"])
     assert set(flat_metrics(res["policies"]["f0"])) >= {"bellman_residual", "ope.step_wis.ci_low", "naturalness.laugh.kl"}
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_estimator_errors_use_the_kept_bootstrap_replicates():
+    from evaluation.ground_truth import estimator_errors
+
+    train, test = tiny_fold(6, seed=1), tiny_fold(3, seed=2, dialog_offset=10)
+    cfg = _cfg()
+    ctx = prepare_fold(train, test, 2, cfg)
+    res, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES)
+    truth = res["ope"]["behaviour"]["value"]
+    err = estimator_errors(res["ope"], truth)
+    reps = res["ope"]["step_wis"]["replicates"]
+    want = float(torch.sqrt(((reps - truth) ** 2).mean()))
+    assert err["step_wis"]["rmse"] == pytest.approx(want)
+    assert err["step_wis"]["rmse"] >= abs(err["step_wis"]["bias"]) * 0.5
+    assert err["behaviour"]["bias"] == 0.0

@@ -1,0 +1,42 @@
+# Evaluation config (evaluation.config.EvalConfig); keys are exactly its fields.
+# Formulas, defaults and choices: docs/evaluation.md.
+behaviour:                 # nearest-neighbour behaviour policy pi_b (paper Sec. IV-B)
+  k: 20                    # nearest training-fold states counted
+  smoothing: 0.5           # additive pseudo-count per action: (count + 0.5) / (k + 0.5 A)
+  min_prob: 0.001          # floor after smoothing, then renormalised (pi_b is never 0)
+  standardise: true        # z-score with the training fold's mean/std before indexing
+  std_floor: 1.0e-06
+  exact_threshold: 50000   # fewer training states: exact torch search (no numba compile)
+  n_neighbors: 30          # pynndescent graph degree
+  query_epsilon: 0.25      # pynndescent search epsilon
+  n_trees: null
+  low_memory: true
+  n_jobs: -1
+  seed: 0
+  recall_sample: 1000      # queries checked against exact search for recall@k
+  exact_batch_size: 2048
+  cache_dir: null          # fitted pynndescent indices are cached here (null: no cache)
+  calibration_bins: 10
+ope:                       # off-policy evaluation (paper eq. 3)
+  gamma: 0.99
+  horizon: 250             # window length T (paper: defined with 100, table with 250)
+  greedy_prob: 0.9         # evaluation policy: 0.9 greedy, 0.1 spread over the others
+  weight_quantiles: [0.0, 0.01, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99, 1.0]
+  q_batch_size: 65536
+  block_elems: 524288      # window-steps per chunk of the windowed statistics
+  num_threads: 1           # torch threads for the OPE kernels (null: leave torch's setting)
+bootstrap:                 # CIs resampling whole dialogs
+  n_resamples: 1000
+  level: 0.95
+  seed: 0
+naturalness:               # backchannel durations (paper Table III)
+  bin_width_s: 0.25
+  max_duration_s: 10.0     # last regular bin edge; longer segments go to one overflow bin
+  smoothing: 0.5           # pseudo-count per bin before normalising (finite KL)
+  symmetric: sum           # sum = KL(p||q) + KL(q||p); mean = half of it
+ground_truth:              # simulator rollouts (simulated corpora only)
+  n_windows: 64            # OPE windows rolled out (uniform sample; null = all)
+  n_rollouts: 8            # Monte-Carlo rollouts per window for the stochastic policy
+  seed: 0
+  warmup_s: 1.5            # behaviour replay before a window rebuilds the streaming state
+  tail_s: 2.0              # behaviour frames after a window before rewards are computed
