@@ -22,6 +22,7 @@ backchannel_after_turn_s: 1.0
 backchannel_requires_partner_turn: true
 gaze_response_s: 2.0
 gaze_source: auto
+gaze_sides: auto
 gaze_event_type: gaze_at_partner
 directed_gaze_event_type: directed_gaze
 head_gestures: auto

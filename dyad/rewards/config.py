@@ -154,6 +154,12 @@ class RewardConfig:
         gaze_source: ``"auto"``: annotated ``gaze_at_partner`` events where present, the
             head-pose proxy for a speaker with head motion but no gaze annotation;
             ``"annotations"``; ``"head_pose"`` (proxy only); ``"none"``.
+        gaze_sides: ``"auto"``: mutual gaze is two-sided when both speakers have gaze in the
+            dialog (annotated or proxy), else one-sided for the speaker who has it;
+            ``"two"``: always two-sided (a speaker without gaze events never looked); use it
+            when both speakers' gaze is observed but a dialog may be cut short (the online
+            reward on a dialog so far), so the choice cannot depend on later events;
+            ``"one"``: always one-sided, per speaker.
         gaze_event_type: event type of gaze-at-partner annotations.
         directed_gaze_event_type: event type of gaze at a shared object; directed gaze CEs
             are the onsets of overlaps of both speakers' such events (zero unless annotated).
@@ -182,6 +188,7 @@ class RewardConfig:
     backchannel_requires_partner_turn: bool = True
     gaze_response_s: float = 2.0
     gaze_source: str = "auto"
+    gaze_sides: str = "auto"
     gaze_event_type: str = "gaze_at_partner"
     directed_gaze_event_type: str = "directed_gaze"
     head_gestures: str = "auto"
@@ -204,6 +211,7 @@ def validate(cfg: RewardConfig) -> RewardConfig:
     _choice(cfg.backchannel_parties, PARTY_FILTERS, "backchannel_parties")
     _choice(cfg.joint_parties, PARTY_FILTERS, "joint_parties")
     _choice(cfg.gaze_source, ("auto", "annotations", "head_pose", "none"), "gaze_source")
+    _choice(cfg.gaze_sides, ("auto", "two", "one"), "gaze_sides")
     _choice(cfg.head_gestures, ("auto", "annotations", "detector"), "head_gestures")
     if not cfg.window_s > 0:
         raise ValueError(f"reward.window_s={cfg.window_s}: must be positive")

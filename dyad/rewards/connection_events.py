@@ -221,7 +221,8 @@ def mutual_gaze(dialog: Dialog, cfg: RewardConfig, *, include_failed: bool = Fal
     """Mutual facial gaze CEs (see the module docstring)."""
     (g0, src0), (g1, src1) = gaze_intervals(dialog, cfg)
     out: list[ConnectionEvent] = []
-    if g0 and g1:
+    two_sided = {"auto": bool(g0 and g1), "two": True, "one": False}[cfg.gaze_sides]
+    if two_sided:
         source = src0 if src0 == src1 else f"{src0}+{src1}"
         h0, h1 = (cfg.gaze_proxy.hold_s if src == cfg.gaze_proxy.source else 0.0 for src in (src0, src1))
         for t, party, delay in _joint_onsets(g0, g1, h0, h1):

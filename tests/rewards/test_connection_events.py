@@ -249,3 +249,61 @@ def test_a_laugh_only_turn_is_one_backchannel_not_also_an_adjacency_pair():
     assert keep_all == [("adjacency_pair", 3.2), ("backchannel", 4.0)]
     with pytest.raises(ValueError, match="nonverbal_turn_pattern"):
         RewardConfig(nonverbal_turn_pattern="[")
+
+
+def _random_dialog(rng, duration=120.0):
+    turns, events, t, who = [[], []], [[], []], 0.0, 0
+    while t < duration - 3:
+        length = rng.uniform(0.5, 6.0)
+        turns[who].append(Turn(t, min(t + length, duration)))
+        for sp in (0, 1):
+            for _ in range(rng.poisson(1.0)):
+                s = min(t + rng.uniform(0, length), duration - 0.05)
+                kind = str(rng.choice(["laugh", "smile", "nod", "shake", "gaze_at_partner"]))
+                events[sp].append(Event(kind, s, min(s + rng.uniform(0.1, 2.5), duration)))
+        t = max(t + length + rng.uniform(-0.7, 1.8), turns[who][-1].start + 0.2)
+        who = 1 - who if rng.random() < 0.8 else who
+    return Dialog("r", "s", tuple(Speaker(n, n, turns=turns[i], events=events[i]) for i, n in enumerate("ab")), duration)
+
+
+def _observed_until(d: Dialog, now: float) -> Dialog:
+    """What an online observer knows at ``now``: ended backchannels; started turns and looks
+    (the ongoing ones end at ``now``, their true end is not known yet)."""
+    from dataclasses import replace
+
+    def seen(events):
+        out = [e for e in events if e.end <= now and e.type != "gaze_at_partner"]
+        out += [Event(e.type, e.start, min(e.end, now)) for e in events if e.type == "gaze_at_partner" and e.start < now]
+        return out
+
+    speakers = tuple(
+        replace(s, events=seen(s.events), turns=[Turn(t.start, min(t.end, now)) for t in s.turns if t.start < now])
+        for s in d.speakers
+    )
+    return replace(d, speakers=speakers, duration=now)
+
+
+def test_past_pace_is_causal():
+    """With alignment=past, the reward up to frame t only depends on what was observable at t."""
+    # both speakers' gaze is observed: say so, or a dialog cut before one speaker's first look
+    # would be scored one-sided (gaze_sides="auto" decides from the whole dialog)
+    cfg = RewardConfig(gaze_sides="two", backchannel_parties="both")
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        d = _random_dialog(rng)
+        full = agent_rewards(d, cfg)
+        for now in rng.uniform(5, 115, size=8):
+            now = round(float(now) / HOP) * HOP
+            part = agent_rewards(_observed_until(d, now), cfg)
+            np.testing.assert_array_equal(part, full[:, : part.shape[1]], err_msg=f"now={now}")
+
+
+def test_gaze_sides():
+    a = Speaker("a", "F", turns=[Turn(0, 5)])
+    b = Speaker("b", "M", events=[Event("gaze_at_partner", 1.0, 2.0)])
+    d = Dialog("d", "s", (a, b), 10.0)
+    auto = [(c.time, c.one_sided) for c in connection_events(d) if c.type == "mutual_gaze"]
+    assert auto == [(1.0, True)]  # only B's gaze is known: one-sided
+    assert not [c for c in connection_events(d, RewardConfig(gaze_sides="two")) if c.type == "mutual_gaze"]
+    with pytest.raises(ValueError, match="gaze_sides"):
+        RewardConfig(gaze_sides="three")
