@@ -17,6 +17,7 @@ Examples:
 from __future__ import annotations
 
 import json
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +67,11 @@ def read_simulated(
         CorpusError: ``root`` is not a simulated corpus, or is missing and ``generate`` is off.
     """
     options = dict(reader_options or {})
+    valid = {f.name for f in fields(SimConfig)}
+    unknown = sorted(set(sim_fields) - valid)
+    if unknown:
+        raise TypeError(f"read_simulated: unknown option(s) {unknown}: not simulator fields; options of the "
+                        f"underlying generic/iemocap reader go in reader_options={{...}}")
     if root is None:
         if sim is not None and sim_fields:
             raise TypeError("read_simulated: pass the simulator config either as sim=... or as fields, not both")

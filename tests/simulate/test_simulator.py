@@ -249,6 +249,9 @@ def test_simulated_reader_generates_once_and_caches(tmp_path: Path) -> None:
         read_corpus("simulated", cache_dir=str(tmp_path), minutes=0.2, generate=False)
     with pytest.raises(Exception, match="not a simulated corpus"):
         read_corpus("simulated", root=str(tmp_path / "nothing"))
+    with pytest.raises(TypeError, match="reader_options"):
+        read_corpus("simulated", root=str(root), strict=True)
+    assert len(read_corpus("simulated", root=str(root), reader_options={"strict": True})) == 1
 
 
 def test_fresh_partner_records_lazily_and_matches_writer() -> None:
