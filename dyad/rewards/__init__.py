@@ -11,7 +11,13 @@ from dyad.rewards.config import (
     HeadGestureConfig,
     RewardConfig,
 )
-from dyad.rewards.connection_events import ConnectionEvent, as_reward_config, connection_events, summarize_connection_events
+from dyad.rewards.connection_events import (
+    ConnectionEvent,
+    as_reward_config,
+    connection_events,
+    observed_until,
+    summarize_connection_events,
+)
 from dyad.rewards.gaze import facing_partner, partner_direction
 from dyad.rewards.head_gestures import detect_head_gestures, speaker_gestures
 from dyad.rewards.pace import (
@@ -40,6 +46,7 @@ __all__ = [
     "facing_partner",
     "mtbce",
     "mtbce_from_events",
+    "observed_until",
     "pace",
     "pace_components",
     "pace_from_events",

@@ -35,12 +35,12 @@ Example:
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
 
-from dyad.corpus.model import Dialog, Event, Speaker
+from dyad.corpus.model import Dialog, Event, HeadMotion, Speaker, Turn
 from dyad.rewards.config import CE_TYPES, GazeProxyConfig, HeadGestureConfig, RewardConfig, validate
 from dyad.rewards.gaze import facing_partner, in_intervals
 from dyad.rewards.head_gestures import GESTURE_TYPES, speaker_gestures
@@ -347,3 +347,48 @@ def summarize_connection_events(ces: Sequence[ConnectionEvent], duration: float 
         for row in out.values():
             row["per_min"] = row["count"] * 60.0 / duration
     return dict(sorted(out.items()))
+
+
+def observed_until(dialog: Dialog, now: float, cfg: RewardConfig | Any = None) -> Dialog:
+    """The dialog as an online observer knows it at ``now`` (for the reward of a dialog so far).
+
+    Turns and looks (``gaze_event_type``, ``directed_gaze_event_type``: states whose CEs count
+    at their onset) that have started are kept, the ongoing ones closed at ``now``; every other
+    event (backchannels: counted at their end) is kept only once it has ended. With
+    ``alignment="past"`` and ``gaze_sides="two"``, ``agent_rewards(observed_until(d, now))``
+    equals ``agent_rewards(d)`` on every frame up to ``now`` (tested). Head motion is cut at
+    ``now`` too.
+
+    Example:
+        >>> from dyad.corpus.model import Dialog, Speaker, Turn
+        >>> a = Speaker("a", "F", turns=[Turn(0, 4)], events=[Event("laugh", 1, 3), Event("gaze_at_partner", 1, 3)])
+        >>> d = observed_until(Dialog("d", "s", (a, Speaker("b", "M")), 10.0), 2.0)
+        >>> d.duration, d.speakers[0].turns[0].end, [(e.type, e.end) for e in d.speakers[0].events]
+        (2.0, 2.0, [('gaze_at_partner', 2.0)])
+    """
+    c = as_reward_config(cfg)
+    states = {c.gaze_event_type, c.directed_gaze_event_type}
+    if not now > 0:
+        raise ValueError(f"observed_until: now must be positive, got {now}")
+
+    def events(evs: Sequence[Event]) -> list[Event]:
+        out = []
+        for e in evs:
+            if e.type in states and e.start < now:
+                out.append(e if e.end <= now else Event(e.type, e.start, now, e.source, e.precision))
+            elif e.type not in states and e.end <= now:
+                out.append(e)
+        return out
+
+    def head(h: HeadMotion | None) -> HeadMotion | None:
+        if h is None:
+            return None
+        keep = h.times <= now
+        return HeadMotion(h.times[keep], h.angles[keep], h.names, h.rate, h.source)
+
+    speakers = tuple(
+        replace(s, events=events(s.events), head=head(s.head),
+                turns=[t if t.end <= now else Turn(t.start, now, t.text, t.utterance_id) for t in s.turns if t.start < now])
+        for s in dialog.speakers
+    )
+    return replace(dialog, speakers=speakers, duration=min(now, dialog.duration))

@@ -7,7 +7,7 @@ import pytest
 
 from dyad.corpus.model import Dialog, Event, HeadMotion, Speaker, Turn
 from dyad.rewards import RewardConfig, agent_rewards, connection_events, mtbce, pace
-from dyad.rewards.connection_events import as_reward_config
+from dyad.rewards.connection_events import as_reward_config, observed_until
 
 HOP = 0.025
 
@@ -266,23 +266,6 @@ def _random_dialog(rng, duration=120.0):
     return Dialog("r", "s", tuple(Speaker(n, n, turns=turns[i], events=events[i]) for i, n in enumerate("ab")), duration)
 
 
-def _observed_until(d: Dialog, now: float) -> Dialog:
-    """What an online observer knows at ``now``: ended backchannels; started turns and looks
-    (the ongoing ones end at ``now``, their true end is not known yet)."""
-    from dataclasses import replace
-
-    def seen(events):
-        out = [e for e in events if e.end <= now and e.type != "gaze_at_partner"]
-        out += [Event(e.type, e.start, min(e.end, now)) for e in events if e.type == "gaze_at_partner" and e.start < now]
-        return out
-
-    speakers = tuple(
-        replace(s, events=seen(s.events), turns=[Turn(t.start, min(t.end, now)) for t in s.turns if t.start < now])
-        for s in d.speakers
-    )
-    return replace(d, speakers=speakers, duration=now)
-
-
 def test_past_pace_is_causal():
     """With alignment=past, the reward up to frame t only depends on what was observable at t."""
     # both speakers' gaze is observed: say so, or a dialog cut before one speaker's first look
@@ -294,7 +277,7 @@ def test_past_pace_is_causal():
         full = agent_rewards(d, cfg)
         for now in rng.uniform(5, 115, size=8):
             now = round(float(now) / HOP) * HOP
-            part = agent_rewards(_observed_until(d, now), cfg)
+            part = agent_rewards(observed_until(d, now, cfg), cfg)
             np.testing.assert_array_equal(part, full[:, : part.shape[1]], err_msg=f"now={now}")
 
 
