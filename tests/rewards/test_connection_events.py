@@ -290,3 +290,21 @@ def test_gaze_sides():
     assert not [c for c in connection_events(d, RewardConfig(gaze_sides="two")) if c.type == "mutual_gaze"]
     with pytest.raises(ValueError, match="gaze_sides"):
         RewardConfig(gaze_sides="three")
+
+
+def test_agent_rewards_match_a_direct_count_on_random_dialogs():
+    """Row i at frame t = weighted count of the partner's counted CEs in (tau - 15, tau], / 15."""
+    from dyad.rewards import counted_events
+
+    rng = np.random.default_rng(11)
+    for cfg in (RewardConfig(), RewardConfig(backchannel_parties="both"), RewardConfig(alignment="future")):
+        for _ in range(3):
+            d = _random_dialog(rng)
+            r = agent_rewards(d, cfg)
+            ces = connection_events(d, cfg)
+            tau = (np.arange(r.shape[1]) + 1) * HOP
+            for agent in (0, 1):
+                times, weights = counted_events(ces, 1 - agent, cfg)
+                lo, hi = (tau - 15.0, tau) if cfg.alignment == "past" else (tau, tau + 15.0)
+                direct = np.array([weights[(times > a) & (times <= b)].sum() for a, b in zip(lo, hi)]) / 15.0
+                np.testing.assert_allclose(r[agent], direct, atol=1e-6)
