@@ -59,8 +59,10 @@ class HeadGestureConfig:
         min_extrema: minimum number of alternating extrema in a gesture.
         max_duration_s: maximum gesture length (first to last extremum); longer runs of
             alternating extrema are split into consecutive gestures.
-        dominance_ratio: the gesture axis (pitch for nods, yaw for shakes) must have at least
-            this many times the RMS of the other axis over the gesture.
+        dominance_ratio: the gesture axis (pitch for nods, yaw for shakes) must oscillate at
+            the gesture's rhythm with at least this many times the amplitude of the other axis
+            (a local lock-in fit: quadratic trend plus a sine at the gesture's frequency, so a
+            head turn during a nod does not count against it).
         max_gap_interp_s: marker dropouts (NaN) up to this length are linearly interpolated;
             longer gaps split the series and no gesture spans them.
         nod_axis: angle column used for nods.

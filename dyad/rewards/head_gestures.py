@@ -6,13 +6,16 @@ The detector (after the recipe in ``shared/reference/engagement.md``):
 1. put the angles on a uniform grid at ``HeadMotion.rate``; interpolate marker dropouts up
    to ``max_gap_interp_s``, split the series at longer ones;
 2. low-pass each angle (Butterworth, ``lowpass_hz``; zero-phase offline or causal online);
-3. subtract a moving median of ``median_window_s`` (posture and drift);
+3. subtract a moving median of ``median_window_s`` (posture and drift; a trailing one of
+   ``causal_median_window_s`` in causal mode);
 4. find the extrema of the detrended angle that stand out by ``min_prominence_deg`` within
-   ``2 * max_interval_s``; keep them alternating (max, min, max, ...);
-5. chain consecutive extrema that are ``min_interval_s``..``max_interval_s`` apart and swing by
-   at least ``min_swing_deg``; a chain of ``min_extrema`` or more extrema, at most
-   ``max_duration_s`` long, is a gesture when its axis dominates the other axis by
-   ``dominance_ratio`` in RMS.
+   ``2 * max_interval_s``;
+5. chain consecutive extrema that alternate, lie ``min_interval_s``..``max_interval_s`` apart
+   and swing by at least ``min_swing_deg``; split chains at irregular intervals
+   (``max_interval_ratio``) and at ``max_duration_s``; trim weak end extrema
+   (``min_relative_prominence``); a chain of ``min_extrema`` or more extrema is a gesture when
+   its axis oscillates at the chain's rhythm with ``dominance_ratio`` times the amplitude of
+   the other axis (:func:`oscillation_amplitudes`).
 
 A gesture becomes an :class:`~dyad.corpus.model.Event` from its first to its last extremum
 (the connection event it yields completes at the last one; for the minimal two-extremum
