@@ -31,7 +31,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from dyad.corpus.model import AudioChannel, Dialog, Event, HeadMotion, Speaker, Turn
-from dyad.simulate.config import SimConfig, sim_config_from
+from dyad.simulate.config import BACKCHANNEL_TYPES, SimConfig, sim_config_from
 from dyad.simulate.model import DyadModel
 from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
 from dyad.simulate.synthesis import Synthesizer
@@ -119,6 +119,8 @@ class InteractivePartner:
         self.synth = Synthesizer(self.cfg, self.model.traits, self.seed, self.dialog_index)
         self._recording = recording
         self._name_index = {n: k for k, n in enumerate(self.action_names)}
+        #: (action index, state field telling whether that backchannel is on)
+        self._action_fields = [(k, f"a_start{BACKCHANNEL_TYPES.index(n)}") for k, n in enumerate(self.action_names) if k > 0]
         self._silence = np.zeros((2, self.cfg.samples_per_frame), dtype=np.float32)
         self._reset_to_start()
 
@@ -168,9 +170,11 @@ class InteractivePartner:
     def recording(self) -> Recording:
         """The behaviour-policy recording of this dialog (computed on first use if needed)."""
         if self._recording is None:
+            # the synthesis carries at the checkpoints need the audio rendered; without audio
+            # the dynamics alone are enough (and about 5x faster)
             self._recording, _, _ = record_dialog(
                 self.cfg, self.seed, self.dialog_index, self.session_index, n_frames=self.n_frames,
-                audio=True, dialog_id=self.dialog_id,
+                audio=self.audio, dialog_id=self.dialog_id,
             )
         return self._recording
 
@@ -246,10 +250,8 @@ class InteractivePartner:
     def _effective_actions(self) -> np.ndarray:
         acts = np.zeros(2, dtype=np.int64)
         for i, st in enumerate(self.model.sp):
-            for k, name in enumerate(self.action_names[1:], start=1):
-                from dyad.simulate.config import BACKCHANNEL_TYPES
-
-                if getattr(st, f"a_start{BACKCHANNEL_TYPES.index(name)}") >= 0:
+            for k, field_name in self._action_fields:
+                if getattr(st, field_name) >= 0:
                     acts[i] = k
                     break
         return acts
@@ -272,8 +274,6 @@ class InteractivePartner:
     def open_events(self) -> list[list[Event]]:
         """Per speaker, the events still going on, closed at the current frame."""
         hop, t = self.cfg.hop_s, self.model.frame
-        from dyad.simulate.config import BACKCHANNEL_TYPES
-
         out: list[list[Event]] = [[], []]
         for i, st in enumerate(self.model.sp):
             for k, name in enumerate(BACKCHANNEL_TYPES):

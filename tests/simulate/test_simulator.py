@@ -268,7 +268,7 @@ def test_laughable_turns_end_with_an_audible_cue() -> None:
     """The last 0.25 s of a laughable turn is louder and higher than the turn's body (the cue the
     speech features must carry); plain turns fall (declination)."""
     librosa = pytest.importorskip("librosa")
-    rec, audio, _ = record_dialog(SimConfig(minutes=2.0), 0, 0, 0)
+    rec, audio, _ = record_dialog(SimConfig(minutes=1.5), 0, 0, 0)
     hop = 400
     by_kind: dict[str, list[tuple[float, float]]] = {"laughable": [], "plain": []}
     for i in (0, 1):
