@@ -1,5 +1,9 @@
 # The generic reader (dyad.corpus.config.GenericConfig): a folder with speakers.tsv, turns.tsv,
 # events.tsv, optional head/ and annotations/ (layout: docs/data.md).
+defaults:
+  - /schema/corpus/generic@_here_   # the typed schema (dyad.corpus.config), stored in Hydra's ConfigStore
+  - _self_
+
 reader: generic
 root: ???                      # the corpus folder (set corpus.root=/path/to/corpus)
 strict: false                  # true: fail on the first malformed line; false: skip and report it

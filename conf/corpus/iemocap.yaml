@@ -1,5 +1,9 @@
 # The IEMOCAP reader (dyad.corpus.config.IemocapConfig). Point it at your copy:
 #   dyad run corpus=iemocap corpus.root=/data/IEMOCAP_full_release
+defaults:
+  - /schema/corpus/iemocap@_here_   # the typed schema (dyad.corpus.config), stored in Hydra's ConfigStore
+  - _self_
+
 reader: iemocap
 root: ???                      # the IEMOCAP_full_release folder (Session1..Session5 inside)
 sessions: []                   # e.g. [Session1, Session2]; empty = all

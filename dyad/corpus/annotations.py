@@ -19,13 +19,15 @@ Examples:
 
 from __future__ import annotations
 
+import importlib
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Callable, Sequence
+from types import ModuleType
+from typing import Callable, Mapping, Sequence
 
 from dyad.corpus.config import AnnotationConfig
-from dyad.corpus.errors import CorpusError, ParseError
+from dyad.corpus.errors import CorpusError, MissingDependencyError, ParseError
 from dyad.corpus.model import Dialog, Event, Speaker, clip_events
 from dyad.corpus.skiplog import SkipLog
 from dyad.corpus.tables import Row, read_table
@@ -49,8 +51,23 @@ EVENT_COLUMNS = ("dialog", "speaker", "type", "start", "end")
 EVENT_OPTIONAL = ("source", "precision")
 ANNOTATION_SUFFIXES = (".eaf", ".textgrid")
 
-#: (speaker index, event, line) of an annotation; line is ``None`` for XML/TextGrid tiers.
+#: (speaker index, event, line) of an annotation; line is ``None`` where the format has none
+#: (an ELAN reference annotation, a binary TextGrid).
 Located = tuple[int, Event, int | None]
+
+#: The ``pip install`` extra that brings the annotation parsers.
+ANNOTATIONS_EXTRA = 'pip install "dyad[annotations]"'
+
+
+def _require(module: str, package: str, path: Path, what: str) -> ModuleType:
+    """Import an optional parser or raise :class:`MissingDependencyError` naming the extra."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise MissingDependencyError(
+            f"{path}: reading {what} needs the {package} package, which is not installed: {ANNOTATIONS_EXTRA} "
+            f"(or pip install {package})"
+        ) from exc
 
 
 def resolve_speaker(key: str, speakers: Sequence[Speaker]) -> int | None:
@@ -110,28 +127,61 @@ def _emit(
     source: str,
     cfg: AnnotationConfig,
     log: SkipLog,
+    line: int | None = None,
 ) -> None:
     idx, typ = target
     if typ == "*":
         typ = _label_type(value)
         if not typ:
-            log.skip(path, None, f"tier {tier!r}: empty annotation at [{start:.3f}, {end:.3f}] in a '*' tier (no type)")
+            log.skip(path, line, f"tier {tier!r}: empty annotation at [{start:.3f}, {end:.3f}] in a '*' tier (no type)")
             return
         if typ not in cfg.event_types:
-            log.skip(path, None, f"tier {tier!r}: annotation value {value!r} is not an event type in annotations.event_types")
+            log.skip(path, line, f"tier {tier!r}: annotation value {value!r} is not an event type in annotations.event_types")
             return
     if start < 0 or end < start:
-        log.bad(ParseError(path, None, f"tier {tier!r}: annotations with 0 <= start <= end", f"[{start}, {end}]"))
+        log.bad(ParseError(path, line, f"tier {tier!r}: annotations with 0 <= start <= end", f"[{start}, {end}]"))
         return
-    out.append((idx, Event(typ, start, end, source, cfg.precision_s), None))
+    out.append((idx, Event(typ, start, end, source, cfg.precision_s), line))
+
+
+_ANNOTATION_ID = re.compile(r'ANNOTATION_ID\s*=\s*"([^"]*)"')
+
+
+def _annotation_lines(path: Path) -> dict[str, int]:
+    """``ANNOTATION_ID`` -> line of an ELAN file (pympi keeps no positions)."""
+    out: dict[str, int] = {}
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for i, raw in enumerate(f, start=1):
+            if "ANNOTATION_ID" in raw:
+                for m in _ANNOTATION_ID.finditer(raw):
+                    out.setdefault(m.group(1), i)
+    return out
+
+
+def _eaf_rows(eaf: object, tier: str, lines: Mapping[str, int], path: Path) -> list[tuple[float | None, float | None, str, int | None]]:
+    """``(start_ms, end_ms, value, line)`` of a tier; reference annotations take their parent's times."""
+    aligned, refs = eaf.tiers[tier][0], eaf.tiers[tier][1]  # type: ignore[attr-defined]
+    slots = eaf.timeslots  # type: ignore[attr-defined]
+    rows: list[tuple[float | None, float | None, str, int | None]] = []
+    for aid, (ts1, ts2, value, _) in aligned.items():
+        rows.append((slots.get(ts1), slots.get(ts2), value or "", lines.get(aid)))
+    for aid, (ref, value, _, _) in refs.items():
+        parent = eaf.get_parent_aligned_annotation(ref)  # type: ignore[attr-defined]
+        rows.append((slots.get(parent[0]), slots.get(parent[1]), value or "", lines.get(aid)))
+    return rows
 
 
 def read_eaf(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log: SkipLog) -> list[Located]:
-    """Events from the mapped tiers of an ELAN file (times in ms in the file)."""
-    from pympi.Elan import Eaf
+    """Events from the mapped tiers of an ELAN file (times in ms in the file).
 
+    Each event carries the line of its ``ANNOTATION_ID`` in the file.
+
+    Raises:
+        MissingDependencyError: ``pympi-ling`` is not installed (``pip install "dyad[annotations]"``).
+    """
+    elan = _require("pympi.Elan", "pympi-ling", path, "ELAN .eaf files")
     try:
-        eaf = Eaf(str(path))
+        eaf = elan.Eaf(str(path))
     except Exception as exc:  # pympi wraps XML errors in a plain Exception without the position
         try:
             ET.parse(str(path))
@@ -141,6 +191,7 @@ def read_eaf(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log
             return []
         log.bad(ParseError(path, None, "an ELAN (.eaf) annotation document", f"{type(exc).__name__}: {exc}"))
         return []
+    lines = _annotation_lines(path)
     out: list[Located] = []
     for tier in eaf.get_tier_names():
         target = tier_target(tier, speakers, cfg)
@@ -148,15 +199,18 @@ def read_eaf(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log
             log.skip(path, None, f"tier {tier!r} is not mapped to (speaker, event type); see annotations.tiers")
             continue
         try:
-            rows = eaf.get_annotation_data_for_tier(tier)
+            rows = _eaf_rows(eaf, tier, lines, path)
         except Exception as exc:
             log.bad(ParseError(path, None, f"readable annotations in tier {tier!r}", f"{type(exc).__name__}: {exc}"))
             continue
-        for row in sorted(rows, key=lambda r: (r[0], r[1])):
-            start_ms, end_ms, value = row[0], row[1], (row[2] or "")
+        for start_ms, end_ms, value, line in sorted(rows, key=lambda r: (r[0] is None, r[0] or 0, r[1] or 0)):
+            if start_ms is None or end_ms is None:
+                log.bad(ParseError(path, line, f"tier {tier!r}: a time-aligned annotation (both time slots with a TIME_VALUE)",
+                                   value))
+                continue
             if cfg.skip_empty_values and not value.strip():
                 continue
-            _emit(out, path, tier, target, start_ms / 1000.0, end_ms / 1000.0, value, f"elan:{tier}", cfg, log)
+            _emit(out, path, tier, target, start_ms / 1000.0, end_ms / 1000.0, value, f"elan:{tier}", cfg, log, line)
     return out
 
 
@@ -169,9 +223,12 @@ def _textgrid_tiers(path: Path) -> list[tuple[str, bool, list[tuple[float, float
     Praat is the reference TextGrid implementation (text, short and binary formats, any
     encoding Praat writes); pympi's TextGrid parser was measured to read a malformed number
     as 0.0 without complaint, so it is not used here.
+
+    Raises:
+        MissingDependencyError: ``praat-parselmouth`` is not installed.
     """
-    import parselmouth
-    from parselmouth.praat import call
+    parselmouth = _require("parselmouth", "praat-parselmouth", path, "Praat TextGrid files")
+    call = _require("parselmouth.praat", "praat-parselmouth", path, "Praat TextGrid files").call
 
     tg = parselmouth.read(str(path))
     if not isinstance(tg, parselmouth.TextGrid):
@@ -198,12 +255,28 @@ def _textgrid_tiers(path: Path) -> list[tuple[str, bool, list[tuple[float, float
 def read_textgrid(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig, log: SkipLog) -> list[Located]:
     """Events from the mapped tiers of a Praat TextGrid (parsed by Praat via parselmouth).
 
-    Empty intervals are the gaps Praat stores between labels and are never events; a point
-    tier gives point events (``start == end``). A malformed file is a :class:`ParseError`
-    with the line Praat reports.
+    A text-format file is first validated line by line (:func:`dyad.corpus.textgrid.scan_textgrid`:
+    numbers where numbers belong, tiers inside the grid, item counts equal to the declared
+    sizes), because Praat silently misreads some malformed files; each event then carries the
+    line of its interval or point. Empty intervals are the gaps Praat stores between labels
+    and are never events; a point tier gives point events (``start == end``). A malformed
+    file is a :class:`ParseError` naming the line.
+
+    Raises:
+        MissingDependencyError: ``praat-parselmouth`` is not installed.
     """
+    from dyad.corpus.textgrid import scan_textgrid
+
+    _require("parselmouth", "praat-parselmouth", path, "Praat TextGrid files")
+    try:
+        scanned = scan_textgrid(path)
+    except ParseError as exc:
+        log.bad(exc)
+        return []
     try:
         tiers = _textgrid_tiers(path)
+    except MissingDependencyError:
+        raise
     except CorpusError as exc:
         log.bad(exc, file=path)
         return []
@@ -214,15 +287,18 @@ def read_textgrid(path: Path, speakers: Sequence[Speaker], cfg: AnnotationConfig
         log.bad(ParseError(path, int(m.group(1)) if m else None, "a Praat TextGrid (text or binary)", first))
         return []
     out: list[Located] = []
-    for name, is_interval, items in tiers:
+    for k, (name, is_interval, items) in enumerate(tiers):
         target = tier_target(name, speakers, cfg)
         if target is None:
             log.skip(path, None, f"tier {name!r} is not mapped to (speaker, event type); see annotations.tiers")
             continue
-        for start, end, label in items:
+        lines: list[int | None] = [None] * len(items)
+        if scanned is not None and k < len(scanned.tiers) and len(scanned.tiers[k].items) == len(items):
+            lines = [it[3] for it in scanned.tiers[k].items]
+        for (start, end, label), line in zip(items, lines):
             if is_interval and not (label or "").strip():
                 continue
-            _emit(out, path, name, target, float(start), float(end), label or "", f"textgrid:{name}", cfg, log)
+            _emit(out, path, name, target, float(start), float(end), label or "", f"textgrid:{name}", cfg, log, line)
     return out
 
 
@@ -236,14 +312,14 @@ def read_annotation_file(path: Path, speakers: Sequence[Speaker], cfg: Annotatio
     raise CorpusError(f"{path}: not an annotation file (expected .eaf or .TextGrid)")
 
 
-def annotation_files(folders: Sequence[Path], dialog_id: str) -> list[Path]:
-    """The ``<dialog>.eaf`` / ``<dialog>.TextGrid`` files of a dialog in ``folders``."""
+def annotation_files(folders: Sequence[Path], dialog_id: str | None = None) -> list[Path]:
+    """The ``<dialog>.eaf`` / ``<dialog>.TextGrid`` files in ``folders`` (of one dialog, or all)."""
     out: list[Path] = []
     for folder in folders:
         if not folder.is_dir():
             continue
         for p in sorted(folder.iterdir()):
-            if p.is_file() and p.stem == dialog_id and p.suffix.lower() in ANNOTATION_SUFFIXES:
+            if p.is_file() and p.suffix.lower() in ANNOTATION_SUFFIXES and (dialog_id is None or p.stem == dialog_id):
                 out.append(p)
     return out
 
@@ -265,6 +341,7 @@ def read_events_table(
     *,
     default_source: str,
     default_precision: float,
+    unread: Mapping[str, str] | None = None,
 ) -> list[tuple[str, int, Event, int]]:
     """Rows of an events table as ``(dialog id, speaker index, event, line)``.
 
@@ -274,12 +351,18 @@ def read_events_table(
         log: skip policy.
         default_source: ``source`` of rows that have none.
         default_precision: ``precision`` of rows that have none.
+        unread: dialogs that exist but were not read, id -> why (``"is not selected ..."``):
+            their rows are counted skips, never malformed (even when strict).
     """
+    unread = unread or {}
     out: list[tuple[str, int, Event, int]] = []
     for row in read_table(path, EVENT_COLUMNS, EVENT_OPTIONAL, log=log):
         try:
             dialog = row.require("dialog")
             speakers = lookup(dialog)
+            if speakers is None and dialog in unread:
+                log.skip(row.file, row.line, f"row of dialog {dialog}, which {unread[dialog]}")
+                continue
             if speakers is None:
                 raise ParseError(row.file, row.line, "a dialog listed in the corpus", dialog)
             idx = resolve_speaker(row.require("speaker"), speakers)
@@ -301,7 +384,12 @@ def add_event(dialog: Dialog, idx: int, ev: Event, file: Path | str, line: int |
 
 
 def merge_annotations(
-    dialogs: Sequence[Dialog], folders: Sequence[Path], cfg: AnnotationConfig, log: SkipLog
+    dialogs: Sequence[Dialog],
+    folders: Sequence[Path],
+    cfg: AnnotationConfig,
+    log: SkipLog,
+    *,
+    unread: Mapping[str, str] | None = None,
 ) -> int:
     """Merge annotation files into ``dialogs``; return the number of events added.
 
@@ -311,7 +399,14 @@ def merge_annotations(
             files and, optionally, events tables (``*.tsv`` / ``*.csv``).
         cfg: tier mapping.
         log: skip policy.
+        unread: dialogs of the corpus that exist but were not read, id -> why (not selected
+            by ``sessions``/``dialogs``, or skipped): their rows and files are counted skips,
+            not errors. Rows and files naming any other dialog are malformed.
+
+    Raises:
+        MissingDependencyError: a file needs a parser that is not installed (always raised).
     """
+    unread = unread or {}
     by_id = {d.id: d for d in dialogs}
     n = 0
     for folder in folders:
@@ -325,18 +420,28 @@ def merge_annotations(
                 log,
                 default_source=f"annotation:{table.name}",
                 default_precision=cfg.precision_s,
+                unread=unread,
             )
             for dialog_id, idx, ev, line in rows:
                 add_event(by_id[dialog_id], idx, ev, table, line, log)
                 n += 1
-    for d in dialogs:
-        for f in annotation_files(list(folders), d.id):
-            try:
-                located = read_annotation_file(f, d.speakers, cfg, log)
-            except CorpusError as exc:
-                log.bad(exc, file=f)
-                continue
-            for idx, ev, line in located:
-                add_event(d, idx, ev, f, line, log)
-                n += 1
+    for f in annotation_files(list(folders)):
+        d = by_id.get(f.stem)
+        if d is None:
+            if f.stem in unread:
+                log.skip(f, None, f"annotations of dialog {f.stem}, which {unread[f.stem]}")
+            else:
+                log.bad(CorpusError(f"{f}: expected an annotation file named after a dialog of the corpus "
+                                    f"(<dialog>.eaf / <dialog>.TextGrid); {f.stem!r} is none"), file=f)
+            continue
+        try:
+            located = read_annotation_file(f, d.speakers, cfg, log)
+        except MissingDependencyError:
+            raise
+        except CorpusError as exc:
+            log.bad(exc, file=f)
+            continue
+        for idx, ev, line in located:
+            add_event(d, idx, ev, f, line, log)
+            n += 1
     return n

@@ -7,6 +7,16 @@ config selects the reader and its options in one place::
 
 All other fields are keyword arguments of the reader (``read_generic(**fields)``,
 ``read_iemocap(**fields)``).
+
+Hydra binding: importing this module stores each schema in Hydra's ConfigStore as
+``schema/corpus/<reader>``, which ``conf/corpus/<reader>.yaml`` extends. The composed corpus
+node is then typed (an unknown key or a wrong type fails at compose time) and its
+user-keyed maps (:data:`OPEN_KEYS`: ``channel_overrides``, ``mocap_aliases``,
+``annotations.tiers``) accept new keys, so these overrides work as typed::
+
+    dyad run corpus=iemocap corpus.channel_overrides.Ses01M_script01_1=FM
+    dyad run corpus=iemocap 'corpus.channel_overrides={Ses01M_script01_1: FM}'
+    dyad run corpus=generic '+corpus.annotations.tiers={Smile A: "0:smile"}'   # + works too
 """
 
 from __future__ import annotations
@@ -17,11 +27,14 @@ from typing import Any, Mapping
 from dyad.corpus.model import KNOWN_EVENT_TYPES, Corpus
 
 __all__ = [
+    "OPEN_KEYS",
     "AnnotationConfig",
     "GenericConfig",
     "IemocapConfig",
     "coerce_config",
     "read_corpus_from_config",
+    "register_corpus_schemas",
+    "schema_node",
 ]
 
 
@@ -203,3 +216,48 @@ def read_corpus_from_config(cfg: Any) -> Corpus:
         options = OmegaConf.to_container(cfg, resolve=True)
     name = options.pop("reader")
     return read_corpus(name, **options)
+
+
+#: Per reader config: the dict fields keyed by the user (dialog ids, tier names). They stay
+#: open to new keys inside Hydra's otherwise closed (struct) composed config.
+OPEN_KEYS: dict[type, tuple[str, ...]] = {
+    GenericConfig: ("annotations.tiers",),
+    IemocapConfig: ("channel_overrides", "mocap_aliases", "annotations.tiers"),
+}
+
+
+def schema_node(cls: type) -> Any:
+    """``OmegaConf.structured(cls)`` with the :data:`OPEN_KEYS` maps open to new keys.
+
+    Examples:
+        >>> node = schema_node(IemocapConfig)
+        >>> from omegaconf import OmegaConf
+        >>> OmegaConf.set_struct(node, True)
+        >>> node.channel_overrides["Ses01M_script01_1"] = "FM"   # a new key in a struct config
+        >>> dict(node.channel_overrides)
+        {'Ses01M_script01_1': 'FM'}
+    """
+    from omegaconf import OmegaConf
+
+    node = OmegaConf.structured(cls)
+    for key in OPEN_KEYS.get(cls, ()):
+        # an explicit flag on the child wins over the struct flag Hydra sets on the root
+        OmegaConf.select(node, key)._set_flag("struct", False)
+    return node
+
+
+def register_corpus_schemas() -> None:
+    """Store the reader schemas in Hydra's ConfigStore as ``schema/corpus/<reader>`` (idempotent).
+
+    ``conf/corpus/generic.yaml`` and ``conf/corpus/iemocap.yaml`` list them in their defaults.
+    """
+    try:
+        from hydra.core.config_store import ConfigStore
+    except ImportError:  # pragma: no cover - hydra-core is a dependency; readers work without it
+        return
+    cs = ConfigStore.instance()
+    for name, cls in (("generic", GenericConfig), ("iemocap", IemocapConfig)):
+        cs.store(group="schema/corpus", name=name, node=schema_node(cls))
+
+
+register_corpus_schemas()

@@ -34,3 +34,10 @@ class ParseError(CorpusError):
 
 class AudioError(CorpusError):
     """A truncated, corrupt or unreadable audio file."""
+
+
+class MissingDependencyError(CorpusError):
+    """An optional dependency needed for this input is not installed (names the extra).
+
+    Never a malformed-file skip: it is raised whatever ``strict`` says.
+    """

@@ -57,7 +57,8 @@ __all__ = [
 DIALOG_RE = re.compile(r"Ses\d{2}[MF]_(?:impro|script)\d{2}[ab]?(?:_\d[ab]?)?")
 #: ``<utt> [start-end]: text``; the id is checked against the dialog separately.
 _LINE_RE = re.compile(r"^(?P<utt>Ses\S+)\s+\[(?P<times>[^\]]*)\]:?\s?(?P<text>.*)$")
-_TIMES_RE = re.compile(r"^\s*(?P<start>[0-9]+(?:\.[0-9]*)?)\s*-\s*(?P<end>[0-9]+(?:\.[0-9]*)?)\s*$")
+# signs are accepted here so that a negative time is reported as such, not as "malformed"
+_TIMES_RE = re.compile(r"^\s*(?P<start>-?[0-9]+(?:\.[0-9]*)?)\s*-\s*(?P<end>-?[0-9]+(?:\.[0-9]*)?)\s*$")
 UTTERANCE_RE = re.compile(r"^(?P<dialog>.+)_(?P<who>[MF])(?P<num>[X\d]{2}\d)$")
 _SESSION_RE = SESSION_RE
 _EMO_RE = re.compile(r"^\[(?P<start>[\d.]+)\s*-\s*(?P<end>[\d.]+)\]\t(?P<utt>\S+)\t(?P<cat>\S+)\t\[(?P<vad>[^\]]*)\]")
@@ -81,8 +82,8 @@ def parse_transcription(path: Path, dialog_id: str, log: SkipLog) -> list[Uttera
     """The utterances of ``transcriptions/<dialog>.txt``.
 
     Lines that do not start with an utterance id (the release has some) are skipped and
-    counted; a line that starts with one of this dialog's utterance ids but has malformed
-    times, or an inverted or negative interval, is malformed (raises when strict).
+    counted; a line that starts with one of this dialog's utterance ids but has no or
+    malformed times, or an inverted or negative interval, is malformed (raises when strict).
     """
     out: list[Utterance] = []
     for i, raw in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), start=1):
@@ -92,6 +93,11 @@ def parse_transcription(path: Path, dialog_id: str, log: SkipLog) -> list[Uttera
         m = _LINE_RE.match(line)
         u = UTTERANCE_RE.match(m.group("utt")) if m else None
         if m is None or u is None or u.group("dialog") != dialog_id:
+            own = UTTERANCE_RE.match(line.split(maxsplit=1)[0].rstrip(":"))
+            if m is None and own is not None and own.group("dialog") == dialog_id:
+                # this dialog's utterance id without its times: a damaged line, not a note
+                log.bad(ParseError(path, i, "utterance times '[start-end]' after the utterance id", line))
+                continue
             log.skip(path, i, f"not an utterance line of {dialog_id} (expected '<utterance id> [start-end]: text'): {line[:60]!r}")
             continue
         t = _TIMES_RE.match(m.group("times"))
@@ -99,6 +105,9 @@ def parse_transcription(path: Path, dialog_id: str, log: SkipLog) -> list[Uttera
             log.bad(ParseError(path, i, "utterance times '[start-end]' in seconds", m.group("times")))
             continue
         start, end = float(t.group("start")), float(t.group("end"))
+        if start < 0 or end < 0:
+            log.bad(ParseError(path, i, "non-negative utterance times", f"[{m.group('times')}]"))
+            continue
         if end < start:
             log.bad(ParseError(path, i, "end >= start (not an inverted interval)", f"[{start}-{end}]"))
             continue
@@ -374,7 +383,8 @@ def _read_dialog(session_dir: Path, dialog_id: str, cfg: IemocapConfig, log: Ski
             margin = "n/a" if decision.margin_db is None else f"{decision.margin_db:.1f} dB"
             log.warn(wav, None, f"channel map of {dialog_id} is ambiguous (margin {margin}, solo speech probed: "
                      f"F {decision.probed_s[0]:.1f} s, M {decision.probed_s[1]:.1f} s); using {decision.order}; "
-                     f"set corpus.channel_overrides.{dialog_id} to fix it")
+                     f"if it is wrong, set corpus.channel_overrides.{dialog_id}=FM or =MF "
+                     f"(dyad inspect: --override {dialog_id}=FM)")
     n = info.frames_16k
     speakers = []
     for role in ("F", "M"):
@@ -471,10 +481,25 @@ def read_iemocap(
     return corpus
 
 
+def _dialog_ids(session_dir: Path) -> list[str]:
+    tdir = session_dir / "dialog" / "transcriptions"
+    if not tdir.is_dir():
+        return []
+    return sorted(t.stem for t in tdir.iterdir() if t.is_file() and t.suffix == ".txt" and DIALOG_RE.fullmatch(t.stem))
+
+
 def _read_sessions(base: Path, sessions: Sequence[Path], cfg: IemocapConfig) -> Corpus:
     log = SkipLog(cfg.strict)
     wanted = set(cfg.dialogs)
+    # every dialog of the release (a listing per session): what "not selected" and
+    # "unknown dialog" are decided against
+    in_tree = {did: sdir.name for sdir in _session_dirs(base, []) for did in _dialog_ids(sdir)}
+    for did in sorted(cfg.channel_overrides):
+        if did not in in_tree:
+            log.warn(base, None, f"corpus.channel_overrides names {did!r}, which is not a dialog of this corpus: "
+                     "the override has no effect (check the id, e.g. Ses01M_script01_1)")
     dialogs: list[Dialog] = []
+    unread: dict[str, str] = {}
     for sdir in sessions:
         tdir = sdir / "dialog" / "transcriptions"
         if not tdir.is_dir():
@@ -491,12 +516,18 @@ def _read_sessions(base: Path, sessions: Sequence[Path], cfg: IemocapConfig) -> 
             d = _read_dialog(sdir, t.stem, cfg, log)
             if d is not None:
                 dialogs.append(d)
+            else:
+                unread[t.stem] = "was not read (its skip is listed above)"
+    read_ids = {d.id for d in dialogs}
+    for did, session in in_tree.items():
+        if did not in read_ids and did not in unread:
+            unread[did] = "is not selected (corpus.sessions / corpus.dialogs)"
     if wanted:
-        missing = sorted(wanted - {d.id for d in dialogs})
+        missing = sorted(wanted - read_ids)
         for m in missing:
             log.skip(base, None, f"requested dialog {m} not found or unreadable")
     if cfg.annotations.dir:
-        merge_annotations(dialogs, [Path(cfg.annotations.dir)], cfg.annotations, log)
+        merge_annotations(dialogs, [Path(cfg.annotations.dir)], cfg.annotations, log, unread=unread)
         for d in dialogs:
             for s in d.speakers:
                 s.events.sort(key=lambda e: (e.start, e.end, e.type))

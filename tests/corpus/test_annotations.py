@@ -1,5 +1,7 @@
 """ELAN and TextGrid import: tier maps, '*' tiers, point tiers, unmapped tiers, malformed files."""
 
+import sys
+
 import pytest
 
 from dyad.corpus import CorpusError, ParseError, Speaker
@@ -130,7 +132,8 @@ def test_malformed_textgrid_names_line(tmp_path):
     p.write_text(TEXTGRID.replace("xmax = 2.25", "xmax = abc"))
     with pytest.raises(ParseError) as err:
         read_textgrid(p, SPEAKERS, AnnotationConfig(), SkipLog(strict=True))
-    assert err.value.line == 22 and "d.TextGrid:22: expected a Praat TextGrid" in str(err.value)
+    # line 21 holds the bad value (Praat itself reports line 22)
+    assert err.value.line == 21 and "d.TextGrid:21: expected a number for xmax" in str(err.value)
 
 
 def test_bad_annotation_file_in_corpus_is_counted(tmp_path):
@@ -164,3 +167,99 @@ def test_eaf_reference_tier_takes_parent_times(tmp_path):
     e.to_file(str(tmp_path / "r.eaf"))
     got = read_eaf(tmp_path / "r.eaf", SPEAKERS, AnnotationConfig(), SkipLog())
     assert [(i, ev.type, ev.start, ev.end) for i, ev, _ in got] == [(0, "smile", 1.0, 1.5), (1, "nod", 1.0, 1.5)]
+
+
+def _tg_lines():
+    return TEXTGRID.splitlines()
+
+
+def _with(line_no, text):
+    """TEXTGRID with 1-based line ``line_no`` replaced."""
+    lines = _tg_lines()
+    lines[line_no - 1] = text
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("line_no, text, expected, at", [
+    (12, "        xmin = abc", "a number for xmin (tier 1 'Behaviour F')", 12),  # Praat: "Wrong xmin", no line
+    (4, "xmin = abc", "a number for xmin (start of the grid)", 4),              # Praat: line 6
+    (14, "        intervals: size = 3", "(a quoted string: tier 2 of 2", 27),   # Praat: silently reads 3 of 4
+    (14, "        intervals: size = 5", "interval 5 of 5", 31),
+    (13, "        xmax = 9", "tier 1 'Behaviour F' inside the grid [0.0, 5.0]", 13),  # Praat: accepted
+    (16, "            xmin 0", "'xmin = '", 16),                                 # Praat: accepted
+    (7, "size = 3", "tier 3 of 3", 39),
+    (20, "            xmin = 1.25", "xmin >= the previous interval's xmax (1.5)", 20),  # overlapping intervals
+    (38, "            number = 7", "a time in order inside the tier", 38),
+    (32, "        class = \"Tier\"", 'class "IntervalTier" or "TextTier"', 32),
+    (18, '            text = "unterminated', "expected", None),
+])
+def test_textgrid_prescan_names_the_line(tmp_path, line_no, text, expected, at):
+    p = tmp_path / "d.TextGrid"
+    p.write_text(_with(line_no, text))
+    with pytest.raises(ParseError) as err:
+        read_textgrid(p, SPEAKERS, AnnotationConfig(tiers={"Behaviour F": "F:*"}), SkipLog(strict=True))
+    assert expected in str(err.value), str(err.value)
+    assert err.value.line is not None and err.value.file == str(p)
+    if at is not None:
+        assert err.value.line == at, str(err.value)
+    log = SkipLog()  # default mode: the file is a counted skip, with its line
+    assert read_textgrid(p, SPEAKERS, AnnotationConfig(tiers={"Behaviour F": "F:*"}), log) == []
+    assert len(log.skipped) == 1 and log.skipped[0].line == err.value.line
+
+
+def test_textgrid_short_format_is_scanned(tmp_path):
+    from dyad.corpus.textgrid import scan_textgrid
+
+    import parselmouth
+
+    src = tmp_path / "long.TextGrid"
+    src.write_text(TEXTGRID)
+    short = tmp_path / "short.TextGrid"
+    parselmouth.read(str(src)).save(str(short), parselmouth.Data.FileFormat.SHORT_TEXT)
+    grid = scan_textgrid(short)
+    assert not grid.long_format and [len(t.items) for t in grid.tiers] == [4, 1]
+    lines = short.read_text().splitlines()
+    i = lines.index("2.25")  # the smile's xmax
+    lines[i] = "abc"
+    short.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ParseError, match=rf"short\.TextGrid:{i + 1}: expected a number for xmax"):
+        scan_textgrid(short)
+
+
+def test_textgrid_events_carry_their_line(tmp_path):
+    p = tmp_path / "d.TextGrid"
+    p.write_text(TEXTGRID)
+    got = read_textgrid(p, SPEAKERS, AnnotationConfig(tiers={"Behaviour F": "F:*"}), SkipLog())
+    assert [line for _, _, line in got] == [20, 24, 38]  # the xmin of each interval, the point's time
+
+
+def test_inverted_elan_annotation_names_its_line(tmp_path):
+    p = _eaf(tmp_path / "d.eaf", {"F_smile": [(1000, 1500, "x"), (3000, 3500, "y")]})
+    text = p.read_text()
+    # swap the second annotation's time slots: end before start
+    import re
+    ids = re.findall(r'ANNOTATION_ID="([^"]+)" TIME_SLOT_REF1="([^"]+)" TIME_SLOT_REF2="([^"]+)"', text)
+    aid, ts1, ts2 = ids[1]
+    text = text.replace(f'TIME_SLOT_REF1="{ts1}" TIME_SLOT_REF2="{ts2}"', f'TIME_SLOT_REF1="{ts2}" TIME_SLOT_REF2="{ts1}"')
+    p.write_text(text)
+    line = next(i for i, ln in enumerate(text.splitlines(), start=1) if f'ANNOTATION_ID="{aid}"' in ln)
+    with pytest.raises(ParseError) as err:
+        read_eaf(p, SPEAKERS, AnnotationConfig(), SkipLog(strict=True))
+    assert err.value.line == line and "0 <= start <= end" in str(err.value)
+    log = SkipLog()
+    got = read_eaf(p, SPEAKERS, AnnotationConfig(), log)
+    first = next(i for i, ln in enumerate(text.splitlines(), start=1) if f'ANNOTATION_ID="{ids[0][0]}"' in ln)
+    assert [(e.start, e.end, ln) for _, e, ln in got] == [(1.0, 1.5, first)]
+    assert [(s.line, "0 <= start <= end" in s.reason) for s in log.skipped] == [(line, True)]
+
+
+@pytest.mark.parametrize("module, kind", [("pympi", "eaf"), ("parselmouth", "textgrid")])
+def test_missing_parser_names_the_extra(tmp_path, monkeypatch, module, kind):
+    spec = make_generic_corpus(tmp_path / "c", n_dialogs=1, annotations=kind, head=False)
+    for name in [m for m in sys.modules if m == module or m.startswith(module + ".")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, module, None)  # import raises ImportError
+    for strict in (False, True):  # never a malformed-file skip
+        with pytest.raises(CorpusError, match=r'pip install "dyad\[annotations\]"') as err:
+            read_generic(spec.root, strict=strict)
+        assert "dyad00." in str(err.value)
