@@ -273,23 +273,40 @@ def test_bootstrap_ci_resamples_whole_dialogs():
 
 
 def test_windowed_long_horizon_matches_pure_and_does_not_overflow():
-    # Drifting log-ratios (spread > 300 nats inside a chunk) take the exact per-step path;
-    # mixed with well-behaved episodes that take the factorised one, merged across chunks.
-    T = 400
+    # Episode 0 is a "V" of log-ratios: 150 frames of ln 1.8 then ln 0.04 (= -3.2 nats each),
+    # so C's detrended spread inside a chunk is far above 300 nats: chunks are halved and
+    # end on the exact per-step path. Episode 1 is well behaved (factorised path). Both are
+    # merged across chunks with the running per-step scale.
+    import evaluation.ope as ope
+
+    T = 300
     g = torch.Generator().manual_seed(7)
-    lengths = [T + 30, T + 5, T + 60]
+    lengths = [T + 40, T + 20]
     ep = torch.cat([torch.full((n,), i) for i, n in enumerate(lengths)])
     fr = torch.cat([torch.arange(n) for n in lengths])
     n = ep.numel()
     r = torch.rand(n, generator=g, dtype=torch.float64)
     pb = torch.full((n,), 0.5, dtype=torch.float64)
-    pe = torch.where(ep == 0, 0.9, torch.rand(n, generator=g, dtype=torch.float64) * 0.4 + 0.3)  # episode 0: 1.8^t
+    pe = torch.rand(n, generator=g, dtype=torch.float64) * 0.4 + 0.3
+    pe[:lengths[0]] = torch.where(fr[:lengths[0]] < 150, 0.9, 0.02).double()
     w = make_windows(ep, fr, T, group=ep)
     o = w.order
     R, E, B = gather_windows(r[o], w), gather_windows(pe[o], w), gather_windows(pb[o], w)
-    for block in (1 << 19, 3 * T):
-        est = estimates(window_statistics(r, pe, pb, w, 0.999, block_elems=block))
-        assert float(est["step_wis"]) == pytest.approx(float(step_wis(R, E, B, 0.999)), rel=1e-10)
-        assert float(est["weighted_is"]) == pytest.approx(float(weighted_is(R, E, B, 0.999)), rel=1e-10)
-        assert est["ess"].tolist() == pytest.approx(effective_sample_size(E, B).tolist(), rel=1e-9)
-        assert math.isfinite(float(est["step_wis"]))
+    calls = {"stepwise": 0}
+    real = ope._chunk_stepwise
+
+    def counting(*a):
+        calls["stepwise"] += 1
+        return real(*a)
+
+    ope._chunk_stepwise = counting
+    try:
+        est = estimates(window_statistics(r, pe, pb, w, 0.999))
+    finally:
+        ope._chunk_stepwise = real
+    assert calls["stepwise"] >= 1  # the wide chunk really took the exact path
+    assert float(est["step_wis"]) == pytest.approx(float(step_wis(R, E, B, 0.999)), rel=1e-10)
+    assert float(est["weighted_is"]) == pytest.approx(float(weighted_is(R, E, B, 0.999)), rel=1e-10)
+    assert float(est["per_decision_is"]) == pytest.approx(float(per_decision_is(R, E, B, 0.999)), rel=1e-10)
+    assert est["ess"].tolist() == pytest.approx(effective_sample_size(E, B).tolist(), rel=1e-9)
+    assert math.isfinite(float(est["step_wis"]))
