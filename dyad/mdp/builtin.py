@@ -49,9 +49,15 @@ def builtin_dialog() -> BuiltinDialog:
     from dyad.mdp.wiring import resolve_action_space
     from dyad.rewards import RewardConfig
 
+    import dyad
+    from dyad.mdp.simulated import builtin_sim_config
+
     feats, reward, space = FeatureConfig(), RewardConfig(), resolve_action_space(None)
+    # Keyed by every config that shapes it (and the dyad version), so a changed default
+    # anywhere upstream gives a new built-in dialog rather than a stale cached one.
     key = hashlib.sha256(json.dumps(
-        [BUILTIN_VERSION, BUILTIN_SEED, BUILTIN_DIALOG_INDEX, BUILTIN_DURATION_S, plain(feats), plain(reward), plain(space)],
+        [BUILTIN_VERSION, getattr(dyad, "__version__", ""), BUILTIN_SEED, BUILTIN_DIALOG_INDEX, BUILTIN_DURATION_S,
+         plain(builtin_sim_config()), plain(feats), plain(reward), plain(space)],
         sort_keys=True, default=str).encode()).hexdigest()[:16]
     path = cache_root() / f"dialog-{key}.npz"
     names = tuple(feature_names(feats))

@@ -183,15 +183,21 @@ class PaceReward:
         return r[:, frame]
 
 
+def builtin_sim_config() -> Any:
+    """The simulator's default config, shrunk to built-in-size dialogs."""
+    from dyad.mdp.builtin import BUILTIN_DURATION_S, BUILTIN_SEED
+    from dyad.simulate.config import SimConfig
+
+    return SimConfig(seed=BUILTIN_SEED, sessions=1, dialogs_per_session=1, minutes=BUILTIN_DURATION_S / 60.0)
+
+
 def builtin_partner(dialog_index: int = 0, *, action_names: Sequence[str] = ("none", "laugh"), audio: bool = True) -> Any:
     """A fresh simulated dyad of the built-in size (no corpus on disk needed)."""
     from dyad.mdp.builtin import BUILTIN_DURATION_S, BUILTIN_SEED
-    from dyad.simulate.config import SimConfig
     from dyad.simulate.partner import InteractivePartner
 
-    cfg = SimConfig(seed=BUILTIN_SEED, sessions=1, dialogs_per_session=1, minutes=BUILTIN_DURATION_S / 60.0)
-    return InteractivePartner(cfg, seed=BUILTIN_SEED, dialog_index=dialog_index, duration_s=BUILTIN_DURATION_S,
-                              action_names=tuple(action_names), audio=audio)
+    return InteractivePartner(builtin_sim_config(), seed=BUILTIN_SEED, dialog_index=dialog_index,
+                              duration_s=BUILTIN_DURATION_S, action_names=tuple(action_names), audio=audio)
 
 
 def default_simulator(mdp: MdpConfig, n_dialogs: int = 4) -> tuple[Callable[[int, np.random.Generator], SimulatedBackend], int, tuple[str, ...], tuple[str, ...]]:

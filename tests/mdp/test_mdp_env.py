@@ -66,6 +66,8 @@ def test_no_argument_env_runs():
         warnings.simplefilter("ignore")
         env = DyadParallelEnv()
     obs, infos = env.reset(seed=0)
+    # the built-in dialog is chosen so that both recorded speakers laugh (something to see)
+    assert (env.dialogs[0].actions > 0).any(axis=1).all()
     assert set(obs) == {"speaker_0", "speaker_1"}
     assert obs["speaker_0"].shape == (env.n_features,) and env.n_actions == len(env.action_names)
     steps = 0
