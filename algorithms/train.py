@@ -241,11 +241,12 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
     else:
         actor = make_qvalue_actor(qnet, group_key)
         if cfg.objective == "bc":
-            loss_module = BCLoss(actor)
+            loss_module = BCLoss(qnet, group_key=group_key)
         elif cfg.objective == "cql":
             loss_module = make_cql_loss(actor, gamma=cfg.gamma, loss_function=cfg.loss_function)
         elif cfg.target == "iteration":
-            loss_module = NFQLoss(actor, gamma=cfg.gamma, loss_function=cfg.loss_function)
+            loss_module = NFQLoss(qnet, gamma=cfg.gamma, loss_function=cfg.loss_function,
+                                  group_key=group_key)
         else:
             loss_module = make_dqn_loss(actor, gamma=cfg.gamma, loss_function=cfg.loss_function,
                                         double_dqn=cfg.double_dqn)
@@ -299,7 +300,8 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
 
     # ---- resume -------------------------------------------------------------------------------
     identity = {"format": CHECKPOINT_FORMAT, "config": cfg.to_dict(), "policy": policy_cfg.to_dict(),
-                "seed": seed, "n": n, "n_actions": n_actions, "in_features": in_features}
+                "seed": seed, "n": n, "n_actions": n_actions, "in_features": in_features,
+                "data": _fingerprint(data)}
     step, history, resumed_from = 0, [], None
     acc = _new_accumulator()
     state = load_checkpoint(ckpt_dir) if (ckpt_dir is not None and cfg.resume) else None
@@ -435,6 +437,13 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
     pbar.close()
     return TrainResult(qnet=qfunction, history=history, config=cfg, policy=policy_cfg, steps=step,
                        steps_per_epoch=steps_per_epoch, resumed_from_step=resumed_from)
+
+
+@torch.no_grad()
+def _fingerprint(data: TensorDictBase) -> tuple[float, ...]:
+    """Cheap content summary of the training tuples (a checkpoint is only resumed on the same data)."""
+    return tuple(round(float(data.get(key).to(torch.float64).sum()), 6)
+                 for key in (schema.OBSERVATION, schema.ACTION, schema.REWARD, schema.NEXT_OBSERVATION))
 
 
 def _clip(params: list[torch.Tensor], max_norm: float | None) -> None:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.modules import QValueActor
 from torchrl.objectives import LossModule
 
+from algorithms.networks import GroupedQNetwork
 from dyad.mdp import schema
 
 
@@ -17,7 +17,7 @@ class BCLoss(LossModule):
     greedy policy ``argmax`` is the most likely logged action in each state.
 
     Examples:
-        >>> loss = BCLoss(actor)                                         # doctest: +SKIP
+        >>> loss = BCLoss(qnet)                                         # doctest: +SKIP
         >>> loss(batch)["loss"].backward()                               # doctest: +SKIP
     """
 
@@ -26,17 +26,17 @@ class BCLoss(LossModule):
     value_network_params: torch.nn.Module
     default_value_estimator = None
 
-    def __init__(self, value_network: QValueActor) -> None:
+    def __init__(self, value_network: GroupedQNetwork, *, group_key: str | None = None) -> None:
         super().__init__()
         self.convert_to_functional(value_network, "value_network", create_target_params=False)
+        self.group_key = group_key
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        td_copy = tensordict.select(*self.value_network.in_keys, strict=False)
-        with self.value_network_params.to_module(self.value_network):
-            self.value_network(td_copy)
-        logits = td_copy.get("action_value")
+        # the online parameters are the module's own Parameter objects: call it directly
+        group = None if self.group_key is None else tensordict.get(self.group_key)
+        logits = self.value_network(tensordict.get(schema.OBSERVATION), group)
         loss = torch.nn.functional.cross_entropy(logits, tensordict.get(schema.ACTION))
         return TensorDict({"loss": loss}, batch_size=[])

@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.modules import QValueActor
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
+from algorithms.networks import GroupedQNetwork
 from dyad.mdp import schema
 
 #: key of the precomputed regression target y_i in a minibatch
@@ -30,14 +30,15 @@ class NFQLoss(LossModule):
     """Regression of Q(s, a) on NFQ's frozen targets.
 
     Args:
-        value_network: the Q-value actor (writes ``action_value`` [B, A]).
+        value_network: the Q-network (``GroupedQNetwork``: ``(observation, group) -> [B, A]``).
 
     Keyword Args:
         gamma: discount factor.
         loss_function: ``"smooth_l1"``, ``"l2"`` or ``"l1"``.
+        group_key: the id key an asymmetric network routes on, or ``None``.
 
     Examples:
-        >>> loss = NFQLoss(actor, gamma=0.99)                            # doctest: +SKIP
+        >>> loss = NFQLoss(qnet, gamma=0.99)                            # doctest: +SKIP
         >>> loss.freeze()                                                # doctest: +SKIP
         >>> y = loss.compute_targets(train)                              # doctest: +SKIP
         >>> batch.set(NFQ_TARGET, y[idx]); loss(batch)["loss"].backward()   # doctest: +SKIP
@@ -49,12 +50,17 @@ class NFQLoss(LossModule):
     target_value_network_params: torch.nn.Module
     default_value_estimator = None
 
-    def __init__(self, value_network: QValueActor, *, gamma: float = 0.99,
-                 loss_function: str = "smooth_l1") -> None:
+    def __init__(self, value_network: GroupedQNetwork, *, gamma: float = 0.99,
+                 loss_function: str = "smooth_l1", group_key: str | None = None) -> None:
         super().__init__()
         self.convert_to_functional(value_network, "value_network", create_target_params=True)
         self.gamma = float(gamma)
         self.loss_function = loss_function
+        self.group_key = group_key
+
+    def _q(self, td: TensorDictBase, obs_key) -> torch.Tensor:
+        group = None if self.group_key is None else td.get(self.group_key)
+        return self.value_network(td.get(obs_key), group)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:  # no value estimator: targets are explicit
         pass
@@ -76,9 +82,7 @@ class NFQLoss(LossModule):
         with self.target_value_network_params.to_module(self.value_network):
             for start in range(0, data.batch_size[0], chunk_size):
                 chunk = data[start:start + chunk_size]
-                nxt = chunk.get(schema.NEXT).clone(False)
-                self.value_network(nxt)
-                max_next = nxt.get("action_value").max(-1).values
+                max_next = self._q(chunk, schema.NEXT_OBSERVATION).max(-1).values
                 reward = chunk.get(schema.REWARD).squeeze(-1)
                 not_term = (~chunk.get(schema.TERMINATED)).squeeze(-1).to(reward.dtype)
                 out.append(reward + self.gamma * not_term * max_next)
@@ -86,10 +90,10 @@ class NFQLoss(LossModule):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Mean regression loss of ``Q(s, a_logged)`` on ``tensordict[NFQ_TARGET]``."""
-        td_copy = tensordict.select(*self.value_network.in_keys, strict=False)
-        with self.value_network_params.to_module(self.value_network):
-            self.value_network(td_copy)
-        pred = td_copy.get("action_value").gather(-1, tensordict.get(schema.ACTION).unsqueeze(-1)).squeeze(-1)
+        # the online parameters are the module's own Parameter objects (convert_to_functional
+        # keeps them), so the module is called directly: no per-step parameter swap
+        q = self._q(tensordict, schema.OBSERVATION)
+        pred = q.gather(-1, tensordict.get(schema.ACTION).unsqueeze(-1)).squeeze(-1)
         target = tensordict.get(NFQ_TARGET).detach()
         loss = distance_loss(pred, target, self.loss_function).mean()
         return TensorDict({"loss": loss}, batch_size=[])

@@ -46,9 +46,9 @@ def _loss(kind):
     if kind == "cql":
         return net, make_cql_loss(actor, gamma=0.9)
     if kind == "nfq":
-        return net, NFQLoss(actor, gamma=0.9)
+        return net, NFQLoss(net, gamma=0.9)
     if kind == "bc":
-        return net, BCLoss(actor)
+        return net, BCLoss(net)
     torch.manual_seed(0)
     rnet = GroupedQNetwork(lambda: RecurrentQNetwork(F, A, rnn_hidden=8, hidden=[8]), 1, recurrent=True)
     return rnet, RecurrentTDLoss(rnet, gamma=0.9, burn_in=2)
@@ -140,7 +140,7 @@ def test_nfq_targets_frozen_while_fitting():
     with torch.no_grad():
         net = loss.value_network
         with loss.target_value_network_params.to_module(net):
-            q_next = net(td["next"].clone(False))["action_value"]
+            q_next = net(td["next", "observation"])
     expected = td["next", "reward"].squeeze(-1) + 0.9 * q_next.max(-1).values
     torch.testing.assert_close(loss.compute_targets(td), expected)
 
@@ -148,8 +148,7 @@ def test_nfq_targets_frozen_while_fitting():
 def test_nfq_regression_loss_is_zero_at_its_own_targets():
     _, loss = _loss("nfq")
     td = _batch()
-    with loss.value_network_params.to_module(loss.value_network):
-        q = loss.value_network(td.clone(False))["action_value"]
+    q = loss.value_network(td["observation"])
     td.set(NFQ_TARGET, q.gather(-1, td["action"][:, None]).squeeze(-1).detach())
     assert loss(td)["loss"].item() == pytest.approx(0.0, abs=1e-12)
 

@@ -111,6 +111,10 @@ def test_checkpoint_refuses_a_different_config(data, tmp_path):
         train(td, _cfg("dqn", epochs=1, lr=0.5), n_actions=2, ckpt_dir=tmp_path)
     with pytest.raises(ValueError, match="seed"):
         train(td, _cfg("dqn", epochs=1), n_actions=2, ckpt_dir=tmp_path, seed=9)
+    other = td.clone()
+    other["next", "reward"] = other["next", "reward"] + 1.0
+    with pytest.raises(ValueError, match="different data"):
+        train(other, _cfg("dqn", epochs=1), n_actions=2, ckpt_dir=tmp_path)
 
 
 def test_checkpoint_is_atomic_and_corruption_is_reported(data, tmp_path):
