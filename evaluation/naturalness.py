@@ -61,7 +61,8 @@ def run_length_segments(actions: np.ndarray, hop_s: float, n_actions: int | None
     vals = a[starts]
     for k in range(1, n_act):
         sel = vals == k
-        out[k] = np.stack([starts[sel] * hop_s, ends[sel] * hop_s], 1).astype(np.float64).reshape(-1, 2)
+        # rounded like ActionSpace.segments: 10 * 0.025 is 0.25, not 0.25000000000000006
+        out[k] = np.round(np.stack([starts[sel] * hop_s, ends[sel] * hop_s], 1).astype(np.float64).reshape(-1, 2), 9)
     return out
 
 
@@ -183,7 +184,8 @@ def naturalness(
     for side, acts in (("policy", pol[order]), ("human", hum[order])):
         for run in runs:
             for name, seg in _segments(acts[run], hop_s, n_actions, action_names, action_space).items():
-                durs[side].setdefault(name, []).append(seg[:, 1] - seg[:, 0])
+                # rounded so a duration on a bin edge (0.25 s) always lands in the same bin
+                durs[side].setdefault(name, []).append(np.round(seg[:, 1] - seg[:, 0], 9))
         for k in range(1, n_actions):
             active[side][action_names[k]] = float((acts == k).sum() * hop_s)
     total = len(pol) * hop_s
