@@ -26,6 +26,7 @@ __all__ = [
     "OfflineCollector",
     "build_dataset",
     "build_dataset_from_arrays",
+    "check_tuples",
     "loso_fold",
     "schema",
     "view",
@@ -35,6 +36,7 @@ __all__ = [
 _LAZY = {
     "DialogArrays": "dyad.mdp.tuples",
     "MdpError": "dyad.mdp.tuples",
+    "check_tuples": "dyad.mdp.tuples",
     "DyadDataset": "dyad.mdp.dataset",
     "build_dataset_from_arrays": "dyad.mdp.dataset",
     "build_dataset": "dyad.mdp.wiring",

@@ -271,3 +271,43 @@ def schema_row_spec(n_features: int, *, own_action: bool = False, n_actions: int
         row.set(schema.OWN_ACTION_STATE, torch.zeros(n_actions + 1, dtype=torch.float32))
         row.set(schema.NEXT_OWN_ACTION_STATE, torch.zeros(n_actions + 1, dtype=torch.float32))
     return row
+
+
+def check_tuples(td: TensorDict, *, n_features: int | None = None, n_actions: int | None = None) -> None:
+    """Check that a TensorDict follows the schema; raise :class:`MdpError` saying what is wrong.
+
+    For data built elsewhere (your own corpus pipeline, an online collection) before handing
+    it to the learners. Checks every key's presence, dtype and per-row shape, that ``done`` is
+    ``terminated | truncated``, and optionally the feature count and the action range.
+
+    Examples:
+        >>> check_tuples(dataset.td, n_actions=2)                              # doctest: +SKIP
+    """
+    if td.batch_dims != 1:
+        raise MdpError(f"tuples must be a 1-D batch [N], got batch size {tuple(td.batch_size)}")
+    F = n_features if n_features is not None else (
+        td.get(schema.OBSERVATION).shape[-1] if schema.OBSERVATION in td.keys() else None)
+    spec = schema_row_spec(F or 0, own_action=schema.OWN_ACTION_STATE in td.keys(),
+                           n_actions=(td.get(schema.OWN_ACTION_STATE).shape[-1] - 1)
+                           if schema.OWN_ACTION_STATE in td.keys() else None)
+    problems = []
+    for key in spec.keys(True, True):
+        want = spec.get(key)
+        if key not in td.keys(True, True):
+            problems.append(f"missing {key!r}")
+            continue
+        got = td.get(key)
+        if got.dtype != want.dtype:
+            problems.append(f"{key!r} has dtype {got.dtype}, expected {want.dtype}")
+        if tuple(got.shape[1:]) != tuple(want.shape):
+            problems.append(f"{key!r} has per-row shape {tuple(got.shape[1:])}, expected {tuple(want.shape)}")
+    if not problems:
+        done, term, trunc = td.get(schema.DONE), td.get(schema.TERMINATED), td.get(schema.TRUNCATED)
+        if not torch.equal(done, term | trunc):
+            problems.append("('next', 'done') is not terminated | truncated")
+        if n_actions is not None:
+            a = td.get(schema.ACTION)
+            if a.numel() and (int(a.min()) < 0 or int(a.max()) >= n_actions):
+                problems.append(f"actions outside [0, {n_actions}): min {int(a.min())}, max {int(a.max())}")
+    if problems:
+        raise MdpError("not in the tuple schema (dyad/mdp/schema.py): " + "; ".join(problems))

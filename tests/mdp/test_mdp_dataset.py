@@ -244,3 +244,23 @@ def test_in_place_edits_never_reach_the_cache(arrays, tmp_path):
     assert torch.equal(DyadDataset.load(ds.path).td[schema.OBSERVATION][:10], before)
     again = _build(arrays, tmp_path)
     assert again.reused and torch.equal(again.td[schema.OBSERVATION][:10], before)
+
+
+def test_check_tuples(dataset):
+    from dyad.mdp.tuples import check_tuples
+
+    check_tuples(dataset.td, n_features=N_FEATURES, n_actions=len(ACTIONS))
+    bad = dataset.td[:10].to_tensordict()
+    bad.set(schema.ACTION, bad.get(schema.ACTION).float())
+    with pytest.raises(MdpError, match="'action' has dtype torch.float32"):
+        check_tuples(bad)
+    bad = dataset.td[:10].to_tensordict()
+    del bad["next", "truncated"]
+    with pytest.raises(MdpError, match="missing \\('next', 'truncated'\\)"):
+        check_tuples(bad)
+    with pytest.raises(MdpError, match="actions outside \\[0, 1\\)"):
+        check_tuples(dataset.td, n_actions=1)
+    bad = dataset.td[:10].to_tensordict()
+    bad.set(schema.DONE, torch.ones_like(bad.get(schema.DONE)))
+    with pytest.raises(MdpError, match="done"):
+        check_tuples(bad)
