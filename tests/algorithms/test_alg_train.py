@@ -234,3 +234,36 @@ def test_asymmetric_eval_on_unseen_groups_fails_before_training(data):
     with pytest.raises(ValueError, match="eval_td: 'speaker' ids \\[7\\]"):
         train(td, _cfg("dqn", epochs=1), PolicyConfig(kind="asymmetric", group_key="speaker"),
               n_actions=2, eval_td=test)
+
+
+def test_tensorboard_logger_is_optional(data, tmp_path):
+    import importlib.util
+    td, _ = data
+    cfg = _cfg("dqn", epochs=1, logger="tensorboard")
+    if importlib.util.find_spec("tensorboard") is None:
+        with pytest.raises(ImportError, match="tensorboard"):
+            train(td, cfg, n_actions=2, ckpt_dir=tmp_path)
+    else:
+        train(td, cfg, n_actions=2, ckpt_dir=tmp_path)
+        assert list((tmp_path / "logs").rglob("events.out.tfevents*"))
+
+
+def test_a_given_logger_receives_every_history_field(data):
+    td, test = data
+
+    class Recorder:
+        def __init__(self):
+            self.rows = []
+
+        def log_hparams(self, cfg):
+            self.hparams = cfg
+
+        def log_scalar(self, name, value, step=None):
+            self.rows.append((name, step))
+
+    rec = Recorder()
+    res = train(td, _cfg("nfq", epochs=2), n_actions=2, eval_td=test, logger=rec)
+    assert rec.hparams["name"] == "nfq"
+    logged = {name for name, _ in rec.rows}
+    assert set(res.history[-1]) - {"step"} == logged
+    assert {step for _, step in rec.rows} == {7, 14}
