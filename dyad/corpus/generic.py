@@ -30,7 +30,7 @@ from dyad.corpus.errors import AudioError, CorpusError, ParseError
 from dyad.corpus.headmotion import read_head_table
 from dyad.corpus.model import SAMPLE_RATE, Corpus, Dialog, Speaker, Turn, clip_turns
 from dyad.corpus.registry import register_reader
-from dyad.corpus.skiplog import CorpusWarning, SkipLog
+from dyad.corpus.skiplog import CorpusWarning, SkipLog, log_read_summary, record_read_summary
 from dyad.corpus.tables import Row, find_table, read_table
 
 __all__ = ["read_generic", "SPEAKER_COLUMNS", "TURN_COLUMNS"]
@@ -123,10 +123,13 @@ def _build_dialog(dialog_id: str, rows: list[_SpeakerRow], cfg: GenericConfig, i
     return Dialog(dialog_id, rows[0].session, speakers, n / SAMPLE_RATE, meta)  # type: ignore[arg-type]
 
 
-def _read_turns(path: Path, by_id: Mapping[str, Dialog], log: SkipLog) -> None:
+def _read_turns(path: Path, by_id: Mapping[str, Dialog], log: SkipLog, unread: Mapping[str, str]) -> None:
     for row in read_table(path, TURN_COLUMNS, TURN_OPTIONAL, log=log):
         try:
             d = by_id.get(row.require("dialog"))
+            if d is None and row.get("dialog") in unread:
+                log.skip(row.file, row.line, f"row of dialog {row.get('dialog')}, which {unread[row.get('dialog')]}")
+                continue
             if d is None:
                 raise ParseError(row.file, row.line, "a dialog listed in speakers table", row.get("dialog"))
             idx = resolve_speaker(row.require("speaker"), d.speakers)
@@ -183,7 +186,9 @@ def read_generic(
     if spk_table is None:
         raise CorpusError(f"{base}: not a generic corpus: expected speakers.tsv or speakers.csv (see docs/data.md)")
     if cfg.cache_dir is None:
-        return _read(base, spk_table, cfg)
+        corpus = _read(base, spk_table, cfg)
+        log_read_summary(corpus, base)
+        return corpus
     inputs = [base]  # everything under ROOT (audio files are stat-ed, not read)
     if cfg.annotations.dir:
         inputs.append(Path(cfg.annotations.dir))
@@ -193,6 +198,7 @@ def read_generic(
     if corpus.provenance["cache"]["hit"] and corpus.warnings:
         warnings.warn(f"{base}: {len(corpus.warnings)} repairs recorded when this corpus was first read "
                       "(cached read); see corpus.warnings or `dyad inspect`", CorpusWarning, stacklevel=2)
+    log_read_summary(corpus, base)
     return corpus
 
 
@@ -209,21 +215,25 @@ def _read(base: Path, spk_table: Path, cfg: GenericConfig) -> Corpus:
             log.bad(exc, file=row.file, line=row.line)
     dialogs: list[Dialog] = []
     infos: dict[Path, WavInfo] = {}
+    # dialogs of the speakers table that could not be built: their other rows are counted
+    # skips that point at the reason, not further "unknown dialog" errors
+    unread: dict[str, str] = {}
     for dialog_id, rows in grouped.items():
         try:
             dialogs.append(_build_dialog(dialog_id, rows, cfg, infos, log))
         except CorpusError as exc:
-            log.bad(exc, file=rows[0].row.file, line=rows[0].row.line)
+            log.bad(exc, file=rows[0].row.file, line=rows[0].row.line, dropped=dialog_id)
+            unread[dialog_id] = "was not read (its skip is listed above)"
     by_id = {d.id: d for d in dialogs}
 
     turns = find_table(base, "turns")
     if turns is not None:
-        _read_turns(turns, by_id, log)
+        _read_turns(turns, by_id, log, unread)
     events = find_table(base, "events")
     if events is not None:
         rows = read_events_table(
             events, lambda k: by_id[k].speakers if k in by_id else None, log,
-            default_source="events_table", default_precision=cfg.default_precision_s,
+            default_source="events_table", default_precision=cfg.default_precision_s, unread=unread,
         )
         for dialog_id, idx, ev, line in rows:
             add_event(by_id[dialog_id], idx, ev, events, line, log)
@@ -240,7 +250,7 @@ def _read(base: Path, spk_table: Path, cfg: GenericConfig) -> Corpus:
     if cfg.annotations.dir:
         folders.append(Path(cfg.annotations.dir))
     if folders:
-        merge_annotations(dialogs, folders, cfg.annotations, log)
+        merge_annotations(dialogs, folders, cfg.annotations, log, unread=unread)
 
     extra = meta.get("dialogs", {}) if isinstance(meta.get("dialogs", {}), dict) else {}
     for d in dialogs:
@@ -253,4 +263,4 @@ def _read(base: Path, spk_table: Path, cfg: GenericConfig) -> Corpus:
     provenance = dict(meta.get("provenance", {})) if isinstance(meta.get("provenance", {}), dict) else {}
     provenance.setdefault("reader", "generic")
     provenance.setdefault("root", str(base.resolve()))
-    return Corpus(str(meta.get("name", base.name)), dialogs, log.skipped, provenance, log.warnings)
+    return record_read_summary(Corpus(str(meta.get("name", base.name)), dialogs, log.skipped, provenance, log.warnings), log)

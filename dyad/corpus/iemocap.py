@@ -41,7 +41,7 @@ from dyad.corpus.headmotion import read_mocap_head
 from dyad.corpus.layout import SESSION_RE, is_iemocap_root
 from dyad.corpus.model import SAMPLE_RATE, Corpus, Dialog, Event, Speaker, Turn, clip_events, clip_turns
 from dyad.corpus.registry import register_reader
-from dyad.corpus.skiplog import CorpusWarning, SkipLog
+from dyad.corpus.skiplog import CorpusWarning, SkipLog, log_read_summary, record_read_summary
 
 __all__ = [
     "ChannelDecision",
@@ -343,7 +343,7 @@ def _read_dialog(session_dir: Path, dialog_id: str, cfg: IemocapConfig, log: Ski
     try:
         info = wav_info(wav)
     except AudioError as exc:
-        log.bad(exc, file=wav)
+        log.bad(exc, file=wav, dropped=dialog_id)
         return None
     duration = info.frames_16k / SAMPLE_RATE
     sess_no = dialog_id[3:5]
@@ -465,7 +465,9 @@ def read_iemocap(
         raise CorpusError(f"{base}: not an IEMOCAP release: expected Session1..Session5/dialog/transcriptions/ (see docs/data.md)")
     sessions = _session_dirs(base, cfg.sessions)
     if cfg.cache_dir is None:
-        return _read_sessions(base, sessions, cfg)
+        corpus = _read_sessions(base, sessions, cfg)
+        log_read_summary(corpus, base)
+        return corpus
     inputs: list[Path] = []
     for sdir in sessions:
         inputs += [sdir / "dialog" / sub for sub in ("transcriptions", "wav", "MOCAP_head", "EmoEvaluation")]
@@ -478,6 +480,7 @@ def read_iemocap(
     if corpus.provenance["cache"]["hit"] and corpus.warnings:
         warnings.warn(f"{base}: {len(corpus.warnings)} repairs recorded when this corpus was first read "
                       "(cached read); see corpus.warnings or `dyad inspect`", CorpusWarning, stacklevel=2)
+    log_read_summary(corpus, base)
     return corpus
 
 
@@ -532,4 +535,4 @@ def _read_sessions(base: Path, sessions: Sequence[Path], cfg: IemocapConfig) -> 
             for s in d.speakers:
                 s.events.sort(key=lambda e: (e.start, e.end, e.type))
     provenance = {"reader": "iemocap", "root": str(base.resolve()), "sessions": sorted({d.session for d in dialogs})}
-    return Corpus("iemocap", dialogs, log.skipped, provenance, log.warnings)
+    return record_read_summary(Corpus("iemocap", dialogs, log.skipped, provenance, log.warnings), log)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 import warnings
 from collections import Counter
@@ -28,7 +27,7 @@ from dyad.corpus.errors import CorpusError
 from dyad.corpus.model import Corpus, Dialog, Skip
 from dyad.corpus.layout import detect_reader, is_iemocap_root
 from dyad.corpus.registry import BUILTIN_READERS, read_corpus
-from dyad.corpus.skiplog import CorpusWarning
+from dyad.corpus.skiplog import CorpusWarning, skips_by_kind
 
 __all__ = ["detect_reader", "summarize_corpus", "format_summary", "main"]
 
@@ -77,23 +76,10 @@ def _block(dialogs: Sequence[Dialog]) -> dict[str, Any]:
     }
 
 
-_QUOTED = re.compile(r"'[^']*'|\"[^\"]*\"")
-_NUMBER = re.compile(r"\d+(?:\.\d+)?")
-_DIALOG = re.compile(r"Ses\d{2}[MF]_\S+?(?=[\s:,)]|$)")
-
-
-def _kind(reason: str) -> str:
-    """A skip reason with its specifics removed, to count skips by kind."""
-    r = _DIALOG.sub("<dialog>", reason)
-    r = _QUOTED.sub("'…'", r)
-    r = _NUMBER.sub("N", r)
-    return r
-
-
 def _skips(items: Sequence[Skip]) -> dict[str, Any]:
     return {
         "count": len(items),
-        "by_kind": dict(Counter(_kind(s.reason) for s in items).most_common()),
+        "by_kind": skips_by_kind(items),
         "items": [{"file": s.file, "line": s.line, "reason": s.reason} for s in items],
     }
 

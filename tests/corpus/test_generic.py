@@ -243,3 +243,37 @@ def test_two_speakers_on_one_channel_rejected(tmp_path):
     p.write_text(p.read_text().replace("\t1\n", "\t0\n"))
     with pytest.raises(ParseError, match=r"speakers\.tsv:3: expected a different audio file or channel"):
         read_generic(spec.root, strict=True)
+
+
+def test_dropped_dialog_warns_and_its_rows_point_at_it(corpus_dir, caplog):
+    from dyad.corpus.skiplog import CorpusWarning
+
+    wav = corpus_dir / "audio" / "dyad01_B.wav"
+    wav.write_bytes(wav.read_bytes()[:500])
+    with caplog.at_level("INFO", logger="dyad.corpus"):
+        with pytest.warns(CorpusWarning, match=r"dialog dyad01 skipped: .*dyad01_B\.wav: truncated WAV"):
+            corpus = read_generic(corpus_dir)
+    assert [d.id for d in corpus] == ["dyad00"]
+    # the dropped dialog's turns and events are counted skips naming why, not malformed rows
+    rows = corpus.skipped[1:]
+    assert rows and all("row of dialog dyad01, which was not read" in s.reason for s in rows)
+    assert corpus.provenance["skips"]["malformed"] == 1
+    summary = [r for r in caplog.records if "read 1 dialogs; skipped" in r.getMessage()]
+    assert len(summary) == 1 and summary[0].levelname == "WARNING"
+    assert f"skipped {len(corpus.skipped)} items (1 malformed; dialogs dropped: dyad01)" in summary[0].getMessage()
+
+
+def test_clean_read_logs_an_info_summary(corpus_dir, caplog):
+    with caplog.at_level("INFO", logger="dyad.corpus"):
+        read_generic(corpus_dir)
+    msgs = [(r.levelname, r.getMessage()) for r in caplog.records if "read 2 dialogs" in r.getMessage()]
+    assert msgs == [("INFO", f"{corpus_dir}: read 2 dialogs; skipped 0 items; 0 repairs")]
+
+
+def test_corrupt_wav_header_intact_in_corpus(corpus_dir):
+    wav = corpus_dir / "audio" / "dyad00_A.wav"
+    data = bytearray(wav.read_bytes())
+    data[22:24] = b"\x00\x00"  # 0 channels: the RIFF structure and data size are intact
+    wav.write_bytes(bytes(data))
+    with pytest.raises(AudioError, match=r"dyad00_A\.wav: unreadable or corrupt audio file .*speakers\.tsv:2"):
+        read_generic(corpus_dir, strict=True)

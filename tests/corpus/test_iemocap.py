@@ -289,3 +289,103 @@ def test_channel_map_is_gain_invariant(tmp_path, order):
     dec = detect_channel_map(wav_info(p), f_turns, m_turns, probe_s=60, ambiguous_db=1.0)
     assert dec.order == order and not dec.ambiguous
     assert dec.margin_db == pytest.approx(-20 * np.log10(0.3), abs=1.0)  # own voice vs 0.3 leak
+
+
+# ------------------------------------------------------------------ review fixes (A2)
+def test_truncated_dialog_wav_warns_and_is_counted_in_the_log(fresh, caplog):
+    wav = fresh.root / "Session2/dialog/wav/Ses02F_impro02.wav"
+    wav.write_bytes(wav.read_bytes()[:1000])
+    with caplog.at_level("INFO", logger="dyad.corpus"):
+        with pytest.warns(CorpusWarning, match=r"dialog Ses02F_impro02 skipped: .*Ses02F_impro02\.wav: truncated"):
+            c = read_iemocap(fresh.root)
+    assert c.provenance["skips"]["dropped_dialogs"].keys() == {"Ses02F_impro02"}
+    summary = [r for r in caplog.records if "read 3 dialogs; skipped" in r.getMessage()]
+    assert len(summary) == 1 and summary[0].levelname == "WARNING"
+    msg = summary[0].getMessage()
+    assert f"skipped {len(c.skipped)} items (1 malformed; dialogs dropped: Ses02F_impro02)" in msg
+    assert "truncated WAV" in msg and "dyad inspect" in msg
+
+
+def test_corrupt_dialog_wav_header_intact(fresh):
+    from dyad.corpus import AudioError
+
+    wav = fresh.root / "Session2/dialog/wav/Ses02F_impro02.wav"
+    data = bytearray(wav.read_bytes())
+    data[20:22] = b"\x55\x00"  # format tag 0x55 (MP3) inside an intact RIFF header and data size
+    wav.write_bytes(bytes(data))
+    with pytest.raises(AudioError, match=r"Ses02F_impro02\.wav: unreadable or corrupt audio file"):
+        read_iemocap(fresh.root, strict=True)
+    with pytest.warns(CorpusWarning, match="Ses02F_impro02 skipped"):
+        c = read_iemocap(fresh.root)
+    assert "Ses02F_impro02" not in [d.id for d in c]
+
+
+def test_non_16k_dialog_wav_is_resampled_and_recorded(tmp_path):
+    import soundfile as sf
+
+    from dyad.corpus.audio import write_wav
+    from dyad.corpus.testing import speech_like
+
+    mini = make_mini_iemocap(tmp_path / "IEMOCAP_full_release")
+    wav = mini.root / "Session2/dialog/wav/Ses02F_impro02.wav"
+    exp = mini.dialogs["Ses02F_impro02"]
+    sig = speech_like(exp.duration, [exp.turns["F"], exp.turns["M"]], rate=44100, leak=0.15)
+    write_wav(wav, sig, 44100)
+    assert sf.info(str(wav)).samplerate == 44100
+    d = read_iemocap(mini.root, dialogs=["Ses02F_impro02"]).dialogs[0]
+    assert d.metadata["original_rate"] == [44100, 44100]
+    assert d.duration == pytest.approx(exp.duration)
+    assert d.metadata["channel_map"] == {"Ses02_F": 0, "Ses02_M": 1}  # decided on the 44.1 kHz file
+    f = d.speaker("F").audio
+    assert f.original_rate == 44100
+    x = f.samples
+    assert x.dtype == np.float32 and len(x) == round(exp.duration * 16000)
+
+
+def test_negative_time_is_rejected(fresh):
+    p = _trans(fresh, "Ses01F_impro01")
+    lines = p.read_text().splitlines() + ["Ses01F_impro01_F002 [-0.5000-1.0000]: before the start"]
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ParseError, match=r"Ses01F_impro01\.txt:%d: expected non-negative utterance times" % len(lines)):
+        read_iemocap(fresh.root, strict=True)
+    c = read_iemocap(fresh.root)
+    assert [s.line for s in c.skipped if s.file == str(p) and "non-negative" in s.reason] == [len(lines)]
+
+
+def test_own_utterance_id_without_times_is_malformed(fresh):
+    p = _trans(fresh, "Ses01F_impro01")
+    lines = p.read_text().splitlines() + ["Ses01F_impro01_F002: the times went missing"]
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ParseError, match=r"Ses01F_impro01\.txt:%d: expected utterance times '\[start-end\]' after the utterance id" % len(lines)):
+        read_iemocap(fresh.root, strict=True)
+    # a line of another dialog's utterance, or a note, is still skipped by design in strict mode
+    p.write_text("\n".join(lines[:-1] + ["Ses02F_impro02_F000 [1.0-2.0]: wrong file"]) + "\n")
+    read_iemocap(fresh.root, strict=True)
+
+
+def test_annotations_of_unselected_dialogs_are_counted_not_errors(fresh, tmp_path):
+    from dyad.corpus.testing import _write_annotation
+
+    ann = tmp_path / "ann"
+    ann.mkdir()
+    (ann / "smiles.tsv").write_text(
+        "dialog\tspeaker\ttype\tstart\tend\n"
+        "Ses01F_impro01\tF\tsmile\t1.0\t1.5\n"
+        "Ses02F_impro02\tF\tsmile\t1.0\t1.5\n"   # exists, not selected
+        "Ses09F_impro01\tF\tsmile\t1.0\t1.5\n"   # no such dialog: malformed
+    )
+    _write_annotation(ann, "Ses05M_script01_1b", "eaf", {"M_nod": [(0.5, 0.7)]}, 5.0)       # not selected
+    _write_annotation(ann, "Ses05M_script01_1b", "textgrid", {"M_nod": [(0.5, 0.7)]}, 5.0)  # not selected
+    with pytest.raises(ParseError, match=r"smiles\.tsv:4: expected a dialog listed in the corpus, got 'Ses09F_impro01'"):
+        read_iemocap(fresh.root, sessions=["Session1"], strict=True, annotations={"dir": str(ann)})
+    (ann / "smiles.tsv").write_text("\n".join((ann / "smiles.tsv").read_text().splitlines()[:3]) + "\n")
+    c = read_iemocap(fresh.root, sessions=["Session1"], strict=True, annotations={"dir": str(ann)})
+    assert [(e.start, e.end) for e in c.dialog("Ses01F_impro01").speaker("F").events_of("smile")] == [(1.0, 1.5)]
+    not_selected = [s for s in c.skipped if "is not selected" in s.reason]
+    assert sorted((s.file.rsplit("/", 1)[-1], s.line) for s in not_selected) == [
+        ("Ses05M_script01_1b.TextGrid", None), ("Ses05M_script01_1b.eaf", None), ("smiles.tsv", 3)]
+    assert c.provenance["skips"]["malformed"] == 0
+    # an annotation file for no dialog of the release is malformed, like a table row
+    _write_annotation(ann, "Ses04F_impro09", "eaf", {"F_smile": [(0.5, 0.7)]}, 5.0)
+    with pytest.raises(CorpusError, match=r"Ses04F_impro09\.eaf: expected an annotation file named after a dialog"):
+        read_iemocap(fresh.root, sessions=["Session1"], strict=True, annotations={"dir": str(ann)})
