@@ -27,8 +27,15 @@ def _to_float(tok: str) -> float:
 
 
 def parse_numeric_rows(
-    path: Path, lines: Sequence[str], first_line: int, ncol: int, *, delimiter: str | None, log: SkipLog
-) -> np.ndarray:
+    path: Path,
+    lines: Sequence[str],
+    first_line: int,
+    ncol: int,
+    *,
+    delimiter: str | None,
+    log: SkipLog,
+    with_lines: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Parse data lines into a float64 (n, ncol) array.
 
     Args:
@@ -39,8 +46,17 @@ def parse_numeric_rows(
             end of a row), longer rows and non-numeric cells are malformed.
         delimiter: ``None`` for whitespace, else the cell separator (empty cells are NaN).
         log: skip policy for malformed rows.
+        with_lines: also return the 1-based file line of each parsed row (int64 (n,)).
     """
-    body = [ln for ln in lines if ln.strip()]
+    data, rows_at = _parse_numeric_rows(path, lines, first_line, ncol, delimiter=delimiter, log=log)
+    return (data, rows_at) if with_lines else data
+
+
+def _parse_numeric_rows(
+    path: Path, lines: Sequence[str], first_line: int, ncol: int, *, delimiter: str | None, log: SkipLog
+) -> tuple[np.ndarray, np.ndarray]:
+    nonblank = [bool(ln.strip()) for ln in lines]
+    body = [ln for ln, keep in zip(lines, nonblank) if keep]
     joined = "\n".join(body)
     # Fast path: one vectorised parse, valid only if every row has exactly ncol cells (rows
     # with too few and too many cells could otherwise compensate and shift the columns).
@@ -61,10 +77,12 @@ def parse_numeric_rows(
                 warnings.simplefilter("error", DeprecationWarning)
                 flat = np.fromstring(text, dtype=np.float64, sep=" ")
             if flat.size == len(body) * ncol:
-                return flat.reshape(len(body), ncol)
+                at = first_line + np.flatnonzero(nonblank)
+                return flat.reshape(len(body), ncol), at.astype(np.int64)
         except (ValueError, DeprecationWarning):
             pass
     rows: list[list[float]] = []
+    rows_at: list[int] = []
     for i, raw in enumerate(lines, start=first_line):
         if not raw.strip():
             continue
@@ -78,19 +96,23 @@ def parse_numeric_rows(
             log.bad(ParseError(path, i, f"{ncol} numeric columns (NaN or empty for a dropout)", raw))
             continue
         rows.append(vals + [math.nan] * (ncol - len(vals)))
-    return np.asarray(rows, dtype=np.float64).reshape(-1, ncol)
+        rows_at.append(i)
+    return np.asarray(rows, dtype=np.float64).reshape(-1, ncol), np.asarray(rows_at, dtype=np.int64)
 
 
-def _check_times(path: Path, times: np.ndarray, first_line: int, log: SkipLog) -> np.ndarray:
-    """Keep rows with finite, strictly increasing times; report the others."""
+def _check_times(path: Path, times: np.ndarray, row_lines: np.ndarray, log: SkipLog) -> np.ndarray:
+    """Keep rows with finite, strictly increasing times; report the others at their file line."""
     keep = np.isfinite(times)
     if not keep.all():
-        bad = int(np.flatnonzero(~keep)[0])
-        log.bad(ParseError(path, None, "a finite time in every row", f"{int((~keep).sum())} rows without a time (first data row {bad + 1})"))
+        bad = np.flatnonzero(~keep)
+        more = f" (and {bad.size - 1} more rows)" if bad.size > 1 else ""
+        log.bad(ParseError(path, int(row_lines[bad[0]]), "a finite time in every row", f"no time{more}"))
     t = times[keep]
     if t.size > 1 and not np.all(np.diff(t) > 0):
+        at = row_lines[keep]
         first = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
-        log.bad(ParseError(path, None, "strictly increasing times", f"time {t[first]} after {t[first - 1]} (data row {first + 1})"))
+        log.bad(ParseError(path, int(at[first]), "strictly increasing times",
+                           f"time {t[first]} after {t[first - 1]} (line {int(at[first - 1])})"))
         inc = np.concatenate([[True], np.diff(np.maximum.accumulate(t)) > 0])
         mask = np.flatnonzero(keep)
         keep2 = np.zeros_like(keep)
@@ -122,10 +144,10 @@ def read_head_table(path: Path, log: SkipLog, *, default_rate: float = 120.0) ->
     if any(w not in header for w in want):
         log.bad(ParseError(path, hdr_i + 1, "a header with columns time, pitch, roll, yaw", lines[hdr_i]))
         return None
-    data = parse_numeric_rows(path, lines[hdr_i + 1 :], hdr_i + 2, len(header), delimiter=delim, log=log)
+    data, row_lines = _parse_numeric_rows(path, lines[hdr_i + 1 :], hdr_i + 2, len(header), delimiter=delim, log=log)
     cols = [header.index(w) for w in want]
     times = data[:, cols[0]]
-    keep = _check_times(path, times, hdr_i + 2, log)
+    keep = _check_times(path, times, row_lines, log)
     return HeadMotion(times[keep], data[keep][:, cols[1:]], ("pitch", "roll", "yaw"), _nominal_rate(times[keep], default_rate), path)
 
 
@@ -158,10 +180,10 @@ def read_mocap_head(
         cols, t_col = list(angle_columns), time_column
     first_data = lines[2].split()
     ncol = max(len(names), len(first_data), max(cols) + 1, t_col + 1)
-    data = parse_numeric_rows(path, lines[2:], 3, ncol, delimiter=None, log=log)
+    data, row_lines = _parse_numeric_rows(path, lines[2:], 3, ncol, delimiter=None, log=log)
     if data.shape[0] == 0:
         log.bad(ParseError(path, 3, "numeric data rows", "none"))
         return None
     times = data[:, t_col]
-    keep = _check_times(path, times, 3, log)
+    keep = _check_times(path, times, row_lines, log)
     return HeadMotion(times[keep], data[keep][:, cols], ("pitch", "roll", "yaw"), float(rate), path)

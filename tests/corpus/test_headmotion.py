@@ -29,3 +29,49 @@ def test_empty_cells_are_dropouts_and_fast_path_matches():
     good = ["0.0\t1\t2\t3", "0.1\tNaN\t5\t6"]
     y = parse_numeric_rows(Path("h.tsv"), good, 2, 4, delimiter="\t", log=SkipLog())
     np.testing.assert_array_equal(y, [[0, 1, 2, 3], [0.1, np.nan, 5, 6]])
+
+
+def _mocap(path, rows):
+    head = ["Frame# Time pitch roll yaw tra_x tra_y tra_z", "  (units) deg deg deg mm mm mm"]
+    path.write_text("\n".join(head + rows) + "\n")
+    return path
+
+
+def _read(path, strict):
+    from dyad.corpus.headmotion import read_mocap_head
+
+    log = SkipLog(strict=strict)
+    head = read_mocap_head(path, log, angle_names=["pitch", "roll", "yaw"], angle_columns=[2, 3, 4], time_column=1, rate=120.0)
+    return head, log
+
+
+@pytest.mark.parametrize("blank", [False, True])
+def test_mocap_time_errors_name_the_file_line(tmp_path, blank):
+    rows = [f"{i + 1} {(i + 1) / 120:.5f} 1.0 2.0 3.0 0 0 0" for i in range(10)]
+    rows[6] = "7 0.02000 1.0 2.0 3.0 0 0 0"  # goes back in time
+    if blank:
+        rows.insert(3, "")  # blank lines shift every later line
+    p = _mocap(tmp_path / "m.txt", rows)
+    line = 2 + rows.index("7 0.02000 1.0 2.0 3.0 0 0 0") + 1
+    with pytest.raises(ParseError, match=rf"m\.txt:{line}: expected strictly increasing times, got 'time 0.02 after 0.05 \(line {line - 1}\)'"):
+        _read(p, True)
+    head, log = _read(p, False)
+    assert [s.line for s in log.skipped] == [line] and len(head.times) == 9
+
+
+def test_mocap_row_without_time_names_its_line(tmp_path):
+    rows = [f"{i + 1} {(i + 1) / 120:.5f} 1.0 2.0 3.0 0 0 0" for i in range(10)]
+    rows[4] = "5 NaN 1.0 2.0 3.0 0 0 0"
+    rows[8] = "9 NaN 1.0 2.0 3.0 0 0 0"
+    p = _mocap(tmp_path / "m.txt", rows)
+    with pytest.raises(ParseError, match=r"m\.txt:7: expected a finite time in every row, got 'no time \(and 1 more rows\)'"):
+        _read(p, True)
+
+
+def test_head_table_time_error_names_its_line(tmp_path):
+    from dyad.corpus.headmotion import read_head_table
+
+    p = tmp_path / "h.tsv"
+    p.write_text("# comment\ntime\tpitch\troll\tyaw\n0.0\t1\t2\t3\n0.1\t1\t2\t3\n0.1\t1\t2\t3\n")
+    with pytest.raises(ParseError, match=r"h\.tsv:5: expected strictly increasing times"):
+        read_head_table(p, SkipLog(strict=True))
