@@ -66,7 +66,7 @@ def synthesise_caches(root: Path, hours: float, dialog_minutes: float, n_session
 
 def build_child(cache_root: Path, out: Path) -> dict:
     """Child process: build the dataset from the caches; report time, peak RSS, size."""
-    from dyad.mdp.dataset import DialogHeader, build_dataset_from_arrays
+    from dyad.mdp.dataset import DialogHeader, DyadDataset, build_dataset_from_arrays
     from dyad.mdp.tuples import DialogArrays
 
     index = json.loads((cache_root / "index.json").read_text())
@@ -88,8 +88,21 @@ def build_child(cache_root: Path, out: Path) -> dict:
     elapsed = time.perf_counter() - t0
     size = sum(p.stat().st_size for p in ds.path.rglob("*.memmap"))
     obs_bytes = ds.td["observation"].numel() * 4
-    return {"seconds": elapsed, "peak_rss": _vm_hwm_bytes(), "rss_before": rss0, "output_bytes": size,
-            "observation_bytes": obs_bytes, "tuples": len(ds), "path": str(ds.path)}
+    peak_build = _vm_hwm_bytes()
+
+    from dyad.mdp.folds import loso_fold
+
+    t0 = time.perf_counter()
+    reopened = DyadDataset.load(ds.path)
+    fold = loso_fold(reopened, 2, normalize=False)  # a middle fold: train = two slices
+    load_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fold = loso_fold(reopened, 2, normalize=True)  # + train-only standardisation, streamed
+    norm_s = time.perf_counter() - t0
+    return {"seconds": elapsed, "peak_rss": peak_build, "rss_before": rss0, "output_bytes": size,
+            "observation_bytes": obs_bytes, "tuples": len(ds), "path": str(ds.path),
+            "fold_load_s": load_s, "fold_load_and_normalise_s": norm_s, "fold_n_train": len(fold.train_index),
+            "peak_rss_after_fold": _vm_hwm_bytes()}
 
 
 def baseline_write(out_dir: Path, nbytes: int, chunk: int = 64 << 20) -> float:
@@ -217,6 +230,9 @@ def main() -> None:
               f"bytes: {base:.1f} s; ratio {build['seconds'] / base:.2f}x")
         print(f"peak RSS: {build['peak_rss'] / gb:.2f} GB (before build {build['rss_before'] / gb:.2f} GB); "
               f"ratio to output {build['peak_rss'] / build['output_bytes']:.2f}x (target <= 1.5x)")
+        print(f"loading middle fold 2 (open + LOSO views, no copy): {build['fold_load_s']:.2f} s; with the "
+              f"train-only standardisation over {build['fold_n_train']:,} rows: {build['fold_load_and_normalise_s']:.1f} s; "
+              f"peak RSS after: {build['peak_rss_after_fold'] / gb:.2f} GB")
         if not args.keep:
             shutil.rmtree(args.out, ignore_errors=True)
     env = bench_env()
