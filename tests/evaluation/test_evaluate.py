@@ -98,3 +98,27 @@ def test_estimator_errors_use_the_kept_bootstrap_replicates():
     assert err["step_wis"]["rmse"] == pytest.approx(want)
     assert err["step_wis"]["rmse"] >= abs(err["step_wis"]["bias"]) * 0.5
     assert err["behaviour"]["bias"] == 0.0
+
+
+def test_on_a_real_memmapped_dataset_fold(tmp_path):
+    """The MDP stage's own dataset and LOSO fold (memmap, [N, 1] reward/done, id tables)."""
+    from dyad.mdp.dataset import build_dataset_from_arrays
+    from dyad.mdp.folds import loso_fold, normalize_td
+    from dyad.mdp.synthetic import synthetic_corpus_arrays
+
+    arrays = synthetic_corpus_arrays(5, 2, n_frames=150, n_features=8, seed=3)
+    ds = build_dataset_from_arrays(arrays, feature_names=[f"f{i}" for i in range(8)], action_names=NAMES,
+                                   cache_dir=tmp_path)
+    fold = loso_fold(ds, 0)
+    train, test = normalize_td(fold.normalizer, fold.train), normalize_td(fold.normalizer, fold.test)
+    cfg = EvalConfig(behaviour=BehaviourConfig(k=10), ope=OPEConfig(horizon=25), bootstrap=BootstrapConfig(n_resamples=50))
+    res = evaluate_fold({"f0": feature0_q}, train, test, cfg, action_names=NAMES)
+    p = res["policies"]["f0"]
+    n_test = test.batch_size[0]
+    assert p["n_test"] == n_test and p["windows"]["n_dialogs"] == 2  # session s0's two dialogs
+    # windows: per trajectory of L transitions, L - 25 + 1
+    ep = test.get("episode")
+    want = sum(max(0, int((ep == e).sum()) - 24) for e in ep.unique())
+    assert p["windows"]["n_windows"] == want
+    assert all(math.isfinite(p["ope"][e]["value"]) for e in ESTIMATORS)
+    save_results(res, tmp_path / "run")
