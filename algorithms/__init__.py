@@ -10,6 +10,7 @@ Examples:
     >>> result.qnet.q_values(test_td).shape                                        # doctest: +SKIP
 """
 
+from algorithms.ablation import ABLATION, bellman_curves, run_ablation
 from algorithms.bellman import residual_stats
 from algorithms.checkpoint import load_checkpoint, load_qfunction, save_checkpoint, save_qfunction
 from algorithms.config import AlgorithmConfig, PolicyConfig
@@ -19,4 +20,5 @@ from algorithms.train import TIMING_KEYS, TrainResult, build_qnetwork, train
 
 __all__ = ["AlgorithmConfig", "PolicyConfig", "train", "TrainResult", "QFunction", "GroupedQNetwork",
            "RecurrentQNetwork", "make_mlp", "build_qnetwork", "residual_stats", "save_checkpoint",
-           "load_checkpoint", "save_qfunction", "load_qfunction", "algorithm_preset", "TIMING_KEYS"]
+           "load_checkpoint", "save_qfunction", "load_qfunction", "algorithm_preset", "TIMING_KEYS",
+           "ABLATION", "run_ablation", "bellman_curves"]

@@ -267,3 +267,17 @@ def test_a_given_logger_receives_every_history_field(data):
     logged = {name for name, _ in rec.rows}
     assert set(res.history[-1]) - {"step"} == logged
     assert {step for _, step in rec.rows} == {7, 14}
+
+
+def test_ablation_runs_the_three_on_one_budget(data, tmp_path):
+    from algorithms import ABLATION, bellman_curves, run_ablation
+    td, test = data
+    results = run_ablation(td, n_actions=2, eval_td=test, seed=3, ckpt_dir=tmp_path,
+                           overrides={k: v for k, v in BASE.items() if k != "iteration_epochs"})
+    assert tuple(results) == ABLATION
+    curves = bellman_curves(results)
+    assert all(c["epoch"] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0] for c in curves.values())
+    assert all(np.isfinite(c["test"]).all() for c in curves.values())
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(ABLATION)
+    cfgs = {name: r.config.to_dict() for name, r in results.items()}
+    assert {k for k in cfgs["nfq"] if cfgs["nfq"][k] != cfgs["dqn"][k]} == {"name", "target", "sampling"}
