@@ -104,7 +104,7 @@ def accuracy(backend: str) -> dict[str, float]:
     from dyad.features import FeatureConfig
     from dyad.features.pitch import get_pitch_backend
 
-    cfg = FeatureConfig(pitch_backend=backend)
+    cfg = FeatureConfig(pitch_backend=backend, allow_noncausal=backend == "pyin")
     fn, _ = get_pitch_backend(backend)
     rng = np.random.default_rng(7)
     t = np.arange(2 * SR) / SR
@@ -158,7 +158,7 @@ def main() -> None:
     rows["dyad yin (default)"] = timed(lambda: extract_features(x), args.repeats), args.seconds
     rows["dyad praat"] = timed(lambda: extract_features(x, FeatureConfig(pitch_backend="praat")), args.repeats), args.seconds
     pyin_reps = max(2, args.repeats // 2)
-    rows["dyad pyin (non-causal)"] = timed(lambda: extract_features(xb, FeatureConfig(pitch_backend="pyin")), pyin_reps), args.baseline_seconds
+    rows["dyad pyin (non-causal)"] = timed(lambda: extract_features(xb, FeatureConfig(pitch_backend="pyin", allow_noncausal=True)), pyin_reps), args.baseline_seconds
     rows["baseline librosa+pyin"] = timed(lambda: librosa_pyin_baseline(xb), pyin_reps), args.baseline_seconds
     rt = {k: (secs / w, secs / c) for k, ((w, c), secs) in rows.items()}
     base_wall, base_cpu = rt["baseline librosa+pyin"]

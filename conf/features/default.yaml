@@ -14,6 +14,7 @@ preemphasis: 0.97
 remove_dc: true
 power_floor_db: -100.0
 pitch_backend: "yin"
+allow_noncausal: false
 f0_min_hz: 75.0
 f0_max_hz: 600.0
 yin_trough_threshold: 0.15

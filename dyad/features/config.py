@@ -11,10 +11,14 @@ import json
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Mapping
 
+import numpy as np
+
 #: Bump when the numbers produced for an unchanged config change (invalidates caches).
 FEATURES_VERSION = 1
 
 PITCH_BACKENDS = ("yin", "praat", "pyin")
+#: Backends whose frame values depend on later audio (refused unless ``allow_noncausal``).
+NONCAUSAL_BACKENDS = ("pyin",)
 PITCH_SCALES = ("semitone", "log", "hz")
 NONFINITE_POLICIES = ("zero", "error")
 
@@ -50,7 +54,12 @@ class FeatureConfig:
             the cumulative-mean-normalised difference), ``"praat"`` (Praat autocorrelation
             via parselmouth, confidence = candidate strength) or ``"pyin"`` (librosa.pyin,
             confidence = voiced probability; its Viterbi smoothing looks ahead, so it is
-            *not causal* and is refused by the streaming extractor).
+            *not causal*: it needs ``allow_noncausal`` and is refused by the streaming
+            extractor).
+        allow_noncausal: must be ``True`` to select a backend that looks ahead (``pyin``).
+            The state must be causal (an agent cannot see the future); a non-causal state in
+            batch or cached features would leak it silently into the tuples. Default ``False``:
+            such a config is an error. Set it only for offline comparisons.
         f0_min_hz, f0_max_hz: pitch search range.
         yin_trough_threshold: YIN picks the first trough of the normalised difference
             below this value (else the global minimum).
@@ -96,6 +105,7 @@ class FeatureConfig:
     remove_dc: bool = True
     power_floor_db: float = -100.0
     pitch_backend: str = "yin"
+    allow_noncausal: bool = False
     f0_min_hz: float = 75.0
     f0_max_hz: float = 600.0
     yin_trough_threshold: float = 0.15
@@ -113,8 +123,15 @@ class FeatureConfig:
     block_frames: int = 4096
 
     def __post_init__(self) -> None:
+        self._cast_to_declared_types()
         if self.pitch_backend not in PITCH_BACKENDS:
             raise ValueError(f"features.pitch_backend must be one of {PITCH_BACKENDS}, got {self.pitch_backend!r}")
+        if self.pitch_backend in NONCAUSAL_BACKENDS and not self.allow_noncausal:
+            raise ValueError(
+                f"features.pitch_backend={self.pitch_backend!r} is not causal (its Viterbi smoothing looks ahead), "
+                "so the state of a frame would depend on future audio; set features.allow_noncausal=true "
+                "to use it anyway (offline comparisons only), or pick 'yin' or 'praat'"
+            )
         if self.pitch_scale not in PITCH_SCALES:
             raise ValueError(f"features.pitch_scale must be one of {PITCH_SCALES}, got {self.pitch_scale!r}")
         if self.nonfinite not in NONFINITE_POLICIES:
@@ -152,6 +169,28 @@ class FeatureConfig:
                 f"features: need 1 <= min_valid_frames <= {self.summary_frames} (frames per summary window) "
                 f"and block_frames >= 1, got {self.min_valid_frames}, {self.block_frames}"
             )
+
+    def _cast_to_declared_types(self) -> None:
+        """Cast each field to its declared type (``75`` -> ``75.0``), so that equal configs hash
+        equally whatever their source (Python literals, YAML, CLI overrides) wrote."""
+        for f in fields(self):
+            kind = _FIELD_TYPES[f.type]
+            value = getattr(self, f.name)
+            if kind is bool:
+                # YAML and OmegaConf give real bools; anything else is a typo, not a truth value.
+                if not isinstance(value, (bool, np.bool_)):
+                    raise ValueError(f"features.{f.name} must be true or false, got {value!r}")
+                value = bool(value)
+            elif kind is str:
+                if not isinstance(value, str):
+                    raise ValueError(f"features.{f.name} must be a string, got {value!r}")
+            else:
+                if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+                    raise ValueError(f"features.{f.name} must be a number, got {value!r}")
+                if kind is int and float(value) != int(value):
+                    raise ValueError(f"features.{f.name} must be a whole number, got {value!r}")
+                value = kind(value)
+            object.__setattr__(self, f.name, value)
 
     @property
     def hop_samples(self) -> int:
@@ -191,13 +230,24 @@ class FeatureConfig:
         return cls(**d)
 
 
+#: Declared field type (``from __future__ import annotations`` makes them strings) -> Python type.
+_FIELD_TYPES = {"int": int, "float": float, "bool": bool, "str": str}
+
+
 def config_hash(cfg: FeatureConfig) -> str:
     """Stable 16-hex-digit hash of everything that changes the numbers.
 
-    ``block_frames`` is excluded (results do not depend on it).
+    ``block_frames`` and ``allow_noncausal`` are excluded (the numbers do not depend on
+    them). Fields are cast to their declared types first (:class:`FeatureConfig` does it on
+    construction), so ``f0_min_hz=75`` and ``75.0`` hash equally.
+
+    Examples:
+        >>> config_hash(FeatureConfig(f0_min_hz=75)) == config_hash(FeatureConfig(f0_min_hz=75.0))
+        True
     """
     d = asdict(FeatureConfig.coerce(cfg))
     d.pop("block_frames")
+    d.pop("allow_noncausal")
     d["_version"] = FEATURES_VERSION
     blob = json.dumps(d, sort_keys=True, default=str).encode()
     return hashlib.sha1(blob).hexdigest()[:16]

@@ -69,8 +69,33 @@ def test_row_count_follows_the_timebase(n_samples):
 
 
 def test_pyin_cannot_stream():
+    # Even with the opt-in that batch extraction accepts.
     with pytest.raises(ValueError, match="cannot stream"):
-        StreamingExtractor(FeatureConfig(pitch_backend="pyin"))
+        StreamingExtractor(FeatureConfig(pitch_backend="pyin", allow_noncausal=True))
+
+
+def test_noncausal_pitch_needs_an_explicit_opt_in(signals, tmp_path):
+    from omegaconf import OmegaConf
+
+    from dyad.corpus.model import AudioChannel, Dialog, Speaker
+    from dyad.features import cached_features
+
+    speakers = tuple(
+        Speaker(id=s, role=s, audio=AudioChannel.from_array(signals.speechlike(1.0, seed=2))) for s in "AB"
+    )
+    dialog = Dialog(id="d", session="s", speakers=speakers, duration=1.0)
+
+    with pytest.raises(ValueError, match="'pyin' is not causal.*allow_noncausal=true"):
+        FeatureConfig(pitch_backend="pyin")
+    with pytest.raises(ValueError, match="not causal"):  # the way a Hydra run would build it
+        extract_features(np.zeros(800, np.float32), OmegaConf.create({"pitch_backend": "pyin"}))
+    with pytest.raises(ValueError, match="not causal"):
+        cached_features(dialog, 0, {"pitch_backend": "pyin"}, tmp_path)
+    assert not any(tmp_path.iterdir())  # nothing was cached
+    # With the opt-in, batch extraction runs it (over the whole channel at once).
+    x = signals.harmonic(signals.contour("vibrato", 1.0))
+    out = extract_features(x, FeatureConfig(pitch_backend="pyin", allow_noncausal=True))
+    assert out.shape == (40, 209) and np.isfinite(out).all()
 
 
 def test_output_is_finite_and_named(signals):

@@ -79,3 +79,37 @@ def test_omegaconf_nodes_and_mappings_are_accepted(signals):
     assert feature_names(node)[14 * 11] == "pitch_logHz__mean"
     with pytest.raises(TypeError, match="FeatureConfig or a mapping"):
         extract_features(x, 3)
+
+
+def test_hash_does_not_depend_on_int_vs_float_spelling():
+    from omegaconf import OmegaConf
+
+    default = config_hash(FeatureConfig())
+    assert config_hash(FeatureConfig(f0_min_hz=75, pitch_ref_hz=27.5, silence_db=-70)) == default
+    assert config_hash({"f0_min_hz": 75, "mel_fmax": 8000, "sample_rate": 16000.0}) == default
+    # The YAML twin with a command-line override that YAML parses as an int.
+    node = OmegaConf.load(YAML)
+    node.merge_with_dotlist(["f0_min_hz=75", "f0_max_hz=600", "hop_s=0.025"])
+    assert isinstance(node.f0_min_hz, int)
+    assert config_hash(node) == default
+    cfg = FeatureConfig.coerce(node)
+    assert type(cfg.f0_min_hz) is float and type(cfg.sample_rate) is int
+    # A different value still changes the hash.
+    node.merge_with_dotlist(["f0_min_hz=80"])
+    assert config_hash(node) != default
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"n_mfcc": 12.5}, "n_mfcc must be a whole number"),
+        ({"f0_min_hz": "75"}, "f0_min_hz must be a number"),
+        ({"include_c0": "yes"}, "include_c0 must be true or false"),
+        ({"remove_dc": 1}, "remove_dc must be true or false"),
+        ({"sample_rate": True}, "sample_rate must be a number"),
+        ({"pitch_scale": 1}, "pitch_scale must be a string"),
+    ],
+)
+def test_field_types_are_enforced(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        FeatureConfig(**kwargs)

@@ -11,7 +11,7 @@ CONTOURS = ["glide", "vibrato", "low", "risefall"]
 
 
 def run_backend(name: str, x: np.ndarray, cfg: FeatureConfig | None = None):
-    cfg = cfg or FeatureConfig(pitch_backend=name)
+    cfg = cfg or FeatureConfig(pitch_backend=name, allow_noncausal=name == "pyin")
     fn, _ = get_pitch_backend(name)
     n = len(x) // cfg.hop_samples
     seg = np.concatenate([np.zeros(cfg.win_samples - cfg.hop_samples), x[: n * cfg.hop_samples]]).astype(np.float64)
@@ -44,7 +44,7 @@ def test_median_error_at_most_2_percent(signals, backend, kind):
 
 @pytest.mark.parametrize("backend", ["yin", "praat", "pyin"])
 def test_silence_and_noise_are_unvoiced(signals, backend):
-    cfg = FeatureConfig(pitch_backend=backend)
+    cfg = FeatureConfig(pitch_backend=backend, allow_noncausal=backend == "pyin")
     silence = np.zeros(16000, np.float32)
     f0, conf = run_backend(backend, silence, cfg)
     assert np.isnan(f0).all() and np.all(conf <= 0.1)
