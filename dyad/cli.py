@@ -68,9 +68,12 @@ COMMANDS: dict[str, Callable[[Sequence[str]], int]] = {
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
-    if not args or args[0] in ("-h", "--help", "help"):
+    if not args:  # a usage error: the usage goes to stderr
+        print(_USAGE, file=sys.stderr)
+        return 2
+    if args[0] in ("-h", "--help", "help"):
         print(_USAGE)
-        return 0 if args else 2
+        return 0
     if args[0] in ("-V", "--version"):
         from dyad import __version__
 

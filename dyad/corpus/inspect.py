@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import warnings
 from collections import Counter
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -213,6 +215,18 @@ def format_summary(summary: dict[str, Any], *, limit: int = 20, dialogs: bool = 
     return "\n".join(lines)
 
 
+@contextmanager
+def _quiet_read_summary() -> Iterator[None]:
+    """Silence the readers' one-line skip summary (the report itself lists every skip)."""
+    logger = logging.getLogger("dyad.corpus")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
 def _parse_override(text: str) -> tuple[str, str]:
     dialog, sep, order = text.partition("=")
     order = order.strip().upper()
@@ -246,8 +260,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if reader != "iemocap" and not (reader == "simulated" and is_iemocap_root(args.path)):
                 raise CorpusError(f"--override sets IEMOCAP channel maps; a {reader} corpus takes its channels from its speakers table")
             options["channel_overrides"] = dict(args.override)
-        with warnings.catch_warnings():
-            # Repairs are part of the report; do not also spray them on stderr.
+        with warnings.catch_warnings(), _quiet_read_summary():
+            # Repairs and skips are the report; do not also spray them on stderr.
             warnings.simplefilter("ignore", CorpusWarning)
             if reader == "simulated":  # it forwards options to the layout's own reader
                 corpus = read_corpus(reader, root=args.path, reader_options=options)

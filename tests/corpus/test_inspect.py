@@ -136,3 +136,92 @@ def test_inspect_detects_simulated_corpora(tmp_path, capsys, layout):
         assert dec["ambiguous"] == (dec["evidence"] != "both")  # 6 s dialogs may lack one actor's solo speech
     assert main(["inspect", str(out), "--strict"]) == 0
     capsys.readouterr()
+
+
+# ------------------------------------------------------------------ review fixes (A2)
+def test_inspect_annotations_and_override(tmp_path, capsys):
+    from dyad.corpus.testing import _write_annotation
+
+    mini = make_mini_iemocap(tmp_path / "IEMOCAP_full_release")
+    ann = tmp_path / "ann"
+    ann.mkdir()
+    (ann / "gaze.tsv").write_text("dialog\tspeaker\ttype\tstart\tend\n"
+                                  "Ses01F_impro01\tF\tgaze_at_partner\t1.0\t3.0\n"
+                                  "Ses01F_impro01\tM\tgaze_at_partner\t2.0\t2.5\n")
+    _write_annotation(ann, "Ses02F_impro02", "textgrid", {"F_smile": [(0.5, 1.0), (2.0, 2.25)]}, 5.0)
+    s = _json(capsys, mini.root, "--annotations", ann, "--override", "Ses01M_script01_1=FM", "--override", "Ses02F_impro02=mf")
+    ev = s["total"]["events"]
+    assert ev["smile"]["count"] == 2 and ev["smile"]["duration_s"]["max"] == pytest.approx(0.5)
+    assert ev["smile"]["sources"] == {"textgrid:F_smile": 2}
+    assert ev["gaze_at_partner"]["count"] == 2 and ev["gaze_at_partner"]["duration_s"]["mean"] == pytest.approx(1.25)
+    cm = s["channel_maps"]
+    assert cm["Ses01M_script01_1"]["channel_map"] == {"Ses01_F": 0, "Ses01_M": 1}
+    assert cm["Ses01M_script01_1"]["channel_decision"]["method"] == "config"
+    assert cm["Ses02F_impro02"]["channel_map"] == {"Ses02_F": 1, "Ses02_M": 0}
+    assert cm["Ses01F_impro01"]["channel_decision"]["method"] == "energy"
+    rc = main(["inspect", str(mini.root), "--override", "Ses01M_script01_1=FM"])
+    assert rc == 0 and "Ses01M_script01_1: Ses01_F->ch0, Ses01_M->ch1  (config)" in capsys.readouterr().out
+
+
+def test_inspect_option_errors(tmp_path, capsys):
+    spec = make_generic_corpus(tmp_path / "g", n_dialogs=1, head=False)
+    with pytest.raises(SystemExit) as exc:
+        main(["inspect", str(spec.root), "--override", "dyad00=LR"])
+    assert exc.value.code == 2 and "expected DIALOG=FM or DIALOG=MF, got 'dyad00=LR'" in capsys.readouterr().err
+    assert main(["inspect", str(spec.root), "--override", "dyad00=FM"]) == 1
+    assert "--override sets IEMOCAP channel maps" in capsys.readouterr().err
+    assert main(["inspect", str(spec.root), "--annotations", str(tmp_path / "nowhere")]) == 1
+    assert "nowhere: annotation folder not found" in capsys.readouterr().err
+
+
+def test_dyad_help_lists_every_command(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    listed = [ln.split()[0] for ln in out.split("commands:")[1].splitlines() if ln.startswith("  ") and not ln.startswith("   ")]
+    assert listed == ["run", "simulate", "inspect", "report"]
+    assert main([]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and "usage: dyad <command>" in cap.err
+    assert main(["nosuch"]) == 2 and "unknown command 'nosuch'" in capsys.readouterr().err
+
+
+def test_package_ships_the_config_tree():
+    """What a wheel must contain for `pkg://dyad.conf` to work wherever dyad is installed."""
+    from importlib.resources import files
+
+    conf = files("dyad.conf")
+    assert conf.joinpath("run.yaml").is_file() and conf.joinpath("simulate.yaml").is_file()
+    corpus = {p.name for p in conf.joinpath("corpus").iterdir() if p.name.endswith(".yaml")}
+    assert {"generic.yaml", "iemocap.yaml", "simulated.yaml"} <= corpus
+
+
+@pytest.mark.slow
+def test_wheel_ships_conf_yaml(tmp_path):
+    """Build the wheel (no network, no isolation) and look inside it."""
+    import subprocess
+    import sys
+    import zipfile
+    from pathlib import Path
+
+    import dyad
+
+    import shutil
+
+    root = Path(dyad.__file__).resolve().parent.parent
+    if not (root / "pyproject.toml").is_file():
+        pytest.skip("not a source checkout")
+    # build from a copy: an in-tree build would leave build/ and egg-info behind in the checkout
+    src = tmp_path / "src"
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build", "dist")
+    for name in ("dyad", "algorithms", "evaluation", "conf"):
+        shutil.copytree(root / name, src / name, symlinks=True, ignore=ignore)
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(root / name, src / name)
+    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                          "-w", str(tmp_path / "dist"), str(src)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    (wheel,) = (tmp_path / "dist").glob("dyad-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for needed in ("dyad/conf/__init__.py", "dyad/conf/run.yaml", "dyad/conf/corpus/iemocap.yaml",
+                   "dyad/conf/corpus/generic.yaml", "dyad/conf/corpus/simulated.yaml"):
+        assert needed in names, needed
