@@ -119,3 +119,23 @@ def test_qfunction_is_a_plain_callable(two_role):
     q = qf(two_role)
     assert q.shape == (len(two_role), 2) and not q.requires_grad
     torch.testing.assert_close(q, net(two_role["observation"]).detach())
+
+
+@pytest.mark.parametrize("share_params", [False, True])
+def test_routing_equals_torchrl_multiagent_mlp(share_params):
+    """GroupedQNetwork computes what torchrl's MultiAgentMLP(share_params=...) computes for
+    each row's own agent, without evaluating the other agents' networks."""
+    from torch import nn
+    from torchrl.modules import MultiAgentMLP
+    torch.manual_seed(0)
+    n_agents, f, a, b = 2, 5, 3, 16
+    ma = MultiAgentMLP(n_agent_inputs=f, n_agent_outputs=a, n_agents=n_agents, centralized=False,
+                       share_params=share_params, depth=2, num_cells=[8, 4], activation_class=nn.ReLU)
+    grouped = GroupedQNetwork(lambda: make_mlp(f, a, [8, 4]), 1 if share_params else n_agents)
+    for k, net in enumerate(grouped.nets):
+        p = ma.params if share_params else ma.params[k]
+        net.load_state_dict(p.flatten_keys(".").to_dict())
+    x = torch.randn(b, f)
+    agent = torch.randint(0, n_agents, (b,))
+    expected = ma(x[:, None].expand(b, n_agents, f))[torch.arange(b), agent]
+    torch.testing.assert_close(grouped(x, agent), expected)
