@@ -5,6 +5,7 @@ import os
 import numpy as np
 import pytest
 
+from dyad.corpus import CorpusError
 from dyad.corpus.generic import read_generic
 from dyad.corpus.iemocap import read_iemocap
 from dyad.corpus.testing import make_generic_corpus, make_mini_iemocap
@@ -75,3 +76,33 @@ def test_cache_inside_the_corpus_folder_still_hits(tmp_path):
     cache = str(spec.root / ".dyad_cache")
     assert read_generic(spec.root, cache_dir=cache).provenance["cache"]["hit"] is False
     assert read_generic(spec.root, cache_dir=cache).provenance["cache"]["hit"] is True
+
+
+@pytest.mark.parametrize("where", ["pickle", "replace"])
+def test_failed_cache_write_leaves_nothing_behind(tmp_path, monkeypatch, where):
+    import dyad.corpus.cache as cache_mod
+
+    spec = make_generic_corpus(tmp_path / "g", n_dialogs=1, head=False)
+    cache = tmp_path / "cache"
+
+    def boom(*args, **kwargs):
+        raise OSError("disk full")
+
+    if where == "pickle":
+        monkeypatch.setattr(cache_mod.pickle, "dump", boom)
+    else:
+        monkeypatch.setattr(cache_mod.os, "replace", boom)
+    with pytest.raises(OSError, match="disk full"):
+        read_generic(spec.root, cache_dir=str(cache))
+    assert list(cache.iterdir()) == []  # no temp file, no half-written entry
+    monkeypatch.undo()
+    corpus = read_generic(spec.root, cache_dir=str(cache))  # and the next read caches normally
+    assert corpus.provenance["cache"]["hit"] is False and len(list(cache.glob("*.pkl"))) == 1
+
+
+def test_failed_read_writes_no_cache_entry(tmp_path):
+    spec = make_generic_corpus(tmp_path / "g", n_dialogs=1, head=False)
+    (spec.root / "events.tsv").write_text("dialog\tspeaker\ttype\tstart\tend\ndyad00\tdyad00_A\tlaugh\tx\t1\n")
+    with pytest.raises(CorpusError):
+        read_generic(spec.root, strict=True, cache_dir=str(tmp_path / "cache"))
+    assert not (tmp_path / "cache").exists() or list((tmp_path / "cache").iterdir()) == []
