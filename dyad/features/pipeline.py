@@ -17,12 +17,26 @@ from dyad.features.descriptors import FrameDescriptors, with_backward_deltas
 from dyad.features.functionals import causal_functionals
 
 
-def prepare_samples(samples: np.ndarray, cfg: FeatureConfig, *, where: str = "audio") -> np.ndarray:
-    """Validate mono float audio and apply the non-finite policy; returns float32 ``(n,)``.
+def prepare_samples(samples: np.ndarray, cfg: FeatureConfig, *, where: str = "audio", offset: int = 0) -> np.ndarray:
+    """Validate mono float audio, apply the non-finite policy and the amplitude limit.
+
+    Args:
+        samples: mono float samples (any float dtype; float32 by contract).
+        cfg: the feature config (``nonfinite``, ``max_abs_amplitude``).
+        where: name of the source for messages (a file, a dialog, the streaming extractor).
+        offset: index of ``samples[0]`` in the whole signal, so that a chunk of a stream
+            reports stream positions.
+
+    Returns:
+        float32 ``(n,)``; the caller's array is never modified (a copy when anything changes).
 
     Raises:
         ValueError: not 1-D, not floating point, or non-finite samples with
             ``nonfinite="error"``.
+
+    Examples:
+        >>> prepare_samples(np.array([0.5, -0.25]), FeatureConfig())
+        array([ 0.5 , -0.25], dtype=float32)
     """
     x = np.asarray(samples)
     if x.ndim != 1:
@@ -32,24 +46,31 @@ def prepare_samples(samples: np.ndarray, cfg: FeatureConfig, *, where: str = "au
             f"{where}: expected float samples in [-1, 1], got dtype {x.dtype} "
             "(scale integer PCM first, e.g. int16 / 32768)"
         )
-    # Audio is float32 by contract; values beyond float32 become inf and follow the policy.
-    with np.errstate(over="ignore"):
-        x = x.astype(np.float32, copy=False)  # a copy only if it was not float32 already
+    # Everything below runs in the input's own precision and only then casts to float32:
+    # a float64 sample beyond the float32 range must be clipped like any loud sample, not
+    # become inf on the cast and then be zeroed as non-finite.
     if not np.isfinite(x).all():
         bad = ~np.isfinite(x)
-        x = x.copy()  # never modify the caller's array
         count = int(bad.sum())
-        first = int(np.argmax(bad))
+        first = offset + int(np.argmax(bad))
         if cfg.nonfinite == "error":
             raise ValueError(f"{where}: {count} non-finite (NaN/inf) samples, first at sample {first}")
         warnings.warn(f"{where}: {count} non-finite (NaN/inf) samples replaced by 0, first at sample {first}", RuntimeWarning, stacklevel=3)
-        x[bad] = 0.0
-    limit = np.float32(cfg.max_abs_amplitude)
-    if x.size and np.abs(x).max() > limit:
-        count = int((np.abs(x) > limit).sum())
-        warnings.warn(f"{where}: {count} samples beyond +-{cfg.max_abs_amplitude:g} clipped (float audio should be in [-1, 1])", RuntimeWarning, stacklevel=3)
-        x = np.clip(x, -limit, limit)
-    return x
+        x = np.where(bad, x.dtype.type(0), x)  # a new array: never modify the caller's
+    limit = cfg.max_abs_amplitude
+    if x.size:
+        beyond = np.abs(x) > limit
+        if beyond.any():
+            count = int(beyond.sum())
+            first = offset + int(np.argmax(beyond))
+            warnings.warn(
+                f"{where}: {count} samples beyond +-{limit:g} clipped, first at sample {first} "
+                "(float audio should be in [-1, 1])",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            x = np.clip(x, -limit, limit)
+    return x.astype(np.float32, copy=False)  # a copy only if it was not float32 already
 
 
 class FramePipeline:

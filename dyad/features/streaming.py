@@ -41,6 +41,7 @@ class StreamingExtractor:
         self._pipe.reset()
         self._buffer = np.zeros(cfg.win_samples - cfg.hop_samples + 1, dtype=np.float32)
         self.frames_emitted = 0
+        self.samples_pushed = 0
 
     @property
     def time_s(self) -> float:
@@ -48,9 +49,15 @@ class StreamingExtractor:
         return self.frames_emitted * self.cfg.hop_s
 
     def push(self, chunk: np.ndarray) -> np.ndarray:
-        """Append samples; return the float32 ``(k, n_features)`` rows completed by them."""
+        """Append samples; return the float32 ``(k, n_features)`` rows completed by them.
+
+        Samples are counted from the last :meth:`reset` (``samples_pushed``); a warning or
+        error about bad samples gives their position in that stream.
+        """
         cfg = self.cfg
-        x = prepare_samples(chunk, cfg, where="StreamingExtractor.push")
+        # Warnings and errors name positions in the stream since the last reset, not in the chunk.
+        x = prepare_samples(chunk, cfg, where="StreamingExtractor.push", offset=self.samples_pushed)
+        self.samples_pushed += len(x)
         self._buffer = np.concatenate([self._buffer, x])
         ext, hop = cfg.win_samples + 1, cfg.hop_samples
         if len(self._buffer) < ext:

@@ -92,3 +92,70 @@ def test_wrong_shapes_and_types_are_clear_errors():
         extract_features(np.zeros((1000, 2), np.float32))
     with pytest.raises(ValueError, match="int16 / 32768"):
         extract_features(np.zeros(1000, np.int16))
+
+
+def test_float64_beyond_float32_range_is_clipped_not_zeroed(signals):
+    x = signals.speechlike(2.0, seed=16).astype(np.float64)
+    x[8000:8010] = 1e39  # finite in float64, inf in float32
+    x[9000] = -1e300
+    with pytest.warns(RuntimeWarning, match="11 samples beyond") as record:
+        out = extract_features(x)
+    assert not any("non-finite" in str(w.message) for w in record)
+    assert np.isfinite(out).all()
+    y = np.clip(x, -1e6, 1e6).astype(np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(out, extract_features(y))
+    # The burst is at the limit (+120 dBFS), not silence.
+    assert out[int(8010 / 400) + 1, col("intensity_db__max")] > 100.0
+    # The caller's array is left alone.
+    assert x[8000] == 1e39
+
+
+def _stream(x: np.ndarray, cfg: FeatureConfig | None, sizes: list[int]) -> np.ndarray:
+    ex, rows, pos, k = StreamingExtractor(cfg), [], 0, 0
+    while pos < len(x):
+        size = sizes[k % len(sizes)]
+        rows.append(ex.push(x[pos : pos + size]))
+        pos, k = pos + size, k + 1
+    return np.concatenate(rows)
+
+
+def test_streaming_reports_stream_positions_not_chunk_positions(signals):
+    x = signals.speechlike(1.0, seed=17)
+    ex = StreamingExtractor()
+    ex.push(x[:1000])
+    chunk = x[1000:2000].copy()
+    chunk[5:8] = np.nan
+    with pytest.warns(RuntimeWarning, match="3 non-finite .* first at sample 1005"):
+        ex.push(chunk)
+    loud = x[2000:3000] * np.float32(1e8)
+    loud[: int(np.argmax(np.abs(loud) > 1e6))] = 0.0
+    with pytest.warns(RuntimeWarning, match=f"first at sample {2000 + int(np.argmax(np.abs(loud) > 1e6))}"):
+        ex.push(loud)
+    assert ex.samples_pushed == 3000
+    ex.reset()  # a new stream counts from 0 again
+    with pytest.raises(ValueError, match="first at sample 1010"):
+        strict = StreamingExtractor(FeatureConfig(nonfinite="error"))
+        strict.push(x[:1000])
+        bad = x[1000:1100].copy()
+        bad[10] = np.inf
+        strict.push(bad)
+    assert ex.samples_pushed == 0
+
+
+@pytest.mark.parametrize("sizes", [[1, 399, 4001], [160_000]])
+def test_streaming_bad_input_matches_batch(signals, sizes):
+    """NaN (zero policy), clipping and a DC offset of 10 give the batch rows when streamed."""
+    x = signals.speechlike(2.5, seed=18)
+    nan = x.copy()
+    nan[3000:3400] = np.nan
+    nan[20000] = np.inf
+    clipped = np.clip(x * 30, -1, 1).astype(np.float32)
+    dc = x + np.float32(10.0)
+    for name, y in (("nan", nan), ("clipped", clipped), ("dc", dc)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            batch, streamed = extract_features(y), _stream(y, None, sizes)
+        assert np.isfinite(batch).all(), name
+        np.testing.assert_allclose(streamed, batch, rtol=0, atol=1e-4, err_msg=name)
