@@ -261,14 +261,31 @@ def _recurrent_q_and_next(qf: QFunction, td: TensorDictBase) -> tuple[torch.Tens
     was_training = qf.net.training
     qf.net.eval()
     try:
-        for s, e in zip(starts.tolist(), ends.tolist()):
-            rows = order[s:e]
-            seq = torch.cat([obs[rows], nobs[rows[-1:]]])[None]
-            g = None if group is None else group[rows[:1]]
+        # episodes are run as a padded batch (padding at the end: a causal network's outputs at
+        # valid positions do not see it), at most ~chunk_size padded rows per forward pass
+        episodes = list(zip(starts.tolist(), ends.tolist()))
+        i = 0
+        while i < len(episodes):
+            j, longest = i, 0
+            while j < len(episodes):
+                length = episodes[j][1] - episodes[j][0] + 1
+                if j > i and (j - i + 1) * max(longest, length) > qf.chunk_size:
+                    break
+                longest = max(longest, length)
+                j += 1
+            batch = episodes[i:j]
+            seq = obs.new_zeros(len(batch), longest, obs.shape[-1])
+            for b, (s, e) in enumerate(batch):
+                rows = order[s:e]
+                seq[b, :e - s] = obs[rows]
+                seq[b, e - s] = nobs[rows[-1]]
+            g = None if group is None else group[order[torch.tensor([s for s, _ in batch])]]
             out, _ = qf.net(seq, g)
-            out = out[0]
-            q[rows] = out[:-1]
-            q_next[rows] = out[1:]
+            for b, (s, e) in enumerate(batch):
+                rows = order[s:e]
+                q[rows] = out[b, :e - s]
+                q_next[rows] = out[b, 1:e - s + 1]
+            i = j
     finally:
         qf.net.train(was_training)
     return q, q_next

@@ -93,3 +93,22 @@ def test_drqn_needs_episode_and_frame():
     with pytest.raises(KeyError, match="frame"):
         train(td, algorithm_preset("drqn", **COMMON, epochs=1, batch_size=24, seq_len=4, burn_in=2),
               n_actions=2)
+
+
+def test_recurrent_q_values_batched_equal_one_episode_at_a_time():
+    td = _cue_episodes(12, 3)
+    td = td[torch.randperm(len(td), generator=torch.Generator().manual_seed(0))]   # any row order
+    res = train(td, algorithm_preset("drqn", **COMMON, epochs=1, batch_size=24, seq_len=4, burn_in=2,
+                                     rnn_hidden=8, hidden=[8]), PolicyConfig(), n_actions=2)
+    qf = res.qnet
+    q_all, qn_all = qf.q_and_next(td)
+    qf.chunk_size = 1                                   # forces one episode per forward pass
+    q_one, qn_one = qf.q_and_next(td)
+    torch.testing.assert_close(q_all, q_one)
+    torch.testing.assert_close(qn_all, qn_one)
+    # and it matches running the network by hand on one episode in frame order
+    ep = td["episode"] == 5
+    rows = torch.nonzero(ep).squeeze(-1)[torch.argsort(td["frame"][ep])]
+    seq = torch.cat([td["observation"][rows], td["next", "observation"][rows[-1:]]])[None]
+    out, _ = qf.net(seq)
+    torch.testing.assert_close(q_all[rows], out[0, :-1])
