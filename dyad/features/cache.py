@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import re
 import uuid
+from dataclasses import asdict
 from pathlib import Path
 
+import librosa
 import numpy as np
+import scipy
 
 from dyad.corpus.model import SAMPLE_RATE, Dialog
 from dyad.features.batch import extract_features
@@ -33,10 +37,85 @@ def _audio_fingerprint(dialog: Dialog, speaker_index: int) -> str:
     return hashlib.sha1("\x1f".join(parts).encode()).hexdigest()[:12]
 
 
+def library_versions(cfg: FeatureConfig | None = None) -> dict[str, str]:
+    """Versions of the libraries whose code computes the numbers under ``cfg``.
+
+    numpy and scipy (FFTs, windows, sorting), librosa (mel filterbank, pyin) and, for the
+    ``praat`` backend, parselmouth and the Praat it embeds. They are part of the cache key:
+    an upgrade can change the numbers, and must not silently reuse stale features.
+
+    Examples:
+        >>> sorted(library_versions())
+        ['librosa', 'numpy', 'scipy']
+    """
+    cfg = FeatureConfig.coerce(cfg)
+    versions = {"numpy": np.__version__, "scipy": scipy.__version__, "librosa": librosa.__version__}
+    if cfg.pitch_backend == "praat":
+        import parselmouth
+
+        versions["parselmouth"] = parselmouth.__version__
+        versions["praat"] = str(getattr(parselmouth, "PRAAT_VERSION", "unknown"))
+    return versions
+
+
+def cache_key(cfg: FeatureConfig | None = None) -> str:
+    """Name of the cache folder of ``cfg``: its :func:`config_hash` and a hash of the
+    :func:`library_versions` it runs with."""
+    cfg = FeatureConfig.coerce(cfg)
+    libs = json.dumps(library_versions(cfg), sort_keys=True).encode()
+    return f"{config_hash(cfg)}-{hashlib.sha1(libs).hexdigest()[:8]}"
+
+
 def cache_path(dialog: Dialog, speaker_index: int, cfg: FeatureConfig, cache_dir: str | os.PathLike) -> Path:
-    """Where :func:`cached_features` keeps this channel's features."""
+    """Where :func:`cached_features` keeps this channel's features:
+    ``cache_dir/features-<cache_key>/<dialog>.<speaker index>.<audio fingerprint>.npy``."""
     name = f"{_UNSAFE.sub('_', dialog.id)}.{speaker_index}.{_audio_fingerprint(dialog, speaker_index)}.npy"
-    return Path(cache_dir) / f"features-{config_hash(cfg)}" / name
+    return Path(cache_dir) / f"features-{cache_key(cfg)}" / name
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (best effort: not every OS can open a folder)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _write_atomic(path: Path, write) -> None:
+    """``write(fh)`` into a temporary file next to ``path``, fsync, rename over ``path``,
+    fsync the folder. A crash leaves either the old file or the new one, never a part."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        _fsync_dir(path.parent)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _write_metadata(folder: Path, cfg: FeatureConfig) -> None:
+    """``meta.json`` of a cache folder: what made its files (for people; the key decides)."""
+    meta = folder / "meta.json"
+    if meta.exists():
+        return
+    content = {
+        "config": asdict(cfg),
+        "config_hash": config_hash(cfg),
+        "libraries": library_versions(cfg),
+        "feature_names": feature_names(cfg),
+    }
+    blob = (json.dumps(content, indent=1, sort_keys=True) + "\n").encode()
+    _write_atomic(meta, lambda fh: fh.write(blob))
 
 
 def channel_samples(dialog: Dialog, speaker_index: int, cfg: FeatureConfig) -> np.ndarray:
@@ -100,14 +179,6 @@ def cached_features(
         audio.release()  # featurising a corpus must not keep every channel in memory
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
-        try:
-            with open(tmp, "wb") as fh:
-                np.save(fh, feats, allow_pickle=False)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
+        _write_metadata(path.parent, cfg)
+        _write_atomic(path, lambda fh: np.save(fh, feats, allow_pickle=False))
     return feats
