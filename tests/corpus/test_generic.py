@@ -141,7 +141,8 @@ def test_dialog_needs_exactly_two_speakers(corpus_dir):
     _append(corpus_dir / "speakers.tsv", "dyad01\tS2\tdyad01_C\tX\taudio/dyad01_A.wav")
     with pytest.raises(ParseError, match=r"speakers\.tsv:4: expected exactly 2 speaker rows for dialog 'dyad01'"):
         read_generic(corpus_dir, strict=True)
-    corpus = read_generic(corpus_dir)
+    with pytest.warns(CorpusWarning, match="dialog dyad01 skipped"):
+        corpus = read_generic(corpus_dir)
     assert [d.id for d in corpus] == ["dyad00"]
     # the skipped dialog's turns and events are reported too, not silently lost
     assert corpus.skipped[0].reason.startswith("expected exactly 2 speaker rows")
@@ -154,7 +155,8 @@ def test_truncated_wav_in_corpus(corpus_dir):
     wav.write_bytes(data[: len(data) // 3])
     with pytest.raises(AudioError, match=r"dyad01_B\.wav: truncated WAV.*speakers\.tsv:5"):
         read_generic(corpus_dir, strict=True)
-    corpus = read_generic(corpus_dir)
+    with pytest.warns(CorpusWarning, match="dialog dyad01 skipped"):
+        corpus = read_generic(corpus_dir)
     assert [d.id for d in corpus] == ["dyad00"]
     assert "dyad01_B.wav: truncated WAV" in corpus.skipped[0].reason
 

@@ -233,7 +233,8 @@ def test_truncated_dialog_wav(fresh):
 
     with pytest.raises(AudioError, match=r"Ses02F_impro02\.wav: truncated"):
         read_iemocap(fresh.root, strict=True)
-    c = read_iemocap(fresh.root)
+    with pytest.warns(CorpusWarning, match="Ses02F_impro02 skipped"):
+        c = read_iemocap(fresh.root)
     assert "Ses02F_impro02" not in [d.id for d in c]
     assert any(s.file == str(wav) and "truncated" in s.reason for s in c.skipped)
 
