@@ -7,7 +7,7 @@ The model and the registry import eagerly; readers, audio I/O and configs on fir
 from importlib import import_module
 from typing import Any
 
-from dyad.corpus.errors import AudioError, CorpusError, ParseError
+from dyad.corpus.errors import AudioError, CorpusError, MissingDependencyError, ParseError
 from dyad.corpus.model import (
     KNOWN_EVENT_TYPES,
     SAMPLE_RATE,
@@ -34,6 +34,7 @@ _LAZY = {
     "IemocapConfig": "dyad.corpus.config",
     "read_corpus_from_config": "dyad.corpus.config",
     "CorpusWarning": "dyad.corpus.skiplog",
+    "detect_reader": "dyad.corpus.layout",
 }
 
 
@@ -45,6 +46,6 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "AudioChannel", "AudioError", "Corpus", "CorpusError", "Dialog", "Event", "HeadMotion",
-    "KNOWN_EVENT_TYPES", "ParseError", "SAMPLE_RATE", "Skip", "Speaker", "Turn",
+    "KNOWN_EVENT_TYPES", "MissingDependencyError", "ParseError", "SAMPLE_RATE", "Skip", "Speaker", "Turn",
     "available_readers", "read_corpus", "register_reader", *_LAZY,
 ]
