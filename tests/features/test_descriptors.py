@@ -36,3 +36,12 @@ def test_backward_deltas():
     np.testing.assert_allclose(out[:, 6], [0.0, -0.7, 0.6, -0.1])
     cont = with_backward_deltas(base[1:], base[0], n_mfcc=1)
     np.testing.assert_allclose(cont[:, 4], out[1:, 4])  # a block boundary changes nothing
+
+
+def test_the_hamming_window_is_periodic():
+    """docs/features.md: the DFT-even (periodic) Hamming, as librosa's STFT uses."""
+    w = FrameDescriptors(FeatureConfig()).window
+    assert len(w) == 640
+    np.testing.assert_allclose(w, np.hamming(641)[:-1], atol=1e-7)
+    np.testing.assert_allclose(w, librosa.filters.get_window("hamming", 640), atol=1e-7)
+    assert w[0] == np.float32(0.08) and w[-1] > 0.08

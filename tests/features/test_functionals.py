@@ -56,3 +56,16 @@ def test_start_of_dialog_uses_only_existing_frames():
     np.testing.assert_allclose(got[:, 5], 0)  # min
     got3 = causal_functionals(rows, 5, 40, min_valid=3, empty_value=-1.0).reshape(5, 11)
     assert (got3[:2] == -1.0).all() and (got3[2:] != -1.0).any()
+
+
+def test_kurtosis_is_excess_and_skewness_is_openSMILE_s():
+    """docs/features.md: kurtosis = m4 / m2^2 - 3 (openSMILE reports m4 / m2^2)."""
+    two_values = np.array([0.0, 1.0] * 20)[:, None]  # m4 / m2^2 = 1
+    out = causal_functionals(two_values, 1, 40, min_valid=3, empty_value=0.0)[0]
+    assert out[FUNCTIONALS.index("kurtosis")] == pytest.approx(-2.0)
+    assert out[FUNCTIONALS.index("skewness")] == pytest.approx(0.0)
+    skewed = np.array([0.0] * 30 + [1.0] * 10)[:, None]  # p = 1/4
+    out = causal_functionals(skewed, 1, 40, min_valid=3, empty_value=0.0)[0]
+    p, q = 0.25, 0.75
+    assert out[FUNCTIONALS.index("skewness")] == pytest.approx((q - p) / np.sqrt(p * q))
+    assert out[FUNCTIONALS.index("kurtosis")] == pytest.approx((1 - 3 * p * q) / (p * q) - 3)
