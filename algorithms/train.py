@@ -61,6 +61,7 @@ class TrainResult:
         policy: the policy config used (with ``n_groups`` resolved).
         steps: gradient-loop steps run in total.
         steps_per_epoch: steps in one pass-equivalent over the training set.
+        resumed_from_step: the checkpoint step this call resumed from (``None``: fresh run).
     """
 
     qnet: QFunction
@@ -389,7 +390,7 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
             optimizer.zero_grad(set_to_none=True)
             total = 0.0
             for start in range(0, n, cfg.eval_chunk_size):
-                chunk = data[start:start + cfg.eval_chunk_size]
+                chunk = fit_data[start:start + cfg.eval_chunk_size]
                 chunk.set(NFQ_TARGET, nfq_targets[start:start + cfg.eval_chunk_size])
                 part = loss_module(chunk)["loss"] * (chunk.batch_size[0] / n)
                 part.backward()
