@@ -20,7 +20,8 @@ def extract_features(samples: np.ndarray, cfg: FeatureConfig | None = None, *, w
 
     Args:
         samples: mono float samples at ``cfg.sample_rate`` (float32 by contract).
-        cfg: feature config (defaults: the paper's 209 dims, YIN pitch).
+        cfg: feature config (defaults: the paper's 209 dims, YIN pitch). A non-causal pitch
+            backend (``pyin``) needs ``allow_noncausal=True``.
         where: name of the source for error messages (a file path, a dialog id).
 
     Returns:
@@ -43,8 +44,9 @@ def extract_features(samples: np.ndarray, cfg: FeatureConfig | None = None, *, w
     pipe = FramePipeline(cfg)
     pitch = None
     if not pipe.descriptors.causal:
-        # A look-ahead backend (pyin) must see the whole channel at once, or its output
-        # would depend on the block size.
+        # Only reachable with cfg.allow_noncausal (FeatureConfig refuses it otherwise). A
+        # look-ahead backend (pyin) must see the whole channel at once, or its output would
+        # depend on the block size.
         pitch = pipe.descriptors.pitch_fn(padded[1:], total, cfg)
     for start in range(0, total, cfg.block_frames):  # blocks of frames, each vectorised
         stop = min(total, start + cfg.block_frames)
