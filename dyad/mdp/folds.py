@@ -9,13 +9,18 @@ when the training sessions are contiguous (first and last fold); for a middle fo
 slices are concatenated on first access (a copy of the training rows) — use
 ``Fold.train_parts`` or ``Fold.replay_buffer`` to stay zero-copy there.
 
-The standardisation of observations is fitted on the training rows only (streamed over the
-slices with ``dyad.features.Standardizer.partial_fit``) and exposed as ``Fold.normalizer``;
-``observation_norm`` turns it into a torchrl ``ObservationNorm`` for replay buffers.
+The standardisation of observations is fitted on the training rows only and exposed as
+``Fold.normalizer`` (a ``dyad.features.Standardizer``); ``observation_norm`` turns it into a
+torchrl ``ObservationNorm`` for replay buffers. It is the exact combination of per-session
+statistics (mean, sum of squared deviations, count; computed once per dataset in one streamed
+pass and cached next to it) over the training sessions, so no fold needs its own pass.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import tempfile
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -186,7 +191,7 @@ def loso_fold(ds: DyadDataset, fold: int, *, n_folds: int = 5, normalize: bool =
     train_parts = tuple(td[r] for r in train_rows)
     norm = None
     if normalize:
-        norm = fit_normalizer([p.get(schema.OBSERVATION) for p in train_parts], eps=eps)
+        norm = combine_session_stats([session_stats(ds)[s] for s in train_sessions], eps=eps)
     return Fold(
         fold=fold,
         n_folds=n_folds,
@@ -199,6 +204,66 @@ def loso_fold(ds: DyadDataset, fold: int, *, n_folds: int = 5, normalize: bool =
         dataset=ds,
         normalizer=norm,
     )
+
+
+#: Sidecar of a dataset directory holding per-session observation statistics.
+SESSION_STATS_FILE = "session_stats.json"
+
+
+def session_stats(ds: DyadDataset) -> dict[str, dict[str, Any]]:
+    """Per-session ``Standardizer`` states of the observations (mean, m2, count), cached.
+
+    Computed in one streamed pass over the dataset on first use and stored next to it
+    (atomically; skipped if the directory is read-only), so each fold's train-only
+    normalisation is an exact combination of its training sessions' statistics instead of
+    another pass over millions of rows. The statistics of a session use only its own rows.
+    """
+    path = ds.path / SESSION_STATS_FILE
+    try:
+        cached = json.loads(path.read_text())
+        if cached.get("config_hash") == ds.meta["config_hash"] and set(cached["sessions"]) == set(ds.sessions):
+            return cached["sessions"]
+    except (OSError, ValueError, KeyError):
+        pass
+    obs = ds.td.get(schema.OBSERVATION)
+    stats = {s: fit_normalizer([obs[ds.session_rows(s)]]).state_dict() for s in ds.sessions}
+    try:
+        fd, tmp = tempfile.mkstemp(dir=ds.path, suffix=".json.tmp")
+        with os.fdopen(fd, "w") as fh:
+            json.dump({"config_hash": ds.meta["config_hash"], "sessions": stats}, fh)
+        os.replace(tmp, path)
+    except OSError:  # a read-only dataset: keep the statistics in memory only
+        pass
+    return stats
+
+
+def combine_session_stats(states: Sequence[Mapping[str, Any]], *, eps: float = 1e-6) -> Standardizer:
+    """One ``Standardizer`` from per-part states (Chan et al.'s parallel mean/variance update).
+
+    Equal, to float64 rounding, to fitting on the concatenated rows.
+
+    Examples:
+        >>> a, b = np.array([[0.0], [2.0]]), np.array([[4.0]])
+        >>> parts = [Standardizer().fit(x).state_dict() for x in (a, b)]
+        >>> combine_session_stats(parts).mean.tolist(), Standardizer().fit(np.vstack([a, b])).mean.tolist()
+        ([2.0], [2.0])
+    """
+    if not states:
+        raise ValueError("cannot fit a normalisation on zero sessions")
+    n = 0
+    mean = m2 = None
+    for st in states:
+        nb = int(st["n_samples"])
+        mb, m2b = np.asarray(st["mean"], dtype=np.float64), np.asarray(st["m2"], dtype=np.float64)
+        if mean is None:
+            n, mean, m2 = nb, mb, m2b
+            continue
+        tot = n + nb
+        delta = mb - mean
+        mean = mean + delta * (nb / tot)
+        m2 = m2 + m2b + delta**2 * (n * nb / tot)
+        n = tot
+    return Standardizer.from_state_dict({"mean": mean.tolist(), "m2": m2.tolist(), "n_samples": n, "min_std": eps})
 
 
 def _merge(rows: Sequence[slice]) -> list[slice]:

@@ -119,3 +119,22 @@ def test_views(dataset):
         view(td, "bogus")
     with pytest.raises(ValueError, match="needs key"):
         view(td, "speaker")
+
+
+def test_fold_normaliser_from_cached_session_stats(dataset, monkeypatch):
+    import dyad.mdp.folds as folds
+
+    fold = loso_fold(dataset, 3)
+    assert (dataset.path / folds.SESSION_STATS_FILE).exists()
+    direct = folds.fit_normalizer([p[schema.OBSERVATION] for p in fold.train_parts])
+    np.testing.assert_allclose(fold.normalizer.mean, direct.mean, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fold.normalizer.std, direct.std, rtol=1e-9, atol=1e-12)
+    assert fold.normalizer.n_samples == len(fold.train_index)
+
+    # later folds reuse the cached statistics: no further pass over the rows
+    def no_pass(*a, **k):
+        raise AssertionError("recomputed")
+
+    monkeypatch.setattr(folds, "fit_normalizer", no_pass)
+    again = loso_fold(dataset, 0)
+    assert again.normalizer.n_samples == len(again.train_index)
