@@ -187,7 +187,7 @@ class FeatureConfig:
             else:
                 if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
                     raise ValueError(f"features.{f.name} must be a number, got {value!r}")
-                if kind is int and float(value) != int(value):
+                if kind is int and not float(value).is_integer():  # also NaN and inf
                     raise ValueError(f"features.{f.name} must be a whole number, got {value!r}")
                 value = kind(value)
             object.__setattr__(self, f.name, value)

@@ -103,6 +103,7 @@ def test_hash_does_not_depend_on_int_vs_float_spelling():
     "kwargs, match",
     [
         ({"n_mfcc": 12.5}, "n_mfcc must be a whole number"),
+        ({"block_frames": float("nan")}, "block_frames must be a whole number"),
         ({"f0_min_hz": "75"}, "f0_min_hz must be a number"),
         ({"include_c0": "yes"}, "include_c0 must be true or false"),
         ({"remove_dc": 1}, "remove_dc must be true or false"),
