@@ -100,7 +100,7 @@ engagement:
   cue_pre_s: 0.25
   cue_post_s: 1.5
   good_laugh_gain: 0.9
-  mistimed_laugh_loss: 0.2
+  mistimed_laugh_loss: 0.35
   missed_cue_loss: 0.45
   long_laugh_s: 3.0
   long_laugh_loss_per_s: 0.4

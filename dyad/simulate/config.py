@@ -274,7 +274,7 @@ class EngagementConfig:
     cue_pre_s: float = 0.25
     cue_post_s: float = 1.5
     good_laugh_gain: float = 0.9
-    mistimed_laugh_loss: float = 0.2
+    mistimed_laugh_loss: float = 0.35
     missed_cue_loss: float = 0.45
     long_laugh_s: float = 3.0
     long_laugh_loss_per_s: float = 0.4

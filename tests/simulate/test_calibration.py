@@ -52,12 +52,18 @@ def test_laugh_duration_distribution_matches_the_paper() -> None:
     assert d.seconds(1 - 1e-12) == pytest.approx(9.17)
 
 
-def test_corpus_laughs_have_human_durations(hour) -> None:
+def _laugh_durations(recs) -> np.ndarray:
+    return np.concatenate([(r.events[r.events[:, 1] == LAUGH][:, 3] - r.events[r.events[:, 1] == LAUGH][:, 2]) * 0.025 for r in recs])
+
+
+def test_corpus_laughs_have_human_mean_duration(hour) -> None:
+    # One hour holds ~350 laughs: enough for the mean (standard error ~5 %). The sample std of
+    # a log-normal this skewed has a ~13 % standard error at that size, so std and max are
+    # checked on the paper-scale corpus (slow tier) where it is ~4 %.
     _, recs, _ = hour
-    dur = np.concatenate([(r.events[r.events[:, 1] == LAUGH][:, 3] - r.events[r.events[:, 1] == LAUGH][:, 2]) * 0.025 for r in recs])
+    dur = _laugh_durations(recs)
     assert len(dur) > 300
     assert dur.mean() == pytest.approx(0.95, rel=0.15)
-    assert dur.std() == pytest.approx(0.89, rel=0.15)
     assert dur.max() <= 9.17 + 0.025
 
 
@@ -70,16 +76,15 @@ def test_pace_and_behaviour_value_match_the_paper(hour) -> None:
 
 
 @pytest.mark.slow
-def test_corpus_max_laugh_at_paper_scale() -> None:
-    """~10 h of laughs (the paper's corpus size) reach the human maximum of about 9 s."""
+def test_corpus_laughs_at_paper_scale_have_human_mean_std_and_max() -> None:
+    """~10 h (the paper's corpus size): laugh mean 0.95 s, std 0.89 s, max ~9.17 s, each within 15 %."""
     cfg = SimConfig(dialogs_per_session=24, minutes=5.0)
-    longest = 0.0
-    for p in dialog_plan(cfg):
-        ev = record_dialog(cfg, cfg.seed, p.index, p.session_index, audio=False)[0].events
-        lg = ev[ev[:, 1] == LAUGH]
-        if len(lg):
-            longest = max(longest, float((lg[:, 3] - lg[:, 2]).max()) * 0.025)
-    assert longest == pytest.approx(9.17, rel=0.15)
+    recs = [record_dialog(cfg, cfg.seed, p.index, p.session_index, audio=False)[0] for p in dialog_plan(cfg)]
+    dur = _laugh_durations(recs)
+    assert len(dur) > 2500
+    assert dur.mean() == pytest.approx(0.95, rel=0.15)
+    assert dur.std() == pytest.approx(0.89, rel=0.15)
+    assert dur.max() == pytest.approx(9.17, rel=0.15)
 
 
 @pytest.mark.slow
