@@ -442,8 +442,11 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
 
 @torch.no_grad()
 def _fingerprint(data: TensorDictBase) -> tuple[float, ...]:
-    """Cheap content summary of the training tuples (a checkpoint is only resumed on the same data)."""
-    return tuple(round(float(data.get(key).to(torch.float64).sum()), 6)
+    """Cheap content summary of the training tuples (a checkpoint is only resumed on the same
+    data): sums over about 4096 evenly spaced rows, never a copy of the whole set."""
+    n = data.batch_size[0]
+    rows = torch.arange(0, n, max(1, n // 4096))
+    return tuple(round(float(data.get(key)[rows].sum(dtype=torch.float64)), 6)
                  for key in (schema.OBSERVATION, schema.ACTION, schema.REWARD, schema.NEXT_OBSERVATION))
 
 
