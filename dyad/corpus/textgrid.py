@@ -183,14 +183,14 @@ class _Reader:
             raise ParseError(self.path, tok.line, f'a quoted string for {names[0]} ({what})', tok.text)
         return tok.text, tok.line
 
-    def flag(self) -> None:
-        """``tiers? <exists>`` (long) / ``<exists>`` (short)."""
+    def flag(self) -> bool:
+        """``tiers? <exists>`` (long) / ``<exists>`` (short): whether tiers follow."""
         while True:
             tok = self._next("'tiers? <exists>'")
             if not tok.quoted and tok.text.startswith("<"):
                 if tok.text not in ("<exists>", "<absent>"):
                     raise ParseError(self.path, tok.line, "'<exists>' or '<absent>'", tok.text)
-                return
+                return tok.text == "<exists>"
             if not self.long or tok.quoted or _is_number(tok.text):
                 raise ParseError(self.path, tok.line, "'tiers? <exists>'", tok.text)
 
@@ -243,11 +243,8 @@ def scan_textgrid(path: str | Path) -> ScannedGrid | None:
     gx1, gl = r.number(("xmax",), "end of the grid")
     if gx1 < gx0:
         raise ParseError(p, gl, f"the grid's xmax >= xmin ({gx0})", str(gx1))
-    r.flag()
-    n_tiers, _ = r.count(("size",), "number of tiers")
-    if long_format:
-        # `item []:` has no value: it is skipped as part of the first tier's label
-        pass
+    # `item []:` (long format) has no value: it is skipped as part of the first tier's label
+    n_tiers = r.count(("size",), "number of tiers")[0] if r.flag() else 0
     tiers: list[ScannedTier] = []
     for k in range(1, n_tiers + 1):
         where = f"tier {k} of {n_tiers} (size = {n_tiers})"
