@@ -97,11 +97,14 @@ def build_child(cache_root: Path, out: Path) -> dict:
     fold = loso_fold(reopened, 2, normalize=False)  # a middle fold: train = two slices
     load_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fold = loso_fold(reopened, 2, normalize=True)  # + train-only standardisation, streamed
+    fold = loso_fold(reopened, 2, normalize=True)  # + train-only standardisation (first fold: one pass)
     norm_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    loso_fold(reopened, 3, normalize=True)  # later folds combine the cached session statistics
+    norm2_s = time.perf_counter() - t0
     return {"seconds": elapsed, "peak_rss": peak_build, "rss_before": rss0, "output_bytes": size,
             "observation_bytes": obs_bytes, "tuples": len(ds), "path": str(ds.path),
-            "fold_load_s": load_s, "fold_load_and_normalise_s": norm_s, "fold_n_train": len(fold.train_index),
+            "fold_load_s": load_s, "fold_load_and_normalise_s": norm_s, "next_fold_normalised_s": norm2_s, "fold_n_train": len(fold.train_index),
             "peak_rss_after_fold": _vm_hwm_bytes()}
 
 
@@ -232,6 +235,7 @@ def main() -> None:
               f"ratio to output {build['peak_rss'] / build['output_bytes']:.2f}x (target <= 1.5x)")
         print(f"loading middle fold 2 (open + LOSO views, no copy): {build['fold_load_s']:.2f} s; with the "
               f"train-only standardisation over {build['fold_n_train']:,} rows: {build['fold_load_and_normalise_s']:.1f} s; "
+              f"next fold (cached session statistics): {build['next_fold_normalised_s']:.2f} s; "
               f"peak RSS after: {build['peak_rss_after_fold'] / gb:.2f} GB")
         if not args.keep:
             shutil.rmtree(args.out, ignore_errors=True)
