@@ -54,6 +54,12 @@ class RecurrentQNetwork(nn.Module):
 
     ``forward(observation [B, T, F], hidden=None) -> (q [B, T, A], hidden)``; ``hidden`` is the
     recurrent state (a tensor for GRU, a tuple for LSTM, batch on dim 1).
+
+    Examples:
+        >>> net = RecurrentQNetwork(209, 2, rnn_hidden=16)
+        >>> q, h = net(torch.zeros(3, 10, 209))
+        >>> q.shape, h.shape
+        (torch.Size([3, 10, 2]), torch.Size([1, 3, 16]))
     """
 
     def __init__(self, in_features: int, n_actions: int, *, rnn_type: str = "gru",
@@ -87,6 +93,11 @@ class GroupedQNetwork(nn.Module):
 
     ``forward(observation, group=None)``: ``observation`` [B, F] (or [B, T, F] if recurrent),
     ``group`` [B] int64 ids in ``[0, n_groups)``.
+
+    Examples:
+        >>> per_role = GroupedQNetwork(lambda: make_mlp(209, 2), n_groups=2)   # asymmetric
+        >>> per_role(torch.zeros(4, 209), torch.tensor([0, 1, 1, 0])).shape
+        torch.Size([4, 2])
     """
 
     def __init__(self, make_base: Callable[[], nn.Module], n_groups: int = 1, *,

@@ -32,6 +32,10 @@ class RecurrentTDLoss(LossModule):
         group_key: id key routed on by an asymmetric policy, or ``None``.
 
     The input is a ``[S, L]`` tensordict in the tuple schema; it is not modified.
+
+    Examples:
+        >>> loss = RecurrentTDLoss(qnet, burn_in=8)                      # doctest: +SKIP
+        >>> loss(slices.reshape(num_slices, 40))["loss"].backward()      # doctest: +SKIP
     """
 
     out_keys = ["loss"]
