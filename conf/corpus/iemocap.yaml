@@ -10,7 +10,7 @@ sessions: []                   # e.g. [Session1, Session2]; empty = all
 dialogs: []                    # e.g. [Ses01F_impro01]; empty = all
 strict: false                  # true: fail on malformed lines (non-utterance lines are always skipped)
 channel_map: auto              # auto (energy in each actor's solo speech) | FM (ch0 = F) | MF
-channel_overrides: {}          # {dialog id: FM|MF}, over channel_map
+channel_overrides: {}          # {dialog id: FM|MF}, over channel_map: corpus.channel_overrides.Ses01M_script01_1=FM
 channel_probe_s: 60.0          # seconds of solo speech read per actor to decide the map
 channel_ambiguous_db: 1.0      # margins below this are flagged ambiguous (and warned)
 laugh_token: ++LAUGHTER++      # forced-alignment token

@@ -241,8 +241,8 @@ def schema_node(cls: type) -> Any:
 
     node = OmegaConf.structured(cls)
     for key in OPEN_KEYS.get(cls, ()):
-        # an explicit flag on the child wins over the struct flag Hydra sets on the root
-        OmegaConf.select(node, key)._set_flag("struct", False)
+        # a flag set on the child itself wins over the struct flag Hydra sets on the root
+        OmegaConf.set_struct(OmegaConf.select(node, key), False)
     return node
 
 
