@@ -472,6 +472,8 @@ def read_iemocap(
     for sdir in sessions:
         inputs += [sdir / "dialog" / sub for sub in ("transcriptions", "wav", "MOCAP_head", "EmoEvaluation")]
         inputs.append(sdir / "sentences" / "ForcedAlignment")
+    # the other sessions' dialog ids decide "not selected" vs "unknown dialog"
+    inputs += [sdir / "dialog" / "transcriptions" for sdir in _session_dirs(base, []) if sdir not in sessions]
     if cfg.annotations.dir:
         inputs.append(Path(cfg.annotations.dir))
     options = {k: v for k, v in asdict(cfg).items() if k != "cache_dir"}
