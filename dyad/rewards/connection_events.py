@@ -43,7 +43,7 @@ import numpy as np
 from dyad.corpus.model import Dialog, Event, HeadMotion, Speaker, Turn
 from dyad.rewards.config import CE_TYPES, GazeProxyConfig, HeadGestureConfig, RewardConfig, validate
 from dyad.rewards.gaze import facing_partner, in_intervals
-from dyad.rewards.head_gestures import GESTURE_TYPES, speaker_gestures
+from dyad.rewards.head_gestures import GESTURE_TYPES, speaker_gesture_times
 
 
 @dataclass(frozen=True, slots=True)
@@ -260,20 +260,57 @@ def directed_gaze(dialog: Dialog, cfg: RewardConfig) -> list[ConnectionEvent]:
 def backchannel_events(dialog: Dialog, speaker_index: int, cfg: RewardConfig) -> list[Event]:
     """The events of a speaker that can be backchannels: annotated ones of ``backchannel_types``,
     with nods/shakes from annotations or the detector as ``cfg.head_gestures`` says."""
+    return [e for e, _ in _backchannel_candidates(dialog, speaker_index, cfg)]
+
+
+def _backchannel_candidates(dialog: Dialog, speaker_index: int, cfg: RewardConfig) -> list[tuple[Event, float]]:
+    """``(event, completion time)`` of a speaker's possible backchannels, by completion time.
+
+    An annotated event completes at its end; a detected nod/shake when the detector has
+    confirmed it (:func:`dyad.rewards.head_gestures.detect_gestures`: the last extremum offline,
+    later with the causal detector).
+    """
     sp = dialog.speakers[speaker_index]
     gestures = tuple(t for t in GESTURE_TYPES if t in cfg.backchannel_types)
-    others = [e for e in sp.events if e.type in cfg.backchannel_types and e.type not in gestures]
-    detected, _ = speaker_gestures(sp, cfg.head_gestures, cfg.detector, gestures) if gestures else ([], {})
-    return sorted(others + detected, key=lambda e: (e.end, e.type))
+    out = [(e, float(e.end)) for e in sp.events if e.type in cfg.backchannel_types and e.type not in gestures]
+    if gestures:
+        out += speaker_gesture_times(sp, cfg.head_gestures, cfg.detector, gestures)
+    return sorted(out, key=lambda ec: (ec[1], ec[0].type, ec[0].start))
+
+
+def first_of_overlapping(events: Sequence[Event], completions: Sequence[float]) -> np.ndarray:
+    """Mask of the events that are not duplicates or continuations of an earlier-completed one.
+
+    ``events`` are of one type and one speaker, sorted by ``completions``. An event is dropped
+    when it overlaps or touches (``start <= end``) an event that completed no later than it: a
+    laugh annotated on two tiers, or a nod annotated in two overlapping pieces, is one
+    backchannel, counted when the first of its pieces completes. Deciding from the events that
+    completed earlier only (not from the union's end, which lies in the future while a piece
+    is still going on) keeps the count computable online (``observed_until``). A piece nested
+    inside a longer one that completes later, without touching any earlier-completed piece, is
+    counted on its own.
+
+    Example:
+        >>> first_of_overlapping([Event("laugh", 1.0, 1.6), Event("laugh", 1.0, 1.6), Event("laugh", 3.0, 3.5)], [1.6, 1.6, 3.5]).tolist()
+        [True, False, True]
+    """
+    starts = np.asarray([e.start for e in events], dtype=np.float64)
+    ends = np.asarray([e.end for e in events], dtype=np.float64)
+    if np.any(np.diff(np.asarray(completions, dtype=np.float64)) < 0):
+        raise ValueError("first_of_overlapping: events must be sorted by completion time")
+    # the latest end among the events completed before each one (they all completed earlier)
+    reach = np.maximum.accumulate(np.r_[-np.inf, ends[:-1]]) if len(ends) else ends
+    return starts > reach
 
 
 def backchannels(dialog: Dialog, cfg: RewardConfig) -> list[ConnectionEvent]:
     """Backchannel CEs of both speakers (see the module docstring)."""
     out: list[ConnectionEvent] = []
     for i in (0, 1):
-        events = backchannel_events(dialog, i, cfg)
-        if not events:
+        cands = _backchannel_candidates(dialog, i, cfg)
+        if not cands:
             continue
+        events = [e for e, _ in cands]
         if cfg.backchannel_requires_partner_turn:
             partner = dialog.partner(i).turns
             starts = np.asarray([e.start for e in events])
@@ -286,9 +323,12 @@ def backchannels(dialog: Dialog, cfg: RewardConfig) -> list[ConnectionEvent]:
             ok = np.any((starts[:, None] < P[None, :, 1] + cfg.backchannel_after_turn_s) & reaches, axis=1)
         else:
             ok = np.ones(len(events), dtype=bool)
-        for e, good in zip(events, ok):
-            if good:
-                out.append(ConnectionEvent("backchannel", float(e.end), i, e.source, e.type))
+        kept = [c for c, good in zip(cands, ok) if good]
+        for kind in sorted({e.type for e, _ in kept}):
+            mine = [(e, t) for e, t in kept if e.type == kind]
+            first = first_of_overlapping([e for e, _ in mine], [t for _, t in mine])
+            out += [ConnectionEvent("backchannel", t, i, e.source, e.type) for (e, t), f in zip(mine, first) if f]
+    out.sort(key=lambda c: (c.time, c.party, c.kind))
     return out
 
 

@@ -35,6 +35,7 @@ Example:
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage, signal
@@ -206,6 +207,25 @@ def _gesture_chains(t: np.ndarray, v: np.ndarray, sgn: np.ndarray, prom: np.ndar
     return chains
 
 
+@dataclass(frozen=True)
+class DetectedGesture:
+    """A detected nod or shake and when the detector knew of it.
+
+    Attributes:
+        event: the gesture, from its first to its last extremum.
+        confirmed_at: when it is known: the last extremum with the zero-phase (offline)
+            detector; with ``causal=True`` the time of the last head sample the decision used.
+    """
+
+    event: Event
+    confirmed_at: float
+
+
+def detect_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | RewardConfig | None = None) -> list[DetectedGesture]:
+    """Detect nods and shakes with the time each is known (see :class:`DetectedGesture`)."""
+    return [DetectedGesture(e, e.end) for e in detect_head_gestures(head, cfg)]
+
+
 def detect_head_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | RewardConfig | None = None) -> list[Event]:
     """Detect nods and head shakes in a head rotation series.
 
@@ -275,22 +295,48 @@ def speaker_gestures(
         >>> speaker_gestures(Speaker("a", "F", events=[Event("nod", 1.0, 1.4)]))[1]
         {'nod': 'annotations', 'shake': 'none'}
     """
+    pairs, sources = _speaker_gestures(speaker, mode, cfg, types)
+    return [e for e, _ in pairs], sources
+
+
+def speaker_gesture_times(
+    speaker: Speaker,
+    mode: str = "auto",
+    cfg: HeadGestureConfig | RewardConfig | None = None,
+    types: tuple[str, ...] = GESTURE_TYPES,
+) -> list[tuple[Event, float]]:
+    """As :func:`speaker_gestures`, each event with the time it is known: ``(event, completion)``.
+
+    An annotated gesture completes at its end; a detected one at its ``confirmed_at``
+    (:func:`detect_gestures`). The connection events count a nod/shake at this time.
+
+    Example:
+        >>> from dyad.corpus.model import Speaker
+        >>> speaker_gesture_times(Speaker("a", "F", events=[Event("nod", 1.0, 1.4)]))
+        [(Event(type='nod', start=1.0, end=1.4, source='unknown', precision=0.0), 1.4)]
+    """
+    return _speaker_gestures(speaker, mode, cfg, types)[0]
+
+
+def _speaker_gestures(
+    speaker: Speaker, mode: str, cfg: HeadGestureConfig | RewardConfig | None, types: tuple[str, ...]
+) -> tuple[list[tuple[Event, float]], dict[str, str]]:
     if mode not in ("auto", "annotations", "detector"):
         raise ValueError(f"head_gestures={mode!r}: expected 'auto', 'annotations' or 'detector'")
-    detected: list[Event] | None = None
-    out: list[Event] = []
+    detected: list[DetectedGesture] | None = None
+    out: list[tuple[Event, float]] = []
     sources: dict[str, str] = {}
     for kind in types:
         annotated = speaker.events_of(kind)
         if mode != "detector" and (annotated or mode == "annotations"):
-            out += annotated
+            out += [(e, float(e.end)) for e in annotated]
             sources[kind] = "annotations" if annotated else "none"
         elif speaker.head is not None:
             if detected is None:
-                detected = detect_head_gestures(speaker.head, cfg)
-            out += [e for e in detected if e.type == kind]
+                detected = detect_gestures(speaker.head, cfg)
+            out += [(g.event, g.confirmed_at) for g in detected if g.event.type == kind]
             sources[kind] = "detector"
         else:
             sources[kind] = "none"
-    out.sort(key=lambda e: (e.start, e.type))
+    out.sort(key=lambda ec: (ec[0].start, ec[0].type))
     return out, sources

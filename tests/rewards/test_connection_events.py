@@ -137,7 +137,8 @@ def test_backchannel_context():
     # a point event inside the turn counts
     assert got == [(4.0, "smile"), (6.2, "laugh")]
     loose = [c.time for c in connection_events(d, RewardConfig(backchannel_requires_partner_turn=False)) if c.type == "backchannel"]
-    assert loose == [4.0, 6.2, 6.3]
+    # without the turn rule both laughs qualify, but they overlap: one laugh, counted at 6.2
+    assert loose == [4.0, 6.2]
 
 
 def test_mutual_gaze_from_annotations():
@@ -308,3 +309,31 @@ def test_agent_rewards_match_a_direct_count_on_random_dialogs():
                 lo, hi = (tau - 15.0, tau) if cfg.alignment == "past" else (tau, tau + 15.0)
                 direct = np.array([weights[(times > a) & (times <= b)].sum() for a, b in zip(lo, hi)]) / 15.0
                 np.testing.assert_allclose(r[agent], direct, atol=1e-6)
+
+
+def test_a_doubly_annotated_laugh_is_one_backchannel():
+    """The same laugh on two tiers, a nod in two overlapping pieces, a smile in two touching
+    pieces: one CE each, counted when the first piece completes (the labels show one run each)."""
+    a = Speaker("a", "F", turns=[Turn(0, 8)])
+    b = Speaker("b", "M", events=[
+        Event("laugh", 1.0, 1.6, "elan:Laugh"), Event("laugh", 1.0, 1.6, "transcription"),
+        Event("nod", 2.0, 2.5), Event("nod", 2.2, 2.8),
+        Event("smile", 4.0, 4.5), Event("smile", 4.5, 5.0),
+        Event("laugh", 6.0, 6.4),  # a second, separate laugh
+    ])
+    d = Dialog("d", "s", (a, b), 20.0)
+    got = [(c.kind, c.time) for c in connection_events(d) if c.type == "backchannel"]
+    assert got == [("laugh", 1.6), ("nod", 2.5), ("smile", 4.5), ("laugh", 6.4)]
+    assert agent_rewards(d)[0, frame_at(10.0)] == pytest.approx(4 / 15)
+    # a nod and a laugh that overlap are two different backchannels
+    c = Speaker("b", "M", events=[Event("nod", 1.0, 1.5), Event("laugh", 1.2, 1.8)])
+    assert len(connection_events(Dialog("d", "s", (a, c), 20.0))) == 2
+
+
+def test_an_unaccepted_piece_does_not_hide_its_duplicate():
+    """Only pieces that are backchannels (in the partner's turn or just after) absorb others."""
+    a = Speaker("a", "F", turns=[Turn(0, 5)])
+    # [6.1, 6.2) starts 1.1 s after the turn: not a backchannel; [5.95, 6.3) is one
+    b = Speaker("b", "M", events=[Event("laugh", 6.1, 6.2), Event("laugh", 5.95, 6.3)])
+    got = [(c.kind, c.time) for c in connection_events(Dialog("d", "s", (a, b), 20.0))]
+    assert got == [("laugh", 6.3)]
