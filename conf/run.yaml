@@ -37,16 +37,16 @@ ground_truth_folds: [0]
 # The main job's budget (about 15 minutes on 2 cores for the 1-hour simulated corpus).
 # experiment=... and the command line override it (e.g. algorithm.epochs=30).
 algorithm:
-  epochs: 10
+  epochs: 5
 baselines:
   nfq:
-    epochs: 10
-    iteration_epochs: 2
+    epochs: 5
+    iteration_epochs: 1
   dqn:
-    epochs: 10
+    epochs: 5
 eval:
   ground_truth:
-    n_windows: 12
+    n_windows: 8
     n_rollouts: 1
 plugins: []
 
