@@ -174,3 +174,10 @@ def test_invalid_value_exits_2_with_message(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert "invalid config" in proc.stderr and "gamma" in proc.stderr
     assert not (tmp_path / "results.json").exists()
+
+
+def test_launcher_presets_compose(hydra_ctx):
+    slurm = compose("run", overrides=["hydra/launcher=slurm", "hydra.launcher.partition=cpu"], return_hydra_config=True)
+    assert slurm.hydra.launcher._target_.endswith("SlurmLauncher") and slurm.hydra.launcher.partition == "cpu"
+    local = compose("run", overrides=["hydra/launcher=local"], return_hydra_config=True)
+    assert local.hydra.launcher._target_.endswith("JoblibLauncher") and local.hydra.launcher.n_jobs == 2

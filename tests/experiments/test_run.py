@@ -131,3 +131,17 @@ def test_smoke_with_multi_action_space_and_asymmetric_policy(tmp_path):
     assert all(math.isfinite(v) for v in results.values("batch_dqn", METRIC_BELLMAN))
     cfg = (run / "config.yaml").read_text()
     assert "kind: asymmetric" in cfg
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("launcher", ["local", "submitit_local"])
+def test_parallel_launchers_run_jobs_in_other_processes(tmp_path, launcher):
+    # Workers unpickle the config: the schemas must be importable (not defined in __main__).
+    sweep = tmp_path / "multi"
+    proc = dyad("run", "-m", f"hydra/launcher={launcher}", "experiment=smoke", "folds=[0]", "train_baselines=false",
+                "ground_truth_folds=[]", "seed=0,1", f"cache_dir={tmp_path / 'cache'}", f"hydra.sweep.dir={sweep}",
+                cwd=tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    results = [RunResults.load(p) for p in sorted(sweep.rglob("results.json"))]
+    assert [r.meta["seed"] for r in results] == [0, 1]
+    assert all(math.isfinite(r.values("batch_dqn", METRIC_BELLMAN)[0]) for r in results)
