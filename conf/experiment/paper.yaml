@@ -5,7 +5,7 @@
 # batch-DQN, NFQ and offline DQN on all 5 LOSO folds; OPE over 250-step windows (the paper's
 # table), pynndescent behaviour index. Expect hours on a workstation; on a cluster run the
 # folds as parallel jobs (docs/recipes/slurm_sweep.md):
-#   dyad run -m experiment=paper folds=[0],[1],[2],[3],[4] hydra/launcher=submitit_slurm
+#   dyad run -m experiment=paper folds=[0],[1],[2],[3],[4] hydra/launcher=slurm
 # then `dyad report MULTIRUN_DIR`. With the real corpus: experiment=paper corpus=iemocap corpus.root=...
 defaults:
   - override /corpus: simulated_paper
