@@ -15,7 +15,7 @@ defaults:
   - algorithm@baselines.nfq: nfq
   - algorithm@baselines.dqn: dqn
   - policy: symmetric
-  - optional eval: default
+  - eval: default
   - _self_
   - experiment: null
 
