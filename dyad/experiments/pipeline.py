@@ -275,15 +275,15 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
                 result, eval_td = evaluate_policy(res.qnet.q_values, ctx, eval_cfg, action_names=action_names,
                                                   hop_s=hop_s, action_space=action_space)
                 file_policy_result(fr, result)
-                if simulated and (rc.ground_truth_folds is None or k in rc.ground_truth_folds):
-                    with stage(timings, f"ground truth {name}"):
-                        gt = _ground_truth(rc, res.qnet, test, ctx, corpus, ds, norm, action_names, hop_s)
-                        if gt:
-                            file_ground_truth(fr, gt, result)
-                if res.history and "train_bellman_residual" in res.history[-1]:
-                    fr.metrics["bellman_residual_train"] = float(res.history[-1]["train_bellman_residual"])
-                fr.seconds = time.perf_counter() - t0
-                greedy_by_algo[name] = greedy_actions(eval_td)
+            if simulated and (rc.ground_truth_folds is None or k in rc.ground_truth_folds):
+                with stage(timings, f"ground truth {name}"):
+                    gt = _ground_truth(rc, res.qnet, test, ctx, corpus, ds, norm, action_names, hop_s)
+                    if gt:
+                        file_ground_truth(fr, gt, result)
+            if res.history and "train_bellman_residual" in res.history[-1]:
+                fr.metrics["bellman_residual_train"] = float(res.history[-1]["train_bellman_residual"])
+            fr.seconds = time.perf_counter() - t0
+            greedy_by_algo[name] = greedy_actions(eval_td)
             write_json_atomic(saved, fr.to_dict())
             results.add(fr)
             bar.update(1)
