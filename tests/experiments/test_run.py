@@ -115,6 +115,14 @@ def test_multirun_then_report(tmp_path):
     assert math.isfinite(float(br[0]["t_pvalue"]))
     assert "Paired comparisons" in (sweep / "aggregate.md").read_text()
 
+    # Rerunning the sweep into the same directory skips the finished jobs, never overwrites them.
+    stamps = [(j / "results.json").stat().st_mtime_ns for j in jobs]
+    proc = dyad("run", "-m", "experiment=smoke", "algorithm=batch_dqn,nfq", f"cache_dir={cache}",
+                f"hydra.sweep.dir={sweep}", cwd=tmp_path, timeout=400)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert proc.stderr.count("skipping finished job") == 2
+    assert [(j / "results.json").stat().st_mtime_ns for j in jobs] == stamps
+
 
 @pytest.mark.slow
 def test_smoke_with_multi_action_space_and_asymmetric_policy(tmp_path):
