@@ -337,3 +337,44 @@ def test_an_unaccepted_piece_does_not_hide_its_duplicate():
     b = Speaker("b", "M", events=[Event("laugh", 6.1, 6.2), Event("laugh", 5.95, 6.3)])
     got = [(c.kind, c.time) for c in connection_events(Dialog("d", "s", (a, b), 20.0))]
     assert got == [("laugh", 6.3)]
+
+
+def test_one_sided_proxy_accepts_a_look_within_the_response_window_after_the_turn():
+    rate = 120.0
+    t = np.arange(0, 60, 1 / rate)
+    # A faces B (yaw 0) except in [18, 21) and [26, 35.5)
+    away = ((t >= 18) & (t < 21)) | ((t >= 26) & (t < 35.5))
+    head = HeadMotion(t, np.c_[np.zeros_like(t), np.zeros_like(t), np.where(away, 30.0, 0.0)], rate=rate)
+    a = Speaker("a", "F", head=head)
+    # B's turns end at 20 and 33: A turns back 1 s after the first (within gaze_response_s = 2),
+    # 2.5 s after the second (too late)
+    b = Speaker("b", "M", turns=[Turn(0, 20), Turn(30, 33)])
+    d = Dialog("d", "s", (a, b), 60.0)
+    got = [round(c.time, 3) for c in connection_events(d) if c.type == "mutual_gaze"]
+    assert got == [0.3, 21.3]
+    late = [round(c.time, 3) for c in connection_events(d, RewardConfig(gaze_response_s=3.0)) if c.type == "mutual_gaze"]
+    assert late == [0.3, 21.3, 35.8]
+
+
+def test_a_doubly_annotated_look_is_one_gaze():
+    g = Speaker("g", "M", events=[Event("gaze_at_partner", 1, 2), Event("gaze_at_partner", 1, 2)])
+    h = Speaker("h", "F", events=[Event("gaze_at_partner", 1.5, 3)])
+    got = [(c.type, c.time) for c in connection_events(Dialog("d", "s", (h, g), 10.0))]
+    assert got == [("mutual_gaze", 1.5)]
+    # one-sided (only g has gaze): the duplicated look is one CE, and so are overlapping pieces
+    f = Speaker("f", "F", turns=[Turn(0, 5)])
+    g2 = Speaker("g", "M", events=[Event("gaze_at_partner", 1, 2), Event("gaze_at_partner", 1, 2),
+                                   Event("gaze_at_partner", 1.5, 2.5)])
+    got = [(c.type, c.time, c.one_sided) for c in connection_events(Dialog("d", "s", (f, g2), 10.0))]
+    assert got == [("mutual_gaze", 1.0, True)]
+
+
+def test_backchannel_weight_scales_every_backchannel_type():
+    d = two_party_dialog()
+    cfg = RewardConfig(weights={"adjacency_pair": 1.0, "mutual_gaze": 1.0, "backchannel": 0.5, "directed_gaze": 1.0},
+                       backchannel_types={"laugh": 2.0, "smile": 1.0, "nod": 1.0, "shake": 1.0})
+    r = agent_rewards(d, cfg)
+    # A's pace at 19.0: laugh 5.5 at 0.5 * 2, nod 17.2 at 0.5 * 1, APs 4.0 (edge: out), 14.5, 16.2 at 1
+    assert r[1, frame_at(19.0)] == pytest.approx(3.5 / 15)
+    # B's pace at 16.2: laugh 1.5 at 0.5 * 2, APs 4.0, 14.5, 16.2
+    assert r[0, frame_at(16.2)] == pytest.approx(4.0 / 15)

@@ -134,3 +134,28 @@ def test_speaker_gestures_sources():
     assert speaker_gestures(nothing, "auto")[1] == {"nod": "none", "shake": "none"}
     with pytest.raises(ValueError, match="head_gestures"):
         speaker_gestures(both, "sometimes")
+
+
+def from_extrema(t, times, values, lead=0.125):
+    """A smooth angle series through the given extrema (half-cosine between them), 0 elsewhere."""
+    times = np.r_[times[0] - lead, times, times[-1] + lead]
+    values = np.r_[0.0, values, 0.0]
+    out = np.zeros_like(t)
+    for (t0, t1), (v0, v1) in zip(zip(times[:-1], times[1:]), zip(values[:-1], values[1:])):
+        m = (t >= t0) & (t < t1)
+        out[m] = v0 + (v1 - v0) * (1 - np.cos(np.pi * (t[m] - t0) / (t1 - t0))) / 2
+    return out
+
+
+@pytest.mark.parametrize("causal", [False, True], ids=["zero_phase", "causal"])
+def test_two_nods_in_a_row_are_two_gestures(causal):
+    """Two quick nods joined by one slow swing (0.6 s, within max_interval_s) are split there."""
+    t = np.arange(0, 8, 1 / RATE)
+    ext = [2.0, 2.125, 2.25, 2.85, 2.975, 3.1]
+    pitch = from_extrema(t, ext, [5.0, -5.0, 5.0, -5.0, 5.0, -5.0])
+    ev = detect_head_gestures(_head(pitch, np.zeros_like(t), t), HeadGestureConfig(causal=causal))
+    assert [e.type for e in ev] == ["nod", "nod"]
+    np.testing.assert_allclose([(e.start, e.end) for e in ev], [(2.0, 2.25), (2.85, 3.1)], atol=0.06)  # causal: filter lag
+    # without the rhythm rule they chain into one 1.1 s gesture
+    loose = detect_head_gestures(_head(pitch, np.zeros_like(t), t), HeadGestureConfig(causal=causal, max_interval_ratio=10.0))
+    assert len(loose) == 1

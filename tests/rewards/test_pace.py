@@ -137,12 +137,16 @@ def test_matches_naive_implementation_on_random_events():
 
 
 def test_window_edges_are_exact_far_into_a_long_dialog():
-    # 10 h of frames: CEs on stamps computed as k * hop in floating point
+    # 10 h of frames: CEs on stamps computed as k * hop in floating point; for k = 3, 6, 12
+    # (k * 0.025) / 0.025 lands just above k, so without the snap they would fall a frame late
     n = 1_440_000
-    ks = np.array([1_000_000, 1_200_003, 1_439_999])
+    ks = np.array([3, 6, 12, 1_000_000, 1_200_003, 1_439_999])
+    assert np.all((ks[:3] * HOP) / HOP > ks[:3])
     p = pace_from_events(ks * HOP, None, n, HOP, window_s=15.0)
-    for k in ks:
-        t = k - 1  # the frame whose stamp is the CE time
-        assert p[t] == pytest.approx(1 / 15) and p[t - 1] == 0.0
-        if t + 600 < n:
-            assert p[t + 599] == pytest.approx(1 / 15) and p[t + 600] == 0.0
+    step = np.diff(np.r_[0.0, p.astype(np.float64)]) * 15  # +1 where a CE enters, -1 where it leaves
+    enters = ks - 1  # the frame whose stamp is the CE time
+    leaves = enters + 600
+    expected = np.zeros(n)
+    expected[enters] += 1
+    expected[leaves[leaves < n]] -= 1
+    np.testing.assert_allclose(step, expected, atol=1e-5)
