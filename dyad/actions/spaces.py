@@ -198,13 +198,49 @@ class ActionSpace:
             out[a] = "+".join(sorted(srcs)) if srcs else "none"
         return out
 
-    def labels_from_events(self, events: Mapping[str, Sequence[Event]], n: int, hop_s: float = DEFAULT_HOP_S) -> np.ndarray:
-        """int64 (n,) labels from per-action event lists, resolving overlaps by precedence."""
-        out = np.zeros(n, dtype=np.int64)
+    def labels_from_masks(self, masks: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Action labels from per-action frame masks, resolving overlaps by ``precedence``.
+
+        The one place that applies the overlap precedence (``multi``: laugh > nod > smile);
+        :meth:`labels` uses it, and so should any other producer of labels (a simulator that
+        knows its backchannels frame by frame), so that all labels follow the same rule.
+
+        Args:
+            masks: per backchannel action name, a boolean (or 0/1) array of the frames it
+                covers; all the same shape (``(T,)``, or ``(2, T)`` for both speakers). Actions
+                missing from ``masks`` cover no frame; names not in the space raise ``KeyError``.
+
+        Returns:
+            int64 array of the masks' shape: the index of the highest-precedence action that
+            covers each frame, 0 (``none``) where none does.
+
+        Example:
+            >>> space = get_action_space("multi")
+            >>> space.labels_from_masks({"smile": np.array([1, 1, 1, 0]), "laugh": np.array([0, 1, 0, 0]),
+            ...                          "nod": np.array([0, 1, 1, 0])}).tolist()
+            [3, 1, 2, 0]
+        """
+        for a in masks:
+            self.index(a)  # unknown names raise
+        shapes = {np.shape(m) for m in masks.values()}
+        if len(shapes) > 1:
+            raise ValueError(f"labels_from_masks: masks differ in shape {sorted(shapes)}")
+        out = np.zeros(shapes.pop() if shapes else (0,), dtype=np.int64)
         for a in reversed(self.precedence):  # lowest precedence first, higher ones overwrite
-            mask = interval_mask([(e.start, e.end) for e in events.get(a, ())], n, hop_s)
-            out[mask] = self.index(a)
+            if a in masks:
+                out[np.asarray(masks[a], dtype=bool)] = self.index(a)
         return out
+
+    def labels_from_events(self, events: Mapping[str, Sequence[Event]], n: int, hop_s: float = DEFAULT_HOP_S) -> np.ndarray:
+        """int64 (n,) labels from per-action event lists, resolving overlaps by precedence.
+
+        Example:
+            >>> get_action_space("multi").labels_from_events({"smile": [Event("smile", 0.0, 0.1)],
+            ...                                               "laugh": [Event("laugh", 0.05, 0.075)]}, 4).tolist()
+            [3, 3, 1, 3]
+        """
+        masks = {a: interval_mask([(e.start, e.end) for e in events.get(a, ())], n, hop_s) for a in self.backchannels}
+        return self.labels_from_masks(masks)
 
     def labels(self, dialog: Dialog, speaker_index: int, hop_s: float = DEFAULT_HOP_S) -> np.ndarray:
         """The speaker's action label at every frame of the dialog.

@@ -171,3 +171,28 @@ def test_labels_and_reward_see_the_same_detected_nods():
     assert len(nod_ces) == 1 and runs.shape == (1, 2)
     # the CE completes at the end of the labelled run (within one frame)
     assert abs(nod_ces[0].time - runs[0, 1]) <= HOP
+
+
+def test_labels_from_masks_applies_the_precedence_for_other_label_producers():
+    """The public helper a simulator can call with frame masks: laugh > nod > smile in multi."""
+    space = get_action_space("multi")
+    T = 6
+    masks = {
+        "smile": np.array([1, 1, 1, 1, 0, 0], bool),
+        "nod": np.array([0, 1, 1, 0, 0, 0], bool),
+        "laugh": np.array([0, 0, 1, 1, 1, 0], bool),  # listed last: must still win
+    }
+    np.testing.assert_array_equal(space.labels_from_masks(masks), [3, 2, 1, 1, 1, 0])
+    # both speakers at once, and a missing action covers nothing
+    both = space.labels_from_masks({"laugh": np.zeros((2, T), bool) | (np.arange(T) == 2), "smile": np.ones((2, T), bool)})
+    assert both.shape == (2, T) and both.dtype == np.int64 and both[:, 2].tolist() == [1, 1] and both[0, 0] == 3
+    with pytest.raises(KeyError, match="shrug"):
+        space.labels_from_masks({"shrug": np.ones(T, bool)})
+    with pytest.raises(ValueError, match="shape"):
+        space.labels_from_masks({"laugh": np.ones(T, bool), "nod": np.ones(T + 1, bool)})
+    # the same rule as labels() from events
+    d = dialog_with([Event("smile", 0.0, 0.15), Event("laugh", 0.05, 0.1)], duration=0.15)
+    from dyad.timebase import interval_mask
+    ev = space.events(d, 0)
+    m = {a: interval_mask([(e.start, e.end) for e in ev[a]], T, HOP) for a in space.backchannels}
+    np.testing.assert_array_equal(space.labels_from_masks(m), space.labels(d, 0))
