@@ -240,7 +240,9 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
                                       loss_function=cfg.loss_function, double_dqn=cfg.double_dqn,
                                       group_key=group_key)
     else:
-        actor = make_qvalue_actor(qnet, group_key)
+        # symmetric: the actor wraps the single MLP itself (the same Parameter objects), which
+        # keeps the per-step functional parameter swaps of torchrl's losses shallow
+        actor = make_qvalue_actor(qnet.nets[0] if qnet.n_groups == 1 else qnet, group_key)
         if cfg.objective == "bc":
             loss_module = BCLoss(qnet, group_key=group_key)
         elif cfg.objective == "cql":
