@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -378,3 +380,114 @@ def test_backchannel_weight_scales_every_backchannel_type():
     assert r[1, frame_at(19.0)] == pytest.approx(3.5 / 15)
     # B's pace at 16.2: laugh 1.5 at 0.5 * 2, APs 4.0, 14.5, 16.2
     assert r[0, frame_at(16.2)] == pytest.approx(4.0 / 15)
+
+
+# --- an independent, deliberately naive implementation of the counted CEs ------------------
+
+def _naive_merge(intervals):
+    """Union of overlapping [start, end) looks, one speaker (touching looks stay apart)."""
+    out = []
+    for s, e in sorted(intervals):
+        if out and s < out[-1][1]:
+            out[-1][1] = max(out[-1][1], e)
+        else:
+            out.append([s, e])
+    return out
+
+
+def _naive_ces(d, cfg):
+    """(time, type, party, kind) of the successful CEs, rule by rule, with plain loops."""
+    gap, ovl = cfg.adjacency_max_gap_s, cfg.adjacency_max_overlap_s
+    turns = [sorted((t.start, t.end) for t in sp.turns) for sp in d.speakers]
+    out = []
+    # adjacency pairs: a response answers the initiator turn that ended last before it started
+    for r in (0, 1):
+        init, resp = turns[1 - r], turns[r]
+        answered = set()
+        for k, (s, e) in enumerate(resp):
+            best = None
+            for j, (i_s, i_e) in enumerate(init):
+                if i_e <= s + ovl and (best is None or i_e >= init[best][1]):
+                    best = j
+            if best is None or best in answered:
+                continue
+            i_s, i_e = init[best]
+            if not (i_s < s and i_e - ovl <= s <= i_e + gap and e > i_e):
+                continue
+            if any(s2 < i_e < e2 for s2, e2 in resp[:k]):
+                continue  # the responder was already talking
+            if any(i_e < s2 <= s for s2, _ in init):
+                continue  # the initiator resumed first
+            answered.add(best)
+            out.append((max(s, i_e), "adjacency_pair", r, "turn"))
+    # backchannels: in the partner's turn or starting within 1 s after; duplicates counted once
+    for i in (0, 1):
+        ok = []
+        for e in d.speakers[i].events:
+            if e.type not in cfg.backchannel_types:
+                continue
+            for ps, pe in turns[1 - i]:
+                reaches = e.end > ps or (e.end == e.start and e.start >= ps)
+                if e.start < pe + cfg.backchannel_after_turn_s and reaches:
+                    ok.append(e)
+                    break
+        for kind in {e.type for e in ok}:
+            mine = sorted((e for e in ok if e.type == kind), key=lambda e: (e.end, e.start))
+            for k, e in enumerate(mine):
+                if all(p.end < e.start for p in mine[:k]):
+                    out.append((e.end, "backchannel", i, kind))
+    # mutual gaze from annotations
+    looks = [_naive_merge([(e.start, e.end) for e in sp.events if e.type == "gaze_at_partner"]) for sp in d.speakers]
+    if looks[0] and looks[1]:
+        for sa, ea in looks[0]:
+            for sb, eb in looks[1]:
+                if (sa < eb and sb < ea) or sa == sb:
+                    out.append((max(sa, sb), "mutual_gaze", 1 if sb > sa else 0, "gaze"))
+    else:
+        for i in (0, 1):
+            for s, _ in looks[i]:
+                if any(ps <= s < pe + cfg.gaze_response_s for ps, pe in turns[1 - i]):
+                    out.append((s, "mutual_gaze", i, "gaze"))
+    return out
+
+
+def _naive_pace(ces, who, cfg, n, hop):
+    wt = []
+    for t, typ, party, kind in ces:
+        rule = cfg.backchannel_parties if typ == "backchannel" else cfg.joint_parties
+        if rule == "partner" and party != who:
+            continue
+        w = cfg.weights[typ] * (cfg.backchannel_types[kind] if typ == "backchannel" else 1.0)
+        wt.append((t, w))
+    W = cfg.window_s
+    ahead = {"past": 0.0, "centred": (round(W / hop) // 2) * hop, "future": W}[cfg.alignment]
+    out = np.zeros(n)
+    for f in range(n):
+        tau = (f + 1) * hop
+        out[f] = sum(w for t, w in wt if tau - W + ahead < t <= tau + ahead) / W
+    return out
+
+
+@pytest.mark.parametrize("alignment", ["past", "centred", "future"])
+def test_agent_rewards_match_a_naive_reimplementation(alignment):
+    """Event extraction, party filter, weights and window, against loops written from the docs."""
+    rng = np.random.default_rng(23)
+    cfgs = [
+        RewardConfig(alignment=alignment),
+        RewardConfig(alignment=alignment, backchannel_parties="both", joint_parties="partner",
+                     weights={"adjacency_pair": 0.5, "mutual_gaze": 2.0, "backchannel": 1.5, "directed_gaze": 1.0},
+                     backchannel_types={"laugh": 2.0, "smile": 0.5, "nod": 1.0}),
+    ]
+    for cfg in cfgs:
+        for k in range(4):
+            d = _random_dialog(rng, duration=60.0)
+            if k >= 2:  # one speaker without gaze: the one-sided rule
+                sp = list(d.speakers)
+                sp[k - 2] = replace(sp[k - 2], events=[e for e in sp[k - 2].events if e.type != "gaze_at_partner"])
+                d = replace(d, speakers=tuple(sp))
+            r = agent_rewards(d, cfg)
+            ces = _naive_ces(d, cfg)
+            assert len(ces) > 5
+            for agent in (0, 1):
+                slow = _naive_pace(ces, 1 - agent, cfg, r.shape[1], HOP)
+                np.testing.assert_allclose(r[agent], slow, atol=1e-6, err_msg=f"{alignment} agent {agent} dialog {k}")
