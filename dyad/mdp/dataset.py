@@ -62,6 +62,45 @@ class DialogHeader:
     speakers: tuple[str, str]
     roles: tuple[str, str]
     n_frames: int
+    #: digest of the dialog's arrays (:func:`arrays_fingerprint`), or ``None`` when the
+    #: caller identifies the content through ``config`` instead (``build_dataset`` hashes a
+    #: corpus fingerprint there, so it need not load every dialog before the cache check).
+    fingerprint: str | None = None
+
+    def describe(self) -> dict[str, Any]:
+        """What of the header enters the dataset hash."""
+        return {"dialog": self.dialog, "session": self.session, "speakers": list(self.speakers),
+                "roles": list(self.roles), "n_frames": int(self.n_frames), "fingerprint": self.fingerprint}
+
+
+#: Rows sampled (evenly strided) from each array for :func:`arrays_fingerprint`.
+FINGERPRINT_SAMPLE_ROWS = 64
+
+
+def arrays_fingerprint(a: DialogArrays) -> str:
+    """A cheap digest of a dialog's content: every array's shape and dtype, an evenly strided
+    sample of its rows and its float64 sum (one streamed pass, no copy of the arrays).
+
+    Catches changed features, actions or rewards behind an unchanged dialog id; an edit that
+    keeps every sum and misses every sampled row would go unseen (pass ``force=True``).
+
+    Examples:
+        >>> from dyad.mdp.synthetic import synthetic_dialog
+        >>> a = synthetic_dialog("d", "s", n_frames=20, n_features=3)
+        >>> b = synthetic_dialog("d", "s", n_frames=20, n_features=3)
+        >>> b.rewards[1, 7] += 1.0
+        >>> arrays_fingerprint(a) == arrays_fingerprint(a), arrays_fingerprint(a) == arrays_fingerprint(b)
+        (True, False)
+    """
+    h = hashlib.sha256()
+    for name, x in (("f0", a.features[0]), ("f1", a.features[1]), ("actions", a.actions), ("rewards", a.rewards)):
+        x = np.asarray(x)
+        h.update(f"{name}|{x.shape}|{x.dtype.str}|".encode())
+        rows = x if x.ndim == 1 else x.reshape(x.shape[0], -1) if name.startswith("f") else x.T
+        idx = np.unique(np.linspace(0, rows.shape[0] - 1, num=min(FINGERPRINT_SAMPLE_ROWS, rows.shape[0])).astype(np.int64))
+        h.update(np.ascontiguousarray(rows[idx]).tobytes())
+        h.update(repr(float(np.sum(x, dtype=np.float64))).encode())
+    return h.hexdigest()[:16]
 
 
 @dataclass
@@ -295,7 +334,9 @@ def build_dataset_from_arrays(
 
     Args:
         arrays: the dialogs.
-        headers: per-dialog header (ids, roles, frame count), in any order.
+        headers: per-dialog header (ids, roles, frame count, optional content fingerprint), in
+            any order; all of it is hashed. Without a fingerprint, ``config`` must identify the
+            content (``build_dataset`` puts a corpus fingerprint there).
         load: loads dialog ``i`` of ``headers``.
         feature_names: names of the F feature columns.
         action_names: the action space's names (index 0 = "none").
@@ -318,7 +359,8 @@ def build_dataset_from_arrays(
         if headers is not None or load is not None:
             raise ValueError("pass either arrays or headers+load, not both")
         seq = list(arrays)
-        headers = [DialogHeader(a.dialog, a.session, a.speakers, a.roles, a.n_frames) for a in seq]
+        headers = [DialogHeader(a.dialog, a.session, a.speakers, a.roles, a.n_frames, arrays_fingerprint(a))
+                   for a in seq]
         load = seq.__getitem__
     if headers is None or load is None:
         raise ValueError("build_dataset_from_arrays needs arrays, or headers and load")
@@ -339,7 +381,9 @@ def build_dataset_from_arrays(
         "config": {"mdp": mdp_dataset_config(mdp), **plain(dict(config or {}))},
         "feature_names": list(feature_names),
         "action_names": list(action_names),
-        "dialogs": sorted(ids),
+        # every header field (ids, session, speakers, roles, frame count, content digest):
+        # a changed dialog behind an unchanged id gives another hash, never a silent reuse
+        "dialogs": [h.describe() for h in sorted(headers, key=lambda h: h.dialog)],
     }
     digest = stable_hash(expected)
     expected["config_hash"] = digest

@@ -264,3 +264,35 @@ def test_check_tuples(dataset):
     bad.set(schema.DONE, torch.ones_like(bad.get(schema.DONE)))
     with pytest.raises(MdpError, match="done"):
         check_tuples(bad)
+
+
+def test_changed_content_behind_the_same_dialog_ids_is_rebuilt(tmp_path):
+    from dyad.mdp.synthetic import synthetic_corpus_arrays
+
+    names = [f"f{i}" for i in range(4)]
+
+    def build(arrays):
+        return build_dataset_from_arrays(arrays, feature_names=names, action_names=("none", "laugh"),
+                                         cache_dir=tmp_path, config={"test": 1})
+
+    first = build(synthetic_corpus_arrays(5, 1, n_frames=50, n_features=4, seed=1))
+    # same dialog ids, other sessions and frame counts
+    other = synthetic_corpus_arrays(5, 1, n_frames=80, n_features=4, seed=2)
+    for a in other:
+        a.session = "x" + a.session
+    second = build(other)
+    assert not second.reused and len(second) == sum(a.n_transitions for a in other) != len(first)
+    assert set(second.sessions) == {a.session for a in other}
+    # same ids, sessions and shapes; only the content differs (one reward, one feature row)
+    base = synthetic_corpus_arrays(5, 1, n_frames=50, n_features=4, seed=1)
+    assert build(base).reused
+    base[2].rewards[0, 17] += 0.5
+    changed = build(base)
+    assert not changed.reused and changed.path != first.path
+    base2 = synthetic_corpus_arrays(5, 1, n_frames=50, n_features=4, seed=1)
+    base2[0].features[1][3] += 1.0
+    assert not build(base2).reused
+    # other speakers or roles with the same content: a different dataset too
+    base3 = synthetic_corpus_arrays(5, 1, n_frames=50, n_features=4, seed=1)
+    base3[4].roles = ("M", "F")
+    assert not build(base3).reused
