@@ -69,7 +69,11 @@ STATE_FIELDS: tuple[str, ...] = (
     "b_start0", "b_start1", "b_start2", "b_start3", "b_end0", "b_end1", "b_end2", "b_end3",
     "a_start0", "a_start1", "a_start2", "a_start3",
     "g_start", "g_end", "pending_gaze", "away_yaw", "yaw", "pitch", "roll", "last_f0", "last_vowel", "n_turns",
+    "prev_cue_frame", "prev_cue_used",
 )
+
+#: Fields of the first state format (before the previous cue was kept); ``load_state`` still reads it.
+_V1_FIELDS = len(STATE_FIELDS) - 2
 
 
 @dataclass(frozen=True)
@@ -123,7 +127,8 @@ class SpeakerState:
         self.syl_kind = self.syl_onset = self.syl_vowel = self.syl_accent = 0
         self.syl_start = self.syl_end = 0
         self.last_turn_end = -(10**9)
-        self.cue_frame = -(10**9)
+        self.cue_frame = self.prev_cue_frame = -(10**9)
+        self.prev_cue_used = 1
         self.g_end = -1
         self.away_yaw = 20.0 if traits.role == "F" else -20.0
         self.yaw = self.away_yaw
@@ -136,6 +141,8 @@ class SpeakerState:
         return [float(getattr(self, n)) for n in STATE_FIELDS]
 
     def load(self, values: Sequence[float]) -> None:
+        if len(values) == _V1_FIELDS:  # first format: no previous cue was kept
+            self.prev_cue_frame, self.prev_cue_used = -(10**9), 1
         for n, v in zip(STATE_FIELDS, values):
             fv = float(v)
             setattr(self, n, int(fv) if (n not in _FLOAT_FIELDS) else fv)
@@ -285,7 +292,9 @@ class DyadModel:
 
     def load_state(self, vec: np.ndarray) -> None:
         n = len(STATE_FIELDS)
-        if len(vec) != 1 + 2 * n:
+        if len(vec) == 1 + 2 * _V1_FIELDS:
+            n = _V1_FIELDS  # a state of the first format (no previous cue): still readable
+        elif len(vec) != 1 + 2 * n:
             raise ValueError(f"state vector has {len(vec)} values, expected {1 + 2 * n}")
         self.t = int(vec[0])
         self.sp[0].load(vec[1 : 1 + n])
@@ -331,11 +340,15 @@ class DyadModel:
                 ended_turn[i] = True
                 out.turn_ended.append((i, self._turn(i, s.turn_start, s.turn_end)))
 
-        # a laughable cue nobody laughed at: the joke fell flat
+        # a laughable cue nobody laughed at: the joke fell flat (the current and the previous
+        # cue each get their own window)
         for i in (0, 1):
             s = sp[i]
             if t == s.cue_frame + self._cue_post + 1 and not s.cue_used:
                 s.cue_used = 1
+                s.e = s.e - cfg.engagement.missed_cue_loss * s.e
+            if t == s.prev_cue_frame + self._cue_post + 1 and not s.prev_cue_used:
+                s.prev_cue_used = 1
                 s.e = s.e - cfg.engagement.missed_cue_loss * s.e
 
         # 2. planned turn onsets
@@ -389,6 +402,9 @@ class DyadModel:
         s.laughable = int(k < tc.p_laughable)
         s.question = int((not s.laughable) and (k - tc.p_laughable) / (1.0 - tc.p_laughable) < tc.p_question)
         if s.laughable:
+            # the previous cue's window may still be open (a quick laughable turn after a hold):
+            # keep it, so a laugh at it is still timed and a miss still costs
+            s.prev_cue_frame, s.prev_cue_used = s.cue_frame, s.cue_used
             s.cue_frame, s.cue_used = s.turn_end, 0
         s.syl_end = t  # a new syllable starts now
         s.n_turns += 1
@@ -459,9 +475,15 @@ class DyadModel:
         if k == LAUGH:
             if s.g_start < 0 and s.pending_gaze < 0:
                 s.pending_gaze = t  # one looks at the person one laughs with
-            in_window = p.cue_frame - self._cue_pre <= t <= p.cue_frame + self._cue_post
-            if in_window and not p.cue_used:
-                p.cue_used = 1
+            in_prev = p.prev_cue_frame - self._cue_pre <= t <= p.prev_cue_frame + self._cue_post
+            in_cur = p.cue_frame - self._cue_pre <= t <= p.cue_frame + self._cue_post
+            # the older open cue is credited first: it has happened, the newer one may not have yet
+            timed = False
+            if in_prev and not p.prev_cue_used:
+                p.prev_cue_used = timed = 1
+            elif in_cur and not p.cue_used:
+                p.cue_used = timed = 1
+            if timed:
                 p.e = p.e + e.good_laugh_gain * (1.0 - p.e)
                 rate = self._rate(p)
                 # shared laughter and a returned gaze: the partner's immediate reply to a timed laugh
@@ -469,7 +491,7 @@ class DyadModel:
                     p.pending_laugh = t + 1 + int(up[U["shared_delay"]] * self._shared_delay)
                 if up[U["return_gaze"]] < min(1.0, e.p_return_gaze * rate) and p.g_start < 0 and p.pending_gaze < 0:
                     p.pending_gaze = t + 1 + int(up[U["return_delay"]] * self._return_delay)
-            elif not in_window:
+            elif not (in_prev or in_cur):
                 p.e = p.e - e.mistimed_laugh_loss * p.e
         elif k in (NOD, SMILE) and p.in_turn:
             p.e = p.e + e.backchannel_gain * (1.0 - p.e)

@@ -349,11 +349,29 @@ class InteractivePartner:
         return self.model.engagement()
 
     def cue_window(self, speaker: int) -> tuple[int, int, bool]:
-        """Latent: frames ``[first, last]`` of the current laugh window at ``speaker``'s latest
-        laughable cue, and whether a timed laugh already used it (oracle policies read this)."""
+        """Latent: frames ``[first, last]`` of the laugh window at ``speaker``'s earliest laughable
+        cue whose window is still open and unused, else at its latest cue, and whether a timed
+        laugh already used it (oracle policies read this).
+
+        A quick laughable turn can follow a laughable turn while the first cue's window is
+        still open; both windows count (:meth:`cue_windows`), and this returns the older one
+        until it is used or closed.
+        """
+        windows = self.cue_windows(speaker)
+        t = self.model.frame
+        for first, last, used in windows:
+            if not used and t <= last:
+                return first, last, used
+        return windows[-1]
+
+    def cue_windows(self, speaker: int) -> list[tuple[int, int, bool]]:
+        """Latent: ``[(first, last, used)]`` of ``speaker``'s previous and latest laughable cue, oldest first."""
         s = self.model.sp[speaker]
         m = self.model
-        return s.cue_frame - m._cue_pre, s.cue_frame + m._cue_post, bool(s.cue_used)
+        return [
+            (s.prev_cue_frame - m._cue_pre, s.prev_cue_frame + m._cue_post, bool(s.prev_cue_used)),
+            (s.cue_frame - m._cue_pre, s.cue_frame + m._cue_post, bool(s.cue_used)),
+        ]
 
     def open_before(self, frame: int) -> bool:
         """Whether a turn or a gaze that started before ``frame`` is still going on."""
