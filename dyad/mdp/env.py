@@ -137,7 +137,9 @@ class DyadParallelEnv(ParallelEnv):
             if simulator is None:
                 from dyad.mdp.simulated import default_simulator
 
-                simulator, n_dialogs, action_names, feature_names = default_simulator(self.mdp)
+                # the caller's action space (if any) is the simulated partners' too
+                simulator, n_dialogs, action_names, feature_names = default_simulator(
+                    self.mdp, action_space=tuple(action_names) if action_names is not None else None)
             self.dialogs = []
             self.n_dialogs = int(n_dialogs or 1)
             n_features = len(feature_names) if feature_names is not None else None
@@ -209,7 +211,12 @@ class DyadParallelEnv(ParallelEnv):
         """Start an episode.
 
         Args:
-            seed: seeds the draw of the dialog (and the simulator's randomness).
+            seed: seeds the generator that draws the dialog when ``options`` names none. That
+                draw is all the randomness there is: replay is deterministic, and so is the
+                default simulator given a dialog (its noise is common random numbers keyed by
+                corpus seed, dialog, speaker and frame, so the same actions reproduce an
+                episode exactly). The generator is also passed to a custom ``simulator``
+                factory, for simulators with randomness of their own.
             options: ``{"dialog": index or id, "start_frame": int}``; both optional.
         """
         if seed is not None:

@@ -200,12 +200,21 @@ def builtin_partner(dialog_index: int = 0, *, action_names: Sequence[str] = ("no
                               duration_s=BUILTIN_DURATION_S, action_names=tuple(action_names), audio=audio)
 
 
-def default_simulator(mdp: MdpConfig, n_dialogs: int = 4) -> tuple[Callable[[int, np.random.Generator], SimulatedBackend], int, tuple[str, ...], tuple[str, ...]]:
-    """Simulator over built-in-size simulated dyads: ``(factory, n_dialogs, action_names, feature_names)``."""
+def default_simulator(mdp: MdpConfig, n_dialogs: int = 4, *, action_space: Any = None) -> tuple[Callable[[int, np.random.Generator], SimulatedBackend], int, tuple[str, ...], tuple[str, ...]]:
+    """Simulator over built-in-size simulated dyads: ``(factory, n_dialogs, action_names, feature_names)``.
+
+    Args:
+        mdp: MDP config.
+        n_dialogs: how many simulated dialogs the env draws from (``reset(seed)`` picks one).
+        action_space: the agents' action space (an ``ActionSpace``, config, registered name or
+            sequence of action names); the partners are built with its names, so each index
+            means the same backchannel to the simulator as to the agents. Default: the
+            default action space.
+    """
     from dyad.features import FeatureConfig, feature_names
     from dyad.mdp.wiring import resolve_action_space
 
-    space = resolve_action_space(None)
+    space = resolve_action_space(action_space)
     feats = FeatureConfig()
     names = tuple(space.action_names)
     factory = partner_backend_factory(lambda i: builtin_partner(i, action_names=names), features=feats, action_space=space)

@@ -29,15 +29,35 @@ log = logging.getLogger(__name__)
 
 
 def resolve_action_space(action_space: Any) -> Any:
-    """An ``ActionSpace`` from itself, an ``ActionSpaceConfig``, a name, or ``None`` (default)."""
+    """An ``ActionSpace`` from itself, an ``ActionSpaceConfig``, a name, a sequence of action
+    names (``("none", "laugh", "nod", "smile")``), or ``None`` (default).
+
+    A sequence of names selects the registered space with exactly those names, else a
+    ``multi``-style space over them (each action labelled from the event type of its name).
+
+    Examples:
+        >>> resolve_action_space(("none", "laugh", "nod", "smile")).name
+        'multi'
+        >>> resolve_action_space(("none", "smile", "laugh")).action_names
+        ('none', 'smile', 'laugh')
+    """
     if hasattr(action_space, "labels") and hasattr(action_space, "action_names"):
         return action_space
-    from dyad.actions import ActionSpaceConfig, get_action_space
+    from dyad.actions import ActionSpaceConfig, get_action_space, registered_action_spaces
 
     if action_space is None:
         return get_action_space(ActionSpaceConfig())
     if isinstance(action_space, str):
         return get_action_space(ActionSpaceConfig(name=action_space))
+    if isinstance(action_space, (list, tuple)) and all(isinstance(n, str) for n in action_space):
+        names = tuple(action_space)
+        if not names or names[0] != "none":
+            raise ValueError(f"action names must start with 'none', got {names}")
+        for registered in registered_action_spaces():
+            space = get_action_space(registered)
+            if tuple(space.action_names) == names:
+                return space
+        return get_action_space(ActionSpaceConfig(name="multi", actions=list(names[1:])))
     return get_action_space(action_space)
 
 

@@ -67,6 +67,38 @@ def test_simulated_start_matches_recording_audio():
     assert backend.recorded(0).tolist() == replay.actions[:, 0].tolist()
 
 
+def test_simulated_mode_honours_the_callers_action_space():
+    names = ("none", "laugh", "nod", "smile")
+    env = _sim(action_names=names, max_cycles=30)
+    assert env.action_names == names and env.n_actions == 4 and env.action_space("speaker_0").n == 4
+    env.reset(seed=0, options={"dialog": 0})
+    partner = env._backend.partner
+    assert tuple(partner.action_names) == names
+    for _ in range(10):
+        env.step({"speaker_0": names.index("smile"), "speaker_1": names.index("nod")})
+    # index 3 means "smile" to the simulated partner too (and 2 "nod")
+    open_types = [{e.type for e in evs} for evs in partner.open_events()]
+    assert "smile" in open_types[0] and "nod" in open_types[1]
+
+
+def test_reset_seed_picks_the_simulated_dialog():
+    """The seed reaches the simulator through the dialog draw: the simulator itself is
+    deterministic given a dialog (common random numbers), so seeds differ only by dialog."""
+    env = _sim(max_cycles=5)
+    picked = set()
+    for seed in range(12):
+        env.reset(seed=seed)
+        picked.add(env.dialog_index)
+        again = _sim(max_cycles=5)
+        again.reset(seed=seed)
+        assert again.dialog_index == env.dialog_index
+    assert len(picked) > 1  # so parallel_seed_test compares seeded draws, not a constant
+    a, b = _sim(), _sim()
+    oa, _ = a.reset(seed=0, options={"dialog": 0, "start_frame": 120})
+    ob, _ = b.reset(seed=0, options={"dialog": 1, "start_frame": 120})
+    assert not np.allclose(oa["speaker_0"], ob["speaker_0"])
+
+
 def test_simulated_reward_needs_a_causal_window():
     from dyad.mdp.simulated import PaceReward
     from dyad.rewards import RewardConfig
