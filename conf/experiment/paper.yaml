@@ -3,7 +3,9 @@
 # (corpus=simulated_paper: 5 sessions x 24 dialogs x 5 min), ~1.44 M frames per speaker role,
 # ~2.9 M tuples with the role swap;
 # batch-DQN, NFQ and offline DQN on all 5 LOSO folds; OPE over 250-step windows (the paper's
-# table), pynndescent behaviour index. Expect hours on a workstation; on a cluster run the
+# table), pynndescent behaviour index. Budget: ~4 M gradient steps in all (30 epochs x ~9.4 k
+# steps x 3 algorithms x 5 folds), a 2.4 M-state pynndescent index per fold (~10 min each),
+# ~7 GB of RAM for a fold in memory. Expect several hours on a workstation; on a cluster run the
 # folds as parallel jobs (docs/recipes/slurm_sweep.md):
 #   dyad run -m experiment=paper folds=[0],[1],[2],[3],[4] hydra/launcher=slurm
 # then `dyad report MULTIRUN_DIR`. With the real corpus: experiment=paper corpus=iemocap corpus.root=...
@@ -28,6 +30,6 @@ eval:
     horizon: 250
   bootstrap:
     n_resamples: 1000
-  ground_truth:
-    n_windows: 256
-    n_rollouts: 8
+  ground_truth:                # simulator rollouts on fold 0 (ground_truth_folds): ~150 k frames per policy
+    n_windows: 64
+    n_rollouts: 4
