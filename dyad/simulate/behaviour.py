@@ -33,6 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["BehaviourPolicy", "LaughDurations", "lognormal_from_mean_std"]
 
 _NORMAL = NormalDist()
+_INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
 
 
 def lognormal_from_mean_std(mean: float, std: float) -> tuple[float, float]:
@@ -101,6 +102,25 @@ class BehaviourPolicy:
         b = cfg.backchannels
         self._delay = b.laugh_delay_max_s / hop
 
+    @staticmethod
+    def laugh_quantile(offset: float, stride: int, slot: int, k: int) -> float:
+        """Quantile of a speaker's ``k``-th laugh in a dialog: ``frac(offset + (k * stride + slot) / phi)``.
+
+        Stratified sampling over the whole corpus: ``slot = 2 * dialog_index + speaker`` and
+        ``stride = 2 * sessions * dialogs_per_session`` interleave all speakers' laughs into
+        one golden-ratio (Weyl) sequence, whose every prefix is spread evenly over (0, 1). The
+        durations of a corpus of a few hundred laughs then match the target mean and std far
+        more closely than independent draws (the sample std of a log-normal this skewed has a
+        ~13 % error at 350 independent laughs). Each laugh's marginal distribution is still
+        :class:`LaughDurations`; ``offset`` is uniform per seed.
+
+        Examples:
+            >>> qs = [BehaviourPolicy.laugh_quantile(0.3, 4, slot, k) for k in range(5) for slot in range(4)]
+            >>> len(qs), all(0.0 <= q < 1.0 for q in qs)
+            (20, True)
+        """
+        return (offset + (k * stride + slot) * _INV_PHI) % 1.0
+
     def laugh_frames(self, u: float) -> int:
         """A laugh duration in whole frames (at least one)."""
         return max(1, int(round(self.durations.seconds(u) / self.hop)))
@@ -135,7 +155,8 @@ class BehaviourPolicy:
             elif not s.in_turn:
                 start = u[U["rand_laugh"]] < b.random_laugh_rate_hz * rate * hop
             if start:
-                s.b_start0, s.b_end0 = t, t + self.laugh_frames(u[U["laugh_dur"]])
+                s.b_start0, s.b_end0 = t, t + self.laugh_frames(self.laugh_quantile(*m.laugh_order[0 if s is m.sp[0] else 1], s.n_laughs))
+                s.n_laughs += 1
         # nod / smile / shake while listening
         if listening:
             if s.b_end1 < t:

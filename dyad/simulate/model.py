@@ -69,11 +69,12 @@ STATE_FIELDS: tuple[str, ...] = (
     "b_start0", "b_start1", "b_start2", "b_start3", "b_end0", "b_end1", "b_end2", "b_end3",
     "a_start0", "a_start1", "a_start2", "a_start3",
     "g_start", "g_end", "pending_gaze", "away_yaw", "yaw", "pitch", "roll", "last_f0", "last_vowel", "n_turns",
-    "prev_cue_frame", "prev_cue_used",
+    "prev_cue_frame", "prev_cue_used", "n_laughs",
 )
 
-#: Fields of the first state format (before the previous cue was kept); ``load_state`` still reads it.
-_V1_FIELDS = len(STATE_FIELDS) - 2
+#: Fields of the first state format (before the previous cue and the laugh count were kept);
+#: ``load_state`` still reads it.
+_V1_FIELDS = len(STATE_FIELDS) - 3
 
 
 @dataclass(frozen=True)
@@ -136,13 +137,14 @@ class SpeakerState:
         self.last_f0 = traits.f0_hz
         self.last_vowel = 0
         self.n_turns = 0
+        self.n_laughs = 0
 
     def to_list(self) -> list[float]:
         return [float(getattr(self, n)) for n in STATE_FIELDS]
 
     def load(self, values: Sequence[float]) -> None:
         if len(values) == _V1_FIELDS:  # first format: no previous cue was kept
-            self.prev_cue_frame, self.prev_cue_used = -(10**9), 1
+            self.prev_cue_frame, self.prev_cue_used, self.n_laughs = -(10**9), 1, 0
         for n, v in zip(STATE_FIELDS, values):
             fv = float(v)
             setattr(self, n, int(fv) if (n not in _FLOAT_FIELDS) else fv)
@@ -241,6 +243,13 @@ class DyadModel:
             FrameStream(seed, dialog_index, 1, Stream.CONTROL, CONTROL_WIDTH),
         )
         self.behaviour = BehaviourPolicy(cfg)
+        #: per speaker, (offset, stride, slot) of the stratified laugh-duration quantiles
+        #: (``BehaviourPolicy.laugh_quantile``): the corpus's laughs interleave in one sequence
+        self.laugh_order = tuple(
+            (float(FrameStream(seed, 0, 0, Stream.LAUGH_ORDER, 4).block(0, 1)[0, 0]),
+             2 * cfg.sessions * cfg.dialogs_per_session, 2 * self.dialog_index + i)
+            for i in (0, 1)
+        )
         self._precompute()
         self.reset()
 
