@@ -20,6 +20,8 @@ detector:
   min_interval_s: ${reward.detector.min_interval_s}
   max_interval_s: ${reward.detector.max_interval_s}
   max_interval_ratio: ${reward.detector.max_interval_ratio}
+  weak_swing_ratio: ${reward.detector.weak_swing_ratio}
+  weak_rhythm_tolerance: ${reward.detector.weak_rhythm_tolerance}
   min_extrema: ${reward.detector.min_extrema}
   max_duration_s: ${reward.detector.max_duration_s}
   dominance_ratio: ${reward.detector.dominance_ratio}

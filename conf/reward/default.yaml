@@ -39,6 +39,8 @@ detector:
   min_interval_s: 0.1
   max_interval_s: 0.75
   max_interval_ratio: 2.0
+  weak_swing_ratio: 0.5
+  weak_rhythm_tolerance: 0.5
   min_extrema: 2
   max_duration_s: 1.5
   dominance_ratio: 2.0

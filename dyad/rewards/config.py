@@ -56,6 +56,12 @@ class HeadGestureConfig:
         max_interval_ratio: a gesture's rhythm is regular: a chain of extrema is split where an
             interval exceeds this multiple of the chain's median interval (two nods in a row,
             or a nod chained to a slower head movement, become separate candidates).
+        weak_swing_ratio: hysteresis on the swing: a gesture needs ``min_swing_deg`` swings to
+            be confirmed, but once confirmed it continues (and extends backwards) through
+            links that swing by at least this fraction of its median swing, so the smaller
+            first and last swings of a gesture that builds up and dies down stay part of it.
+        weak_rhythm_tolerance: ... provided such a weak link keeps the gesture's rhythm: its
+            interval lies within this fraction of the gesture's median interval.
         min_extrema: minimum number of alternating extrema in a gesture.
         max_duration_s: maximum gesture length (first to last extremum); longer runs of
             alternating extrema are split into consecutive gestures.
@@ -82,6 +88,8 @@ class HeadGestureConfig:
     min_interval_s: float = 0.1
     max_interval_s: float = 0.75
     max_interval_ratio: float = 2.0
+    weak_swing_ratio: float = 0.5
+    weak_rhythm_tolerance: float = 0.5
     min_extrema: int = 2
     max_duration_s: float = 1.5
     dominance_ratio: float = 2.0

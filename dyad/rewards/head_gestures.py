@@ -128,19 +128,37 @@ def detrended_angles(x: np.ndarray, rate: float, cfg: HeadGestureConfig) -> np.n
     return x - med
 
 
-def _prominent_extrema(d: np.ndarray, prominence: float, wlen: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Indices, signs (+1 max, -1 min) and prominences of the prominent extrema of ``d``, by time."""
+def _prominent_extrema(d: np.ndarray, prominence: float, wlen: int) -> dict[str, np.ndarray]:
+    """The extrema of ``d`` that stand out by ``prominence`` within ``wlen`` samples, by time.
+
+    Returns arrays ``idx`` (sample), ``sign`` (+1 max, -1 min), ``prom`` (prominence),
+    ``left`` (how far ``d`` falls from it on the left side: its prominence from the past
+    alone) and ``known`` (the first sample after it where ``d`` has moved ``prominence`` back:
+    the reversal that makes it an extremum, so it is known from samples ``<= known`` only).
+    """
     kw = {"prominence": prominence, "wlen": max(3, wlen)}
+    idx, sgn, prom, left = [], [], [], []
     with warnings.catch_warnings():
         # flat stretches give zero-prominence peaks; the prominence threshold drops them anyway
         warnings.filterwarnings("ignore", message="some peaks have a prominence of 0")
-        hi, phi = signal.find_peaks(d, **kw)
-        lo, plo = signal.find_peaks(-d, **kw)
-    idx = np.r_[hi, lo]
-    sgn = np.r_[np.ones(hi.size, np.int8), -np.ones(lo.size, np.int8)]
-    prom = np.r_[phi["prominences"], plo["prominences"]]
-    order = np.argsort(idx, kind="stable")
-    return idx[order], sgn[order], prom[order]
+        for sign in (1, -1):
+            pk, props = signal.find_peaks(sign * d, **kw)
+            idx.append(pk)
+            sgn.append(np.full(pk.size, sign, np.int8))
+            prom.append(props["prominences"])
+            left.append(sign * (d[pk] - d[props["left_bases"]]))
+    idx_a, sgn_a, prom_a, left_a = (np.concatenate(x) for x in (idx, sgn, prom, left))
+    order = np.argsort(idx_a, kind="stable")
+    idx_a, sgn_a, prom_a, left_a = idx_a[order], sgn_a[order], prom_a[order], left_a[order]
+    # first sample after each extremum that lies `prominence` back on the other side; it exists
+    # within half the window because the prominence was measured there
+    half = max(1, wlen // 2)
+    padded = np.r_[d, np.full(half, np.nan)]
+    ahead = np.lib.stride_tricks.sliding_window_view(padded[1:], half)[idx_a]  # samples i+1 .. i+half
+    back = sgn_a[:, None] * (d[idx_a][:, None] - ahead) >= prominence - 1e-12
+    known = idx_a + 1 + np.argmax(back, axis=1)
+    known = np.where(back.any(axis=1), known, np.minimum(idx_a + half, d.size - 1))
+    return {"idx": idx_a, "sign": sgn_a, "prom": prom_a, "left": left_a, "known": known}
 
 
 def oscillation_amplitudes(d: np.ndarray, rate: float, first: int, last: int, n_extrema: int) -> np.ndarray:
@@ -165,46 +183,118 @@ def oscillation_amplitudes(d: np.ndarray, rate: float, first: int, last: int, n_
     return np.hypot(coef[3], coef[4])
 
 
-def _gesture_chains(t: np.ndarray, v: np.ndarray, sgn: np.ndarray, prom: np.ndarray, cfg: HeadGestureConfig) -> list[tuple[int, int]]:
-    """``(first, last)`` indices of each gesture among extrema at times ``t``, values ``v``.
+def _gesture_pieces(d: np.ndarray, k: int, ext: dict[str, np.ndarray], rate: float, cfg: HeadGestureConfig) -> list[tuple[int, int, int, int]]:
+    """Gestures on axis ``k`` of ``d`` among its extrema ``ext``, in one pass forward in time.
 
     Consecutive extrema are linked when they alternate in sign, lie ``min_interval_s`` ..
-    ``max_interval_s`` apart and swing by ``min_swing_deg``. A chain's end extrema must stand
-    out by ``min_relative_prominence`` of the chain's median swing, which trims a slow posture
-    wiggle that happens to sit next to a real gesture. Chains are split where an interval
-    exceeds ``max_interval_ratio`` times the chain's median interval, and where they get longer
-    than ``max_duration_s``.
+    ``max_interval_s`` apart and swing by ``min_swing_deg``. A piece of linked extrema becomes a
+    gesture once ``min_extrema`` of them pass two checks: its first extremum stands out on
+    its left by ``min_relative_prominence`` of the piece's median swing (trims a posture
+    wiggle chained to the start), and the axis oscillates at the piece's rhythm with
+    ``dominance_ratio`` times the amplitude of the other axis (:func:`oscillation_amplitudes`);
+    while the checks fail, the piece's first extremum is dropped. A confirmed gesture then grows
+    by each further link until a link fails, an interval exceeds ``max_interval_ratio`` times
+    the gesture's median interval (two nods in a row) or the gesture would get longer than
+    ``max_duration_s`` (then a new piece starts). Offline (not ``causal``) a weak last extremum
+    (``min_relative_prominence``) is trimmed from a closed gesture.
+
+    Every decision uses the extrema so far and, for the checks, the signal up to the
+    confirming extremum plus half an interval, so a gesture is known at a sample computable
+    online (``confirm``: the latest of the reversals of all extrema so far and the end of
+    the dominance window).
+
+    Returns:
+        ``(first, confirming, last, confirm_sample)`` per gesture; the first three index ``ext``.
     """
-    if t.size < cfg.min_extrema:
-        return []
-    dt = np.diff(t)
-    swing = np.abs(np.diff(v))
-    link = (sgn[1:] != sgn[:-1]) & (dt >= cfg.min_interval_s) & (dt <= cfg.max_interval_s) & (swing >= cfg.min_swing_deg)
-    edges = np.flatnonzero(np.diff(np.r_[0, link.astype(np.int8), 0]))
-    runs: list[tuple[int, int]] = []
-    for a, b in zip(edges[::2], edges[1::2]):  # links a..b-1 join extrema a..b
-        # a gesture has a regular rhythm: cut where an interval is far longer than the run's
-        # typical one (two nods in a row, or a nod chained to a slower head movement)
-        cut = np.flatnonzero(dt[a:b] > cfg.max_interval_ratio * float(np.median(dt[a:b]))) + a
-        starts, ends = np.r_[a, cut + 1], np.r_[cut, b]
-        runs += [(int(s), int(e)) for s, e in zip(starts, ends) if e - s + 1 >= cfg.min_extrema]
-    chains: list[tuple[int, int]] = []
-    for a, b in runs:
-        typical = float(np.median(swing[a:b]))
-        while b - a + 1 > cfg.min_extrema and prom[a] < cfg.min_relative_prominence * typical:
-            a += 1
-        while b - a + 1 > cfg.min_extrema and prom[b] < cfg.min_relative_prominence * typical:
-            b -= 1
-        if min(prom[a], prom[b]) < cfg.min_relative_prominence * float(np.median(swing[a:b])):
+    t = ext["idx"] / rate
+    v = d[ext["idx"], k]
+    sgn, left, prom = ext["sign"], ext["left"], ext["prom"]
+    known_so_far = np.maximum.accumulate(ext["known"]) if t.size else ext["known"]
+    out: list[tuple[int, int, int, int]] = []
+    rel = cfg.min_relative_prominence
+
+    def shape(first: int, last: int) -> tuple[float, float, float]:
+        """Median swing, median interval and centre line of the extrema first..last."""
+        vv, ss = v[first : last + 1], sgn[first : last + 1]
+        centre = 0.5 * (float(np.mean(vv[ss > 0])) + float(np.mean(vv[ss < 0]))) if np.any(ss > 0) and np.any(ss < 0) else float(np.mean(vv))
+        return float(np.median(np.abs(np.diff(vv)))), float(np.median(np.diff(t[first : last + 1]))), centre
+
+    def weak_link(j: int, i: int, first: int, last: int) -> bool:
+        """Whether j continues the gesture first..last (j next to i, one of its ends) with a weak swing.
+
+        The swing may be as small as ``weak_swing_ratio`` of the gesture's, but the rhythm must
+        hold and the extremum must lie on its own side of the gesture's centre line (by
+        ``min_relative_prominence`` of half a swing): a tapered gesture's small first or last
+        extremum does, a wiggle of the resting head next to the gesture does not.
+        """
+        typical, rhythm, centre = shape(first, last)
+        dt = abs(t[i] - t[j])
+        tol = cfg.weak_rhythm_tolerance
+        return bool(sgn[i] != sgn[j] and cfg.min_interval_s <= dt <= cfg.max_interval_s and (1 - tol) * rhythm <= dt <= (1 + tol) * rhythm
+                    and abs(v[i] - v[j]) >= cfg.weak_swing_ratio * typical and sgn[j] * (v[j] - centre) >= rel * typical / 2)
+
+    def close(first: int, last: int, ceiling: int) -> int:
+        """Record the gesture first..last (trimmed and extended; the extent uses the whole
+        gesture, offline information that never changes whether or when it is known) and
+        return its last extremum; it may take the extremum ``ceiling`` (where the chain broke)."""
+        n_min = cfg.min_extrema
+        # a leading interval far slower than the rhythm, and weak end extrema, are not the gesture
+        while last - first + 1 > n_min and t[first + 1] - t[first] > cfg.max_interval_ratio * shape(first, last)[1]:
+            first += 1
+
+        def weak_end(j: int, lo: int, hi: int) -> bool:
+            # against the rest of the gesture: too little prominence, or not on its own side
+            typical, _, centre = shape(lo, hi)
+            return bool(prom[j] < rel * typical or sgn[j] * (v[j] - centre) < rel * typical / 2)
+
+        while last - first + 1 > n_min and weak_end(first, first + 1, last):
+            first += 1
+        while last - first + 1 > n_min and weak_end(last, first, last - 1):
+            last -= 1
+        # ... but a tapered gesture's smaller first and last swings are
+        floor = out[-1][2] + 1 if out else 0
+        while first - 1 >= floor and weak_link(first - 1, first, first, last):
+            first -= 1
+        while last + 1 <= ceiling and weak_link(last + 1, last, first, last):
+            last += 1
+        out.append((first, conf, last, conf_at))
+        return last
+
+    a, conf, conf_at = 0, -1, -1
+    i = 1
+    while i < t.size:
+        dt = t[i] - t[i - 1]
+        link = sgn[i] != sgn[i - 1] and cfg.min_interval_s <= dt <= cfg.max_interval_s and abs(v[i] - v[i - 1]) >= cfg.min_swing_deg
+        if not link and conf >= 0 and weak_link(i, i - 1, a, i - 1):
+            link = True  # hysteresis: a confirmed gesture goes on through a weaker swing
+        if link and i - 1 > a:
+            # a gesture has a regular rhythm: a far longer interval ends it
+            link = dt <= cfg.max_interval_ratio * float(np.median(np.diff(t[a:i])))
+        if link and t[i] - t[a] > cfg.max_duration_s + 1e-9:
+            link = False
+        if not link:
+            nxt = i
+            if conf >= 0:
+                nxt = max(i, close(a, i - 1, i) + 1)
+            a, conf = nxt, -1
+            i = nxt + 1
             continue
-        first = a
-        while b - first + 1 >= cfg.min_extrema:
-            # the longest piece from `first` that fits in max_duration_s
-            last = first + int(np.searchsorted(t[first : b + 1], t[first] + cfg.max_duration_s + 1e-9, side="right")) - 1
-            if last - first + 1 >= cfg.min_extrema:
-                chains.append((first, last))
-            first = max(last + 1, first + 1)
-    return chains
+        while conf < 0 and i - a + 1 >= cfg.min_extrema:
+            typical = float(np.median(np.abs(np.diff(v[a : i + 1]))))
+            ok = left[a] >= rel * typical
+            if ok:
+                first, last = int(ext["idx"][a]), int(ext["idx"][i])
+                amp = oscillation_amplitudes(d, rate, first, last, i - a + 1)
+                ok = bool(amp[k] >= cfg.dominance_ratio * amp[1 - k])
+            if ok:
+                half = max(1, int(round((last - first) / max(1, i - a) / 2)))
+                conf, conf_at = i, int(min(d.shape[0] - 1, max(known_so_far[i], last + half)))
+            else:
+                a += 1
+        i += 1
+    if conf >= 0:
+        close(a, t.size - 1, t.size - 1)
+    return out
 
 
 @dataclass(frozen=True)
@@ -222,24 +312,29 @@ class DetectedGesture:
 
 
 def detect_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | RewardConfig | None = None) -> list[DetectedGesture]:
-    """Detect nods and shakes with the time each is known (see :class:`DetectedGesture`)."""
-    return [DetectedGesture(e, e.end) for e in detect_head_gestures(head, cfg)]
-
-
-def detect_head_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | RewardConfig | None = None) -> list[Event]:
-    """Detect nods and head shakes in a head rotation series.
+    """Detect nods and head shakes, each with the time the detector knew of it.
 
     Args:
-        head: the speaker's head motion (``None`` gives no events).
+        head: the speaker's head motion (``None`` gives no gestures).
         cfg: a :class:`HeadGestureConfig`, or a :class:`RewardConfig` (its ``detector``).
 
     Returns:
-        ``Event``\\ s of type ``"nod"`` and ``"shake"``, sorted by start, from the first to the
-        last extremum of each gesture, ``source = cfg.source``.
+        :class:`DetectedGesture`\ s sorted by start. ``confirmed_at`` is the event's end (its
+        last extremum) with the zero-phase detector (offline); with ``causal=True`` it is the
+        time of the last head sample the decision used (the reversal after the confirming
+        extremum, or the end of the dominance window), so that detecting on the head motion
+        cut at any ``now >= confirmed_at`` finds the same gesture with the same time.
 
     Example:
-        >>> detect_head_gestures(None)
-        []
+        >>> import numpy as np
+        >>> t = np.arange(0, 10, 1 / 120)
+        >>> pitch = np.where((t > 4) & (t < 4.8), 6 * np.sin(2 * np.pi * 2.5 * (t - 4)), 0.0)
+        >>> g = detect_gestures(HeadMotion(t, np.c_[pitch, 0 * t, 0 * t]), HeadGestureConfig(causal=True))
+        >>> [(x.event.type, round(x.event.start, 2), round(x.event.end, 2), round(x.confirmed_at, 2)) for x in g]
+        [('nod', 4.13, 4.72, 4.42)]
+
+        Two cycles: extrema near 4.1, 4.3, 4.5, 4.7 s (a little later through the causal
+        filter); known at 4.42 s, after the second extremum and half an interval of reversal.
     """
     if head is None:
         return []
@@ -250,21 +345,46 @@ def detect_head_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | Rewar
             raise ValueError(f"{head.source}: head motion has no {a!r} column (columns {head.names})")
     rate = float(head.rate)
     wlen = int(round(2 * c.max_interval_s * rate)) + 1
-    events: list[Event] = []
+    out: list[DetectedGesture] = []
     min_len = max(8, int(round(c.min_interval_s * rate)))
+    valid_times = head.times[np.all(np.isfinite(np.column_stack([head.column(a) for a in axes])), axis=1)] if head.times.size else head.times
     for g, x in uniform_segments(head, axes, c.max_gap_interp_s):
         if g.size < min_len:
             continue
         d = detrended_angles(x, rate, c)
         for k, kind in enumerate(GESTURE_TYPES):
-            idx, sgn, prom = _prominent_extrema(d[:, k], c.min_prominence_deg, wlen)
-            for first, last in _gesture_chains(g[idx], d[idx, k], sgn, prom, c):
-                amp = oscillation_amplitudes(d, rate, int(idx[first]), int(idx[last]), last - first + 1)
-                if amp[k] < c.dominance_ratio * amp[1 - k]:
-                    continue
-                events.append(Event(kind, float(g[idx[first]]), float(g[idx[last]]), c.source, 1.0 / rate))
-    events.sort(key=lambda e: (e.start, e.type))
-    return events
+            ext = _prominent_extrema(d[:, k], c.min_prominence_deg, wlen)
+            for first, _, last, conf in _gesture_pieces(d, k, ext, rate, c):
+                ev = Event(kind, float(g[ext["idx"][first]]), float(g[ext["idx"][last]]), c.source, 1.0 / rate)
+                if c.causal:
+                    # the grid sample may be interpolated across a dropout: known once the
+                    # next recorded sample is in
+                    j = min(int(np.searchsorted(valid_times, g[conf] - 1e-9)), valid_times.size - 1)
+                    known = float(max(valid_times[j], g[conf]))
+                else:
+                    known = ev.end
+                out.append(DetectedGesture(ev, known))
+    out.sort(key=lambda x: (x.event.start, x.event.type))
+    return out
+
+
+def detect_head_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | RewardConfig | None = None) -> list[Event]:
+    """Detect nods and head shakes in a head rotation series.
+
+    Args:
+        head: the speaker's head motion (``None`` gives no events).
+        cfg: a :class:`HeadGestureConfig`, or a :class:`RewardConfig` (its ``detector``).
+
+    Returns:
+        ``Event``\ s of type ``"nod"`` and ``"shake"``, sorted by start, from the first to the
+        last extremum of each gesture, ``source = cfg.source``. :func:`detect_gestures` also
+        gives the time each is known.
+
+    Example:
+        >>> detect_head_gestures(None)
+        []
+    """
+    return [x.event for x in detect_gestures(head, cfg)]
 
 
 def speaker_gestures(
