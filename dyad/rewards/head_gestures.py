@@ -319,7 +319,7 @@ def detect_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | RewardConf
         cfg: a :class:`HeadGestureConfig`, or a :class:`RewardConfig` (its ``detector``).
 
     Returns:
-        :class:`DetectedGesture`\ s sorted by start. ``confirmed_at`` is the event's end (its
+        :class:`DetectedGesture`\\ s sorted by start. ``confirmed_at`` is the event's end (its
         last extremum) with the zero-phase detector (offline); with ``causal=True`` it is the
         time of the last head sample the decision used (the reversal after the confirming
         extremum, or the end of the dominance window), so that detecting on the head motion
@@ -376,7 +376,7 @@ def detect_head_gestures(head: HeadMotion | None, cfg: HeadGestureConfig | Rewar
         cfg: a :class:`HeadGestureConfig`, or a :class:`RewardConfig` (its ``detector``).
 
     Returns:
-        ``Event``\ s of type ``"nod"`` and ``"shake"``, sorted by start, from the first to the
+        ``Event``\\ s of type ``"nod"`` and ``"shake"``, sorted by start, from the first to the
         last extremum of each gesture, ``source = cfg.source``. :func:`detect_gestures` also
         gives the time each is known.
 

@@ -116,7 +116,7 @@ def match(events: list, truth: list[tuple[str, float, float]], tol_s: float, on:
     """Greedy one-to-one match of detected events to the truth, by type and time.
 
     Args:
-        events: detected ``Event``\ s.
+        events: detected ``Event``\\ s.
         truth: ``(type, first_extremum_s, last_extremum_s)`` per gesture.
         tol_s: a gesture is found when an unused event of its type is within ``tol_s`` of it.
         on: which time must be within ``tol_s``: ``"end"`` (default: the event's end against

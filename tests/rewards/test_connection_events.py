@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dyad.corpus.model import Dialog, Event, HeadMotion, Speaker, Turn
-from dyad.rewards import RewardConfig, agent_rewards, connection_events, mtbce, pace
+from dyad.rewards import HeadGestureConfig, RewardConfig, agent_rewards, connection_events, mtbce, pace
 from dyad.rewards.connection_events import as_reward_config, observed_until
 
 HOP = 0.025
@@ -269,19 +269,49 @@ def _random_dialog(rng, duration=120.0):
     return Dialog("r", "s", tuple(Speaker(n, n, turns=turns[i], events=events[i]) for i, n in enumerate("ab")), duration)
 
 
-def test_past_pace_is_causal():
-    """With alignment=past, the reward up to frame t only depends on what was observable at t."""
+def _with_head_motion(d: Dialog, seed: int) -> Dialog:
+    """Both speakers get synthetic head motion with nods and shakes (and a few dropouts)."""
+    from dyad.rewards.synthetic import synthetic_head
+
+    speakers = []
+    for i, sp in enumerate(d.speakers):
+        head, _ = synthetic_head(seed * 2 + i, minutes=d.duration / 60.0, envelope="sqrt_sine", wobble_deg=0.3)
+        angles = head.angles.copy()
+        for start in np.random.default_rng(seed * 2 + i).uniform(0, d.duration - 1, size=3):
+            angles[(head.times >= start) & (head.times < start + 0.15), :] = np.nan  # bridged dropouts
+        speakers.append(replace(sp, head=HeadMotion(head.times, angles, head.names, head.rate)))
+    return replace(d, speakers=tuple(speakers))
+
+
+@pytest.mark.parametrize("source", ["annotations", "causal_detector"])
+def test_past_pace_is_causal(source):
+    """With alignment=past, the reward up to frame t only depends on what was observable at t.
+
+    ``causal_detector``: nods and shakes come from the causal detector on head motion, and
+    each is counted when the detector could know it, so cutting the head motion at ``now``
+    changes nothing before ``now``.
+    """
     # both speakers' gaze is observed: say so, or a dialog cut before one speaker's first look
     # would be scored one-sided (gaze_sides="auto" decides from the whole dialog)
     cfg = RewardConfig(gaze_sides="two", backchannel_parties="both")
+    if source == "causal_detector":
+        cfg = RewardConfig(gaze_sides="two", backchannel_parties="both", gaze_source="annotations",
+                           head_gestures="detector", detector=HeadGestureConfig(causal=True))
     rng = np.random.default_rng(3)
-    for _ in range(10):
+    n_gestures = 0
+    for k in range(10 if source == "annotations" else 4):
         d = _random_dialog(rng)
+        if source == "causal_detector":
+            d = _with_head_motion(d, k)
+        ces = connection_events(d, cfg)
+        n_gestures += sum(c.source == "head_motion" for c in ces)
         full = agent_rewards(d, cfg)
         for now in rng.uniform(5, 115, size=8):
             now = round(float(now) / HOP) * HOP
             part = agent_rewards(observed_until(d, now, cfg), cfg)
             np.testing.assert_array_equal(part, full[:, : part.shape[1]], err_msg=f"now={now}")
+    if source == "causal_detector":
+        assert n_gestures >= 20  # the detected nods and shakes were in play
 
 
 def test_gaze_sides():

@@ -14,42 +14,71 @@ from dyad.rewards.synthetic import match, synthetic_head
 RATE = 120.0
 
 
+# Variants of the synthetic motion (dyad.rewards.synthetic). The detector's defaults were tuned on
+# seeds 0-5; the tests use other seeds. "sqrt_sine": gestures that build up and die down, so
+# their first and last swings are smaller; "wobble": plus 0.5 deg of speech-related head motion
+# in the nods' own band (0.5-4 Hz) on every axis.
+VARIANTS = {
+    "rect": {},
+    "sqrt_sine": {"envelope": "sqrt_sine"},
+    "sqrt_sine_wobble": {"envelope": "sqrt_sine", "wobble_deg": 0.5},
+}
+
+
 @pytest.mark.parametrize("causal", [False, True], ids=["zero_phase", "causal"])
-def test_finds_95_percent_of_gestures_within_150_ms(causal):
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_finds_95_percent_of_gestures_within_150_ms(variant, causal):
+    """Found = an event of the right type whose end is within 150 ms of the gesture's true time.
+
+    The true time is the gesture's last significant extremum (>= 30 % of its peak): an event
+    ends at its last extremum, and that is where its connection event is marked offline (for
+    the minimal two-extremum gesture it is the second extremum, as the reference marks it).
+    The start must match the first extremum as well for most gestures, and events that match
+    no gesture stay rare.
+    """
     cfg = HeadGestureConfig(causal=causal)
-    found = total = false = 0
-    for seed in (0, 1):
-        head, truth = synthetic_head(seed, minutes=10.0)
+    found = starts = total = false = 0
+    for seed in (10, 11):
+        head, truth = synthetic_head(seed, minutes=10.0, **VARIANTS[variant])
         events = detect_head_gestures(head, cfg)
-        f, fp, start_err, _ = match(events, truth, tol_s=0.150)
+        f, fp, _, _ = match(events, truth, tol_s=0.150, on="end")
         found, total, false = found + f, total + len(truth), false + fp
-        assert np.all(np.abs(start_err) <= 0.150)
+        starts += match(events, truth, tol_s=0.150, on="start")[0]
     assert total > 200
-    assert found / total >= 0.95, f"recall {found}/{total}"
-    # false detections between the gestures stay rare too (20 minutes of motion)
-    assert false / 20.0 <= 1.0
+    assert found / total >= 0.95, f"found {found}/{total}"
+    assert starts / total >= 0.90, f"starts {starts}/{total}"
+    assert false / 20.0 <= 1.0, f"{false} unmatched events in 20 min"
 
 
 @pytest.mark.parametrize("causal", [False, True], ids=["zero_phase", "causal"])
-def test_at_most_one_false_event_per_minute_without_gestures(causal):
+@pytest.mark.parametrize("wobble", [0.0, 0.5], ids=["still", "wobble"])
+def test_at_most_one_false_event_per_minute_without_gestures(wobble, causal):
     cfg = HeadGestureConfig(causal=causal)
     n = 0
-    for seed in (100, 101):
-        head, truth = synthetic_head(seed, minutes=10.0, gestures=False)
+    for seed in (110, 111):
+        head, truth = synthetic_head(seed, minutes=10.0, gestures=False, wobble_deg=wobble)
         assert truth == []
         n += len(detect_head_gestures(head, cfg))
     assert n / 20.0 <= 1.0, f"{n} false events in 20 minutes"
 
 
-def test_harsher_motion_still_meets_the_target_offline():
+def test_match_checks_the_requested_time():
+    ev = [Event("nod", 1.0, 1.5)]
+    assert match(ev, [("nod", 1.0, 1.9)], 0.15, on="start")[0] == 1
+    assert match(ev, [("nod", 1.0, 1.9)], 0.15, on="end")[0] == 0
+    assert match(ev, [("nod", 1.2, 1.5)], 0.15, on="both")[0] == 0
+    assert match(ev, [("shake", 1.0, 1.5)], 0.15)[:2] == (0, 1)
+
+
+@pytest.mark.parametrize("causal", [False, True], ids=["zero_phase", "causal"])
+def test_harsher_motion_still_meets_the_target(causal):
     """More head wander (2 deg) and three posture shifts a minute."""
-    head, truth = synthetic_head(5, minutes=10.0, wander_deg=2.0, posture_shifts_per_min=3.0)
-    found, _, _, end_err = match(detect_head_gestures(head), truth, tol_s=0.150)
+    cfg = HeadGestureConfig(causal=causal)
+    head, truth = synthetic_head(15, minutes=10.0, wander_deg=2.0, posture_shifts_per_min=3.0)
+    found, _, _, _ = match(detect_head_gestures(head, cfg), truth, tol_s=0.150)
     assert found / len(truth) >= 0.95
-    # the event ends at the gesture's last extremum
-    assert np.mean(np.abs(end_err) <= 0.150) >= 0.9
-    quiet, _ = synthetic_head(6, minutes=10.0, gestures=False, wander_deg=2.0, posture_shifts_per_min=3.0)
-    assert len(detect_head_gestures(quiet)) <= 10
+    quiet, _ = synthetic_head(16, minutes=10.0, gestures=False, wander_deg=2.0, posture_shifts_per_min=3.0)
+    assert len(detect_head_gestures(quiet, cfg)) <= 10
 
 
 def _head(pitch, yaw, t):
