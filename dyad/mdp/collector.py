@@ -216,9 +216,9 @@ class OfflineCollector:
             tt = np.asarray(r["t"], dtype=np.int64) + env.start_frame
             trunc_arr = np.asarray(r["trunc"], dtype=bool)[:, None]
             cols: dict[Any, np.ndarray] = {
-                schema.OBSERVATION: np.ascontiguousarray(o[:, :F]),
+                schema.OBSERVATION: o,  # partner features (+ own-action columns when on), as the env gives them
                 schema.ACTION: np.asarray(r["act"], dtype=np.int64),
-                schema.NEXT_OBSERVATION: np.ascontiguousarray(no[:, :F]),
+                schema.NEXT_OBSERVATION: no,
                 schema.REWARD: np.asarray(r["rew"], dtype=np.float32)[:, None],
                 schema.DONE: trunc_arr.copy(),
                 schema.TERMINATED: np.zeros((n, 1), dtype=bool),
@@ -263,29 +263,32 @@ def grouped_to_schema(td: TensorDict, *, hop_s: float = 0.025, group: str = sche
     ``[n, 2, F]``); the learners read the schema's flat rows. This turns ``[n]`` steps into
     ``[2n]`` rows, agent 0's then agent 1's, with ``agent``, ``frame``, ``time``, ``dialog``
     and ``episode`` (``2 * dialog + agent``) from the infos. ``speaker``, ``role`` and
-    ``session`` are not known to the env and are set to ``-1``. With the own-action state on,
-    pass ``n_features`` to split it off the observation.
+    ``session`` are not known to the env and are set to ``-1``. ``observation`` is the env's
+    observation as is (with the own-action state on, partner features then own-action
+    columns, like the dataset's); pass ``n_features`` (the partner feature count) to also
+    fill the separate ``own_action_state`` keys from its tail.
 
     Examples:
         >>> roll = wrapped_env.rollout(1000, policy)                          # doctest: +SKIP
         >>> rows = grouped_to_schema(roll)                                    # doctest: +SKIP
     """
-    obs = td.get((group, schema.OBSERVATION))
-    nxt = td.get((schema.NEXT, group, schema.OBSERVATION))
+    keys = schema.group_keys(group)
+    obs = td.get(keys.observation)
+    nxt = td.get(keys.next_observation)
     n, n_agents = obs.shape[0], obs.shape[1]
     F = n_features if n_features is not None else obs.shape[-1]
-    frame = td.get((group, "info", schema.INFO_FRAME)).round().long()
-    dialog = td.get((group, "info", schema.INFO_DIALOG)).round().long()
+    frame = td.get(keys.frame).round().long()
+    dialog = td.get(keys.dialog).round().long()
     parts = []
     for a in range(n_agents):
-        trunc = td.get((schema.NEXT, group, "truncated"))[:, a].bool()
-        term = td.get((schema.NEXT, group, "terminated"))[:, a].bool()
+        trunc = td.get(keys.truncated)[:, a].bool()
+        term = td.get(keys.terminated)[:, a].bool()
         out = TensorDict(
             {
-                schema.OBSERVATION: obs[:, a, :F],
-                schema.ACTION: td.get((group, schema.ACTION))[:, a].long(),
-                schema.NEXT_OBSERVATION: nxt[:, a, :F],
-                schema.REWARD: td.get((schema.NEXT, group, "reward"))[:, a].float(),
+                schema.OBSERVATION: obs[:, a],
+                schema.ACTION: td.get(keys.action)[:, a].long(),
+                schema.NEXT_OBSERVATION: nxt[:, a],
+                schema.REWARD: td.get(keys.reward)[:, a].float(),
                 schema.DONE: trunc | term,
                 schema.TERMINATED: term,
                 schema.TRUNCATED: trunc,

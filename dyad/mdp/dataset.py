@@ -44,7 +44,7 @@ from tensordict import TensorDict
 
 from dyad.mdp import schema
 from dyad.mdp.config import DATASET_FIELDS, MdpConfig
-from dyad.mdp.tuples import DialogArrays, MdpError, TrackIds, schema_row_spec, track_columns
+from dyad.mdp.tuples import DialogArrays, MdpError, TrackIds, own_action_names, schema_row_spec, track_columns
 
 log = logging.getLogger(__name__)
 
@@ -154,7 +154,18 @@ class DyadDataset:
 
     @property
     def feature_names(self) -> tuple[str, ...]:
+        """Names of the ``observation`` columns (own-action columns last, when on)."""
         return tuple(self.meta["feature_names"])
+
+    @property
+    def n_partner_features(self) -> int:
+        """How many leading ``observation`` columns are the partner's speech features."""
+        return int(self.meta.get("n_partner_features", self.meta["n_features"]))
+
+    @property
+    def partner_feature_names(self) -> tuple[str, ...]:
+        """Names of the partner's speech features (``feature_names`` without own-action columns)."""
+        return self.feature_names[: self.n_partner_features]
 
     @property
     def action_names(self) -> tuple[str, ...]:
@@ -202,8 +213,9 @@ class DyadDataset:
         for e in eps:
             rows = self.td[e["start"] : e["stop"]]
             i = e["agent"]
-            obs = rows.get(schema.OBSERVATION).numpy()
-            last = rows.get(schema.NEXT_OBSERVATION)[-1:].numpy()
+            F = self.n_partner_features  # drop the own-action columns: they derive from actions
+            obs = rows.get(schema.OBSERVATION)[:, :F].numpy()
+            last = rows.get(schema.NEXT_OBSERVATION)[-1:, :F].numpy()
             feats[1 - i] = np.concatenate([obs, last])  # agent i observes speaker 1 - i
             actions[i, :-1] = rows.get(schema.ACTION).numpy()
             rewards[i, 1:] = rows.get(schema.REWARD)[:, 0].numpy()
@@ -379,7 +391,11 @@ def build_dataset_from_arrays(
     expected = {
         "format": FORMAT,
         "config": {"mdp": mdp_dataset_config(mdp), **plain(dict(config or {}))},
-        "feature_names": list(feature_names),
+        # the names of the observation columns: the partner's features, then (option on)
+        # the own-action columns, so that ``feature_names`` always describes ``observation``
+        "feature_names": list(feature_names)
+        + (own_action_names(action_names) if mdp.own_action_state else []),
+        "n_partner_features": len(feature_names),
         "action_names": list(action_names),
         # every header field (ids, session, speakers, roles, frame count, content digest):
         # a changed dialog behind an unchanged id gives another hash, never a silent reuse
@@ -444,7 +460,7 @@ def _write(
     sorted_headers = [headers[i] for i in order]
     tables = id_tables(sorted_headers)
     index = {name: {v: k for k, v in enumerate(vals)} for name, vals in tables.items()}
-    n_features = len(expected["feature_names"])
+    n_features = int(expected["n_partner_features"])  # columns of each speaker's own features
     n_actions = len(expected["action_names"])
     n_total = sum(2 * (h.n_frames - 1) for h in sorted_headers)
 
@@ -514,7 +530,7 @@ def _write(
         {
             "provenance": plain(dict(provenance)),
             "hop_s": hop,
-            "n_features": n_features,
+            "n_features": len(expected["feature_names"]),  # observation width
             "n_actions": n_actions,
             "own_action_state": bool(mdp.own_action_state),
             "tables": tables,

@@ -69,6 +69,10 @@ class _ReplayBackend:
     def recorded(self, t: int) -> np.ndarray:
         return self.arrays.actions[:, t]
 
+    def history_actions(self, stop: int) -> np.ndarray:
+        """(2, stop) the actions taken at frames ``0 .. stop-1`` before the episode started."""
+        return self.arrays.actions[:, :stop]
+
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self.t += 1
         return self.features(self.t), self.arrays.rewards[:, self.t].astype(np.float32)
@@ -83,7 +87,8 @@ class DyadParallelEnv(ParallelEnv):
         mode: ``"replay"`` or ``"simulated"`` (default from ``mdp.env_mode``).
         action_names: names of the actions (index 0 = "none"); their count sizes the
             action space. Default: the default action space of ``dyad.actions``.
-        feature_names: names of the observation columns (for users; optional).
+        feature_names: names of the partner feature columns (for users; optional). With the
+            own-action state on, ``observation_names`` adds its columns' names.
         mdp: MDP config (own-action state, episode cap).
         simulator: for ``mode="simulated"``, a callable ``(dialog_index, rng) -> backend``
             (see :func:`dyad.mdp.simulated.simulated_backend_factory`).
@@ -174,6 +179,15 @@ class DyadParallelEnv(ParallelEnv):
         self.start_frame = 0
         self.steps = 0
 
+    @property
+    def observation_names(self) -> tuple[str, ...] | None:
+        """Names of the observation columns: ``feature_names`` then the own-action columns."""
+        if self.feature_names is None:
+            return None
+        from dyad.mdp.tuples import own_action_names
+
+        return self.feature_names + (tuple(own_action_names(self.action_names)) if self.own_dim else ())
+
     @classmethod
     def from_dataset(cls, ds: Any, *, dialogs: Sequence[str] | None = None, sessions: Sequence[str] | None = None,
                      **kwargs: Any) -> "DyadParallelEnv":
@@ -186,9 +200,12 @@ class DyadParallelEnv(ParallelEnv):
         if not names:
             raise MdpError(f"dataset {ds.path}: no dialogs match dialogs={dialogs} sessions={sessions}")
         kwargs.setdefault("action_names", ds.action_names)
-        kwargs.setdefault("feature_names", ds.feature_names)
+        kwargs.setdefault("feature_names", ds.partner_feature_names)
         if bool(ds.meta.get("own_action_state")) and "mdp" not in kwargs:
-            kwargs["mdp"] = MdpConfig(own_action_state=True)
+            # the dataset's own-action settings, so the env's observations equal its rows
+            stored = ds.meta.get("config", {}).get("mdp", {})
+            kwargs["mdp"] = MdpConfig(own_action_state=True,
+                                      own_action_max_run_s=float(stored.get("own_action_max_run_s", 10.0)))
         return cls([ds.dialog_arrays(d) for d in names], mode="replay", **kwargs)
 
     # -- spaces (cached: PettingZoo requires the identical object on every call) ---------
@@ -232,8 +249,7 @@ class DyadParallelEnv(ParallelEnv):
             raise ValueError(f"start_frame {start} outside [0, {self._backend.n_frames - 1})")
         self.dialog_index, self.start_frame, self.steps = idx, start, 0
         self._feats = self._backend.reset(start)
-        self._last_action = np.zeros(2, dtype=np.int64)
-        self._run = np.zeros(2, dtype=np.int64)
+        self._last_action, self._run = self._own_history(start)
         self.agents = list(self.possible_agents)
         return self._observations(), self._infos(done=False)
 
@@ -287,6 +303,22 @@ class DyadParallelEnv(ParallelEnv):
         if not 0 <= key < self.n_dialogs:
             raise IndexError(f"dialog index {key} outside [0, {self.n_dialogs})")
         return key
+
+    def _own_history(self, start: int) -> tuple[np.ndarray, np.ndarray]:
+        """Own-action state at ``start``: the action taken at ``start - 1`` and the length (in
+        frames) of the non-"none" run it ends, from the actions before the episode (the
+        recording's; the same the dataset's own-action columns are computed from)."""
+        last = np.zeros(2, dtype=np.int64)
+        run = np.zeros(2, dtype=np.int64)
+        if start == 0 or not self.own_dim:
+            return last, run
+        hist = np.asarray(self._backend.history_actions(start), dtype=np.int64)
+        for i in (0, 1):
+            last[i] = hist[i, -1]
+            if last[i] != 0:
+                differs = np.flatnonzero(hist[i, ::-1] != last[i])
+                run[i] = differs[0] if differs.size else start
+        return last, run
 
     def _own_state(self, i: int) -> np.ndarray:
         own = np.zeros(self.own_dim, dtype=np.float32)

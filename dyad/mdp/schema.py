@@ -7,7 +7,8 @@ The layout follows torchrl's offline ("TED") convention: root keys describe step
 ============================  =========  ======================================================
 key                           dtype      meaning
 ============================  =========  ======================================================
-``observation``               float32    partner's state features at t, shape [F] (F=209 default)
+``observation``               float32    partner's state features at t, shape [F] (F=209 default;
+                                         + A + 1 own-action columns with mdp.own_action_state)
 ``action``                    int64      agent's backchannel label at t, shape [] (categorical)
 ``("next","observation")``    float32    partner's state features at t + 1
 ``("next","reward")``         float32    partner's engagement (pace) at t + 1, shape [1]
@@ -29,14 +30,21 @@ Evaluators write their outputs under the ``"eval"`` sub-tensordict (see ``EVAL_*
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 OBSERVATION = "observation"
 ACTION = "action"
 NEXT = "next"
+#: Leaf names of the ``"next"`` entries (also the leaves of torchrl's grouped env keys).
+REWARD_LEAF = "reward"
+DONE_LEAF = "done"
+TERMINATED_LEAF = "terminated"
+TRUNCATED_LEAF = "truncated"
 NEXT_OBSERVATION = (NEXT, OBSERVATION)
-REWARD = (NEXT, "reward")
-DONE = (NEXT, "done")
-TERMINATED = (NEXT, "terminated")
-TRUNCATED = (NEXT, "truncated")
+REWARD = (NEXT, REWARD_LEAF)
+DONE = (NEXT, DONE_LEAF)
+TERMINATED = (NEXT, TERMINATED_LEAF)
+TRUNCATED = (NEXT, TRUNCATED_LEAF)
 
 AGENT = "agent"
 SPEAKER = "speaker"
@@ -49,9 +57,10 @@ TIME = "time"
 
 ID_KEYS = (AGENT, SPEAKER, ROLE, DIALOG, SESSION, EPISODE, FRAME)
 
-#: Optional (off by default): the agent's own recent actions, appended to the state when
-#: ``mdp.own_action_state=true``. Kept under its own key so the paper-faithful observation
-#: is never silently changed.
+#: Optional (off by default): the agent's own recent actions. With
+#: ``mdp.own_action_state=true`` they are appended to ``observation`` (and to the next
+#: observation), which is what learners read, exactly as the env appends them; these keys
+#: hold the same columns separately, for analyses. Off, ``observation`` is the paper's state.
 OWN_ACTION_STATE = "own_action_state"
 NEXT_OWN_ACTION_STATE = (NEXT, OWN_ACTION_STATE)
 
@@ -63,6 +72,62 @@ ENV_AGENT_PREFIX = "speaker"
 INFO_RECORDED_ACTION = "recorded_action"  # the recorded (behaviour) action at the current frame, -1 at the end
 INFO_FRAME = "frame"                      # the current frame index
 INFO_DIALOG = "dialog"                    # index of the dialog being played
+
+# --- the env through torchrl's PettingZooWrapper (grouped keys) ---------------------------
+#: Sub-key under which torchrl's ``PettingZooWrapper`` puts a group's numeric ``infos``.
+ENV_INFO = "info"
+
+
+class GroupKeys(NamedTuple):
+    """The nested keys torchrl's ``PettingZooWrapper`` uses for one agent group."""
+
+    observation: tuple[str, ...]
+    action: tuple[str, ...]
+    next_observation: tuple[str, ...]
+    reward: tuple[str, ...]
+    done: tuple[str, ...]
+    terminated: tuple[str, ...]
+    truncated: tuple[str, ...]
+    recorded_action: tuple[str, ...]
+    frame: tuple[str, ...]
+    dialog: tuple[str, ...]
+
+
+def group_keys(group: str = ENV_AGENT_PREFIX) -> GroupKeys:
+    """The wrapper's keys of one agent group (``"speaker"``, or ``"speaker_1"`` with one
+    group per agent).
+
+    Examples:
+        >>> group_keys().reward
+        ('next', 'speaker', 'reward')
+        >>> group_keys("speaker_1").recorded_action
+        ('speaker_1', 'info', 'recorded_action')
+    """
+    return GroupKeys(
+        observation=(group, OBSERVATION),
+        action=(group, ACTION),
+        next_observation=(NEXT, group, OBSERVATION),
+        reward=(NEXT, group, REWARD_LEAF),
+        done=(NEXT, group, DONE_LEAF),
+        terminated=(NEXT, group, TERMINATED_LEAF),
+        truncated=(NEXT, group, TRUNCATED_LEAF),
+        recorded_action=(group, ENV_INFO, INFO_RECORDED_ACTION),
+        frame=(group, ENV_INFO, INFO_FRAME),
+        dialog=(group, ENV_INFO, INFO_DIALOG),
+    )
+
+
+#: The same keys for the default group (both agents under ``"speaker"``).
+GROUP_OBSERVATION = (ENV_AGENT_PREFIX, OBSERVATION)
+GROUP_ACTION = (ENV_AGENT_PREFIX, ACTION)
+GROUP_NEXT_OBSERVATION = (NEXT, ENV_AGENT_PREFIX, OBSERVATION)
+GROUP_REWARD = (NEXT, ENV_AGENT_PREFIX, REWARD_LEAF)
+GROUP_DONE = (NEXT, ENV_AGENT_PREFIX, DONE_LEAF)
+GROUP_TERMINATED = (NEXT, ENV_AGENT_PREFIX, TERMINATED_LEAF)
+GROUP_TRUNCATED = (NEXT, ENV_AGENT_PREFIX, TRUNCATED_LEAF)
+GROUP_RECORDED_ACTION = (ENV_AGENT_PREFIX, ENV_INFO, INFO_RECORDED_ACTION)
+GROUP_FRAME = (ENV_AGENT_PREFIX, ENV_INFO, INFO_FRAME)
+GROUP_DIALOG = (ENV_AGENT_PREFIX, ENV_INFO, INFO_DIALOG)
 
 # --- evaluator outputs -------------------------------------------------------------------
 EVAL = "eval"

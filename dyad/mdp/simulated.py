@@ -56,10 +56,13 @@ class SimulatedBackend:
         self.recorded_actions = recorded
         self.hop_s = float(hop_s)
         self.t = 0
+        self._played = np.zeros((2, 0), dtype=np.int64)
 
-    def _advance(self, actions: Sequence[int]) -> np.ndarray:
+    def _advance(self, actions: Sequence[int], record: int | None = None) -> np.ndarray:
         """One partner frame; returns the (2, F) feature rows it completes."""
         out = self.partner.step([int(a) for a in actions])
+        if record is not None and getattr(out, "actions", None) is not None:
+            self._played[:, record] = out.actions
         audio = np.asarray(out.audio, dtype=np.float32)
         rows = []
         for i in (0, 1):
@@ -77,12 +80,20 @@ class SimulatedBackend:
         for ex in self.extractors:
             ex.reset()
         feats = None
+        self._played = np.zeros((2, start + 1), dtype=np.int64)
         # The extractor needs the audio history, so play the recording up to the start frame.
-        for _ in range(start + 1):
-            feats = self._advance([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
+        for k in range(start + 1):
+            feats = self._advance([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR], record=k)
         self.t = start
         assert feats is not None
         return feats
+
+    def history_actions(self, stop: int) -> np.ndarray:
+        """(2, stop) actions at frames ``0 .. stop-1`` before the episode: the recording's labels
+        (what the dataset's own-action columns use), else what the partner played."""
+        if self.recorded_actions is not None:
+            return self.recorded_actions[:, :stop]
+        return self._played[:, :stop]
 
     def recorded(self, t: int) -> np.ndarray:
         if self.recorded_actions is None:

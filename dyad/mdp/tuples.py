@@ -8,7 +8,8 @@ functions here, so the three cannot disagree.
 Alignment (documented in ``docs/schema.md``): with ``T`` frames, agent ``i`` gets ``T - 1``
 transitions ``t = 0 .. T-2``:
 
-- ``observation``            = features of the partner ``1 - i`` at frame ``t``
+- ``observation``            = features of the partner ``1 - i`` at frame ``t`` (followed by
+  the agent's own-action columns when ``mdp.own_action_state`` is on)
 - ``action``                 = label of agent ``i`` at frame ``t``
 - ``("next","observation")`` = partner features at ``t + 1``
 - ``("next","reward")``      = reward of agent ``i`` (= the partner's pace) at ``t + 1``
@@ -158,6 +159,16 @@ def own_action_features(actions: np.ndarray, n_actions: int, hop_s: float, max_r
     return out
 
 
+def own_action_names(action_names: Sequence[str]) -> list[str]:
+    """Names of the own-action columns appended to the observation (``A + 1`` of them).
+
+    Examples:
+        >>> own_action_names(("none", "laugh"))
+        ['own_prev_none', 'own_prev_laugh', 'own_run']
+    """
+    return [f"own_prev_{a}" for a in action_names] + ["own_run"]
+
+
 @dataclass(frozen=True)
 class TrackIds:
     """Dataset-level integer ids of one (dialog, agent) trajectory."""
@@ -194,6 +205,13 @@ def track_columns(
     truncated = np.zeros((n, 1), dtype=bool)
     if stop == T - 1 and n > 0:
         truncated[-1, 0] = True
+    own = None
+    if own_action:
+        if n_actions is None:
+            raise ValueError("own_action=True needs n_actions")
+        own = own_action_features(arrays.actions[agent], n_actions, arrays.hop_s, max_run_s)[start : stop + 1]
+        # what the learner sees: partner features followed by the own-action columns
+        obs = np.concatenate([obs, own], axis=1)
     cols: dict[Any, np.ndarray] = {
         schema.OBSERVATION: obs[:-1],
         schema.ACTION: np.asarray(arrays.actions[agent, start:stop], dtype=np.int64),
@@ -211,12 +229,9 @@ def track_columns(
         schema.FRAME: t,
         schema.TIME: ((t + 1) * arrays.hop_s).astype(np.float32),
     }
-    if own_action:
-        if n_actions is None:
-            raise ValueError("own_action=True needs n_actions")
-        own = own_action_features(arrays.actions[agent], n_actions, arrays.hop_s, max_run_s)
-        cols[schema.OWN_ACTION_STATE] = own[start:stop]
-        cols[schema.NEXT_OWN_ACTION_STATE] = own[start + 1 : stop + 1]
+    if own is not None:
+        cols[schema.OWN_ACTION_STATE] = own[:-1]
+        cols[schema.NEXT_OWN_ACTION_STATE] = own[1:]
     return cols
 
 
@@ -249,12 +264,19 @@ def dialog_tensordict(
 
 
 def schema_row_spec(n_features: int, *, own_action: bool = False, n_actions: int | None = None) -> TensorDict:
-    """A single zero row with every schema key's dtype and per-row shape (for preallocation)."""
+    """A single zero row with every schema key's dtype and per-row shape (for preallocation).
+
+    ``n_features`` counts the partner's features; with ``own_action`` the observation is
+    ``n_features + n_actions + 1`` wide (the own-action columns appended).
+    """
+    if own_action and n_actions is None:
+        raise ValueError("own_action=True needs n_actions")
+    width = n_features + (n_actions + 1 if own_action else 0)
     row = TensorDict(
         {
-            schema.OBSERVATION: torch.zeros(n_features, dtype=torch.float32),
+            schema.OBSERVATION: torch.zeros(width, dtype=torch.float32),
             schema.ACTION: torch.zeros((), dtype=torch.int64),
-            schema.NEXT_OBSERVATION: torch.zeros(n_features, dtype=torch.float32),
+            schema.NEXT_OBSERVATION: torch.zeros(width, dtype=torch.float32),
             schema.REWARD: torch.zeros(1, dtype=torch.float32),
             schema.DONE: torch.zeros(1, dtype=torch.bool),
             schema.TERMINATED: torch.zeros(1, dtype=torch.bool),
@@ -266,8 +288,6 @@ def schema_row_spec(n_features: int, *, own_action: bool = False, n_actions: int
     for key in schema.ID_KEYS:
         row.set(key, torch.zeros((), dtype=torch.int64))
     if own_action:
-        if n_actions is None:
-            raise ValueError("own_action=True needs n_actions")
         row.set(schema.OWN_ACTION_STATE, torch.zeros(n_actions + 1, dtype=torch.float32))
         row.set(schema.NEXT_OWN_ACTION_STATE, torch.zeros(n_actions + 1, dtype=torch.float32))
     return row
@@ -278,7 +298,8 @@ def check_tuples(td: TensorDict, *, n_features: int | None = None, n_actions: in
 
     For data built elsewhere (your own corpus pipeline, an online collection) before handing
     it to the learners. Checks every key's presence, dtype and per-row shape, that ``done`` is
-    ``terminated | truncated``, and optionally the feature count and the action range.
+    ``terminated | truncated``, and optionally the observation width (``n_features``: what a
+    learner sees, own-action columns included) and the action range.
 
     Examples:
         >>> check_tuples(dataset.td, n_actions=2)                              # doctest: +SKIP
@@ -287,9 +308,8 @@ def check_tuples(td: TensorDict, *, n_features: int | None = None, n_actions: in
         raise MdpError(f"tuples must be a 1-D batch [N], got batch size {tuple(td.batch_size)}")
     F = n_features if n_features is not None else (
         td.get(schema.OBSERVATION).shape[-1] if schema.OBSERVATION in td.keys() else None)
-    spec = schema_row_spec(F or 0, own_action=schema.OWN_ACTION_STATE in td.keys(),
-                           n_actions=(td.get(schema.OWN_ACTION_STATE).shape[-1] - 1)
-                           if schema.OWN_ACTION_STATE in td.keys() else None)
+    own = td.get(schema.OWN_ACTION_STATE).shape[-1] if schema.OWN_ACTION_STATE in td.keys() else 0
+    spec = schema_row_spec(max((F or 0) - own, 0), own_action=bool(own), n_actions=own - 1 if own else None)
     problems = []
     for key in spec.keys(True, True):
         want = spec.get(key)

@@ -170,3 +170,30 @@ def test_grouped_rollout_flattens_to_schema(dialogs):
         assert torch.equal(rows[key], fast[key]), key
     assert (rows[schema.EPISODE] == rows[schema.AGENT]).all()  # dialog 0 of this env
     assert (rows[schema.SPEAKER] == -1).all()
+
+
+def test_grouped_key_names_come_from_the_schema(dialogs):
+    """The wrapper's grouped keys are named in schema.py, and the collector spells none itself."""
+    import ast
+    import inspect
+    import warnings
+
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    import dyad.mdp.collector as collector
+    from dyad.mdp.env import DyadParallelEnv
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(DyadParallelEnv(dialogs[:1], action_names=ACTIONS), return_state=False)
+    roll = env.rollout(5)
+    keys = set(roll.keys(True, True))
+    for name, key in schema.group_keys()._asdict().items():
+        assert key in keys, (name, key)
+    for key in (schema.GROUP_OBSERVATION, schema.GROUP_ACTION, schema.GROUP_NEXT_OBSERVATION, schema.GROUP_REWARD,
+                schema.GROUP_DONE, schema.GROUP_TERMINATED, schema.GROUP_TRUNCATED, schema.GROUP_RECORDED_ACTION,
+                schema.GROUP_FRAME, schema.GROUP_DIALOG):
+        assert key in keys, key
+    literals = {n.value for n in ast.walk(ast.parse(inspect.getsource(collector.grouped_to_schema)))
+                if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+    assert not literals & {"info", "observation", "action", "reward", "done", "terminated", "truncated", "next"}

@@ -155,9 +155,35 @@ def test_own_action_state_option(arrays, tmp_path):
     np.testing.assert_array_equal(own[1:, : len(ACTIONS)].argmax(1).numpy(), a[: len(a) - 2])
     assert own[0, 0] == 1.0
     torch.testing.assert_close(rows[schema.NEXT_OWN_ACTION_STATE][:-1], own[1:])
-    # the observation itself is unchanged (paper-faithful key)
-    np.testing.assert_array_equal(rows[schema.OBSERVATION].numpy(),
-                                  next(x for x in arrays if x.dialog == ep["dialog"]).features[1 - ep["agent"]][:-1])
+    # what a learner reads, `observation`, is the partner's features followed by the own-action
+    # columns (and so is the next observation); feature_names name every column
+    partner = next(x for x in arrays if x.dialog == ep["dialog"]).features[1 - ep["agent"]]
+    obs, nxt = rows[schema.OBSERVATION], rows[schema.NEXT_OBSERVATION]
+    assert obs.shape[1] == N_FEATURES + len(ACTIONS) + 1 == len(ds.feature_names) == ds.meta["n_features"]
+    np.testing.assert_array_equal(obs[:, :N_FEATURES].numpy(), partner[:-1])
+    np.testing.assert_array_equal(nxt[:, :N_FEATURES].numpy(), partner[1:])
+    torch.testing.assert_close(obs[:, N_FEATURES:], own)
+    torch.testing.assert_close(nxt[:, N_FEATURES:], rows[schema.NEXT_OWN_ACTION_STATE])
+    assert ds.feature_names[N_FEATURES:] == ("own_prev_none", "own_prev_laugh", "own_prev_smile", "own_run")
+    assert ds.partner_feature_names == FEATURE_NAMES and ds.n_partner_features == N_FEATURES
+    # the replayable per-dialog arrays hold the partner features only
+    assert ds.dialog_arrays(ep["dialog"]).n_features == N_FEATURES
+
+
+def test_own_action_option_changes_what_a_learner_sees(dataset, arrays, tmp_path):
+    """With the option on, a learner that reads only `observation` sees more columns."""
+    from dyad.mdp.folds import loso_fold
+
+    on = _build(arrays, tmp_path, mdp=MdpConfig(own_action_state=True))
+    off_fold, on_fold = loso_fold(dataset, 1), loso_fold(on, 1)
+    off_batch = off_fold.replay_buffer(64, shuffle=False).sample()
+    on_batch = on_fold.replay_buffer(64, shuffle=False, normalize=False).sample()
+    assert off_batch[schema.OBSERVATION].shape == (64, N_FEATURES)
+    assert on_batch[schema.OBSERVATION].shape == (64, N_FEATURES + len(ACTIONS) + 1)
+    assert on_fold.normalizer.mean.shape == (N_FEATURES + len(ACTIONS) + 1,)
+    # the extra columns are the previous action's one-hot (exactly one 1 per row)
+    onehot = on_batch[schema.OBSERVATION][:, N_FEATURES : N_FEATURES + len(ACTIONS)]
+    assert torch.equal(onehot.sum(1), torch.ones(64))
 
 
 def test_own_action_run_length():

@@ -158,3 +158,43 @@ def test_torchrl_wrapper_asymmetric_groups_and_state(dialogs):
     check_env_specs(env)
     td = env.reset()
     assert td["state"].shape == (2 * 6,) and td["speaker_1", "observation"].shape == (1, 6)
+
+
+@pytest.mark.parametrize("start", [0, 1, 37, 70])
+def test_own_action_env_equals_dataset_row_for_row(dialogs, tmp_path, start):
+    """With the option on, the env's observations are the dataset's rows, also from a start frame."""
+    from dyad.mdp import schema
+    from dyad.mdp.dataset import build_dataset_from_arrays
+
+    mdp = MdpConfig(own_action_state=True, own_action_max_run_s=0.2)
+    ds = build_dataset_from_arrays(dialogs, feature_names=[f"f{i}" for i in range(6)], action_names=ACTIONS,
+                                   cache_dir=tmp_path, mdp=mdp)
+    env = DyadParallelEnv.from_dataset(ds)
+    assert env.observation_names == ds.feature_names
+    for d in dialogs:
+        # a dialog whose agents are mid-backchannel at the start frame makes the test bite
+        obs, infos = env.reset(options={"dialog": d.dialog, "start_frame": start})
+        rows = {ep["agent"]: ds.td[ep["start"] : ep["stop"]] for ep in ds.episodes() if ep["dialog"] == d.dialog}
+        t = start
+        while env.agents:
+            for i, name in enumerate(env.possible_agents):
+                np.testing.assert_array_equal(obs[name], rows[i][schema.OBSERVATION][t].numpy())
+            obs, _, _, trunc, infos2 = env.step({a: infos[a]["recorded_action"] for a in env.agents})
+            for i, name in enumerate(env.possible_agents):
+                np.testing.assert_array_equal(obs[name], rows[i][schema.NEXT_OBSERVATION][t].numpy())
+            infos = infos2
+            t += 1
+        assert t == d.n_frames - 1
+
+
+def test_own_action_state_at_a_later_start_frame(dialogs):
+    d = next(x for x in dialogs if (x.actions[0, 1:] > 0).any())
+    t = int(np.flatnonzero(d.actions[0] > 0)[0]) + 2  # two frames into agent 0's first backchannel
+    env = _env([d], mdp=MdpConfig(own_action_state=True, own_action_max_run_s=10.0))
+    obs, _ = env.reset(options={"start_frame": t})
+    own = obs["speaker_0"][env.n_features:]
+    assert own.argmax() == d.actions[0, t - 1] != 0  # not "none": it was already backchannelling
+    assert own[-1] > 0
+    from dyad.mdp.tuples import own_action_features
+
+    np.testing.assert_allclose(own, own_action_features(d.actions[0], 3, d.hop_s, 10.0)[t])
