@@ -4,10 +4,18 @@ Sessions (sorted) are split into ``n_folds`` contiguous groups; fold ``k`` tests
 ``k`` and trains on the rest. With as many sessions as folds (IEMOCAP's 5 sessions, the
 simulated default) each fold holds out exactly one session. Because the dataset stores rows
 in session order, the test part is one slice of the memmap and the training part one or two
-slices: nothing is copied when a fold is loaded. ``Fold.train`` is a single zero-copy view
-when the training sessions are contiguous (first and last fold); for a middle fold the two
-slices are concatenated on first access (a copy of the training rows) — use
-``Fold.train_parts`` or ``Fold.replay_buffer`` to stay zero-copy there.
+slices: nothing is copied when a fold is loaded.
+
+Which access copies:
+
+- zero-copy for every fold: ``Fold.test``, ``Fold.train_parts``, ``Fold.train_rows`` (a lazy
+  concatenation of the parts; indexing it gathers only the rows asked for) and
+  ``Fold.replay_buffer`` (a torchrl buffer over the memmap sampling the fold's row ids;
+  each ``sample()`` gathers its batch only);
+- ``Fold.train``: the memmap slice itself for the first and last fold; for a middle fold the
+  two slices concatenated on first access, **a copy** of the training rows (kept for
+  learners that want one TensorDict);
+- role / speaker ``view``\ s gather their rows (a copy); the pooled view does not.
 
 The standardisation of observations is fitted on the training rows only and exposed as
 ``Fold.normalizer`` (a ``dyad.features.Standardizer``); ``observation_norm`` turns it into a
@@ -113,10 +121,25 @@ class Fold:
 
     @property
     def train(self) -> TensorDict:
-        """The training rows: a zero-copy view when contiguous, else concatenated once."""
+        """The training rows as one TensorDict: the memmap slice itself when contiguous (first
+        and last fold); for a middle fold the two slices concatenated on first access, which
+        **copies** the training rows into memory. Zero-copy for every fold: ``train_rows``,
+        ``replay_buffer`` or ``train_parts``."""
         if self._train is None:
             self._train = self.train_parts[0] if len(self.train_parts) == 1 else torch.cat(list(self.train_parts), 0)
         return self._train
+
+    @property
+    def train_rows(self) -> "ConcatRows":
+        """The training rows as a lazy concatenation of ``train_parts`` (zero-copy, every fold).
+
+        Row ``i`` is row ``i`` of ``fold.train``; indexing with an int, a slice, an index or
+        a boolean mask gathers only the rows asked for, straight from the memmap.
+
+        Examples:
+            >>> batch = fold.train_rows[torch.randint(len(fold.train_rows), (256,))]  # doctest: +SKIP
+        """
+        return ConcatRows(self.train_parts)
 
     @property
     def train_is_view(self) -> bool:
@@ -146,6 +169,81 @@ class Fold:
             batch_size=batch_size,
             transform=transform,
         )
+
+
+class ConcatRows:
+    """A read-only, lazy concatenation of TensorDict row blocks ``[n_0], [n_1], ...``.
+
+    Nothing is copied when it is made; ``view[idx]`` gathers the requested rows only (a
+    slice inside one block stays a view of it). ``to_tensordict()`` concatenates everything
+    (a copy).
+
+    Examples:
+        >>> a = TensorDict({"x": torch.arange(3)}, [3]); b = TensorDict({"x": torch.arange(10, 12)}, [2])
+        >>> rows = ConcatRows([a, b])
+        >>> len(rows), rows[torch.tensor([4, 0, 3])]["x"].tolist(), rows[2:4]["x"].tolist()
+        (5, [11, 0, 10], [2, 10])
+    """
+
+    def __init__(self, parts: Sequence[TensorDict]) -> None:
+        self.parts = tuple(parts)
+        if not self.parts:
+            raise ValueError("ConcatRows needs at least one block")
+        self.offsets = torch.tensor([0] + [int(p.shape[0]) for p in self.parts]).cumsum(0)
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    @property
+    def batch_size(self) -> torch.Size:
+        return torch.Size([len(self)])
+
+    def keys(self, *args: Any, **kwargs: Any) -> Any:
+        return self.parts[0].keys(*args, **kwargs)
+
+    def __getitem__(self, idx: Any) -> TensorDict:
+        n = len(self)
+        if isinstance(idx, int):
+            idx = idx + n if idx < 0 else idx
+            if not 0 <= idx < n:
+                raise IndexError(f"row {idx} outside [0, {n})")
+            k = int(torch.searchsorted(self.offsets, idx, right=True)) - 1
+            return self.parts[k][idx - int(self.offsets[k])]
+        if isinstance(idx, slice):
+            start, stop, step = idx.indices(n)
+            if step == 1:
+                k0 = int(torch.searchsorted(self.offsets, start, right=True)) - 1
+                if k0 < len(self.parts) and stop <= int(self.offsets[k0 + 1]):  # inside one block: a view
+                    o = int(self.offsets[k0])
+                    return self.parts[k0][start - o : stop - o]
+            idx = torch.arange(start, stop, step)
+        idx = torch.as_tensor(idx)
+        if idx.dtype == torch.bool:
+            if idx.shape != (n,):
+                raise IndexError(f"boolean mask of shape {tuple(idx.shape)} for {n} rows")
+            idx = idx.nonzero().squeeze(1)
+        idx = idx.long()
+        idx = torch.where(idx < 0, idx + n, idx)
+        if idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= n):
+            raise IndexError(f"row index outside [0, {n})")
+        block = torch.searchsorted(self.offsets, idx, right=True) - 1
+        pieces, order = [], []
+        for k, part in enumerate(self.parts):
+            sel = (block == k).nonzero().squeeze(1)
+            if sel.numel():
+                pieces.append(part[idx[sel] - self.offsets[k]])
+                order.append(sel)
+        if not pieces:
+            return self.parts[0][idx]  # empty selection, right keys and shapes
+        out = torch.cat(pieces, 0) if len(pieces) > 1 else pieces[0]
+        perm = torch.cat(order)
+        if len(pieces) > 1 or not torch.equal(perm, torch.arange(perm.numel())):
+            out = out[torch.argsort(perm)]
+        return out
+
+    def to_tensordict(self) -> TensorDict:
+        """Everything as one in-memory TensorDict (a copy)."""
+        return torch.cat([p.to_tensordict() for p in self.parts], 0)
 
 
 def fold_sessions(sessions: Sequence[str], n_folds: int) -> list[tuple[str, ...]]:

@@ -138,3 +138,35 @@ def test_fold_normaliser_from_cached_session_stats(dataset, monkeypatch):
     monkeypatch.setattr(folds, "fit_normalizer", no_pass)
     again = loso_fold(dataset, 0)
     assert again.normalizer.n_samples == len(again.train_index)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_middle_fold_training_rows_zero_copy(dataset, k):
+    """A middle fold's training rows (two slices) can be read without concatenating them."""
+    fold = loso_fold(dataset, k, normalize=False)
+    assert not fold.train_is_view
+    rows = fold.train_rows
+    assert len(rows) == len(fold.train_index) and rows.batch_size == (len(fold.train_index),)
+    base = _storage_ptr(dataset.td[schema.OBSERVATION])
+    # a slice inside one block is a view of the memmap, across the gap only its rows are gathered
+    first = len(fold.train_parts[0])
+    assert _storage_ptr(rows[10:20][schema.OBSERVATION]) == base
+    assert _storage_ptr(rows[first + 5 : first + 9][schema.OBSERVATION]) == base
+    idx = torch.tensor([first + 3, 0, first - 1, len(rows) - 1, first, 7])
+    got = rows[idx]
+    want = dataset.td[fold.train_index[idx]]
+    for key in (schema.OBSERVATION, schema.ACTION, schema.REWARD, schema.SESSION, schema.FRAME):
+        assert torch.equal(got[key], want[key]), key
+    span = rows[first - 2 : first + 2]
+    assert torch.equal(span[schema.FRAME], dataset.td[fold.train_index[first - 2 : first + 2]][schema.FRAME])
+    assert torch.equal(rows[-1][schema.FRAME], want[schema.FRAME][3])
+    mask = torch.zeros(len(rows), dtype=torch.bool)
+    mask[[2, first + 1]] = True
+    assert torch.equal(rows[mask][schema.EPISODE], dataset.td[fold.train_index[mask]][schema.EPISODE])
+    with pytest.raises(IndexError):
+        rows[torch.tensor([len(rows)])]
+    # sampling through the fold's replay buffer reads the memmap too; none of this made fold.train
+    fold.replay_buffer(64).sample()
+    assert fold._train is None
+    # and fold.train still works (the documented copy), equal to the lazy rows
+    assert torch.equal(fold.train[schema.OBSERVATION], rows.to_tensordict()[schema.OBSERVATION])
