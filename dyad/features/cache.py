@@ -9,6 +9,7 @@ import re
 import uuid
 from dataclasses import asdict
 from pathlib import Path
+from typing import BinaryIO, Callable
 
 import librosa
 import numpy as np
@@ -87,7 +88,7 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-def _write_atomic(path: Path, write) -> None:
+def _write_atomic(path: Path, write: Callable[[BinaryIO], object]) -> None:
     """``write(fh)`` into a temporary file next to ``path``, fsync, rename over ``path``,
     fsync the folder. A crash leaves either the old file or the new one, never a part."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
