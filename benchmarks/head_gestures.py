@@ -1,19 +1,25 @@
 """Benchmark: accuracy and speed of the nod/shake detector on synthetic head motion.
 
 Synthetic 120 Hz head motion (``dyad.rewards.synthetic``: sine-burst nods and shakes of 1-3
-cycles at 1.5-4 Hz, 3-10 deg, with noise, drift, wander and posture shifts). Prints, for the
-zero-phase (default) and the causal detector: the share of gestures found within 150 ms of
-their first extremum, the spurious events among gestures, the false events per minute on
-gesture-free motion, the share of event ends within 150 ms of the last extremum, and the
-median detection time per hour of motion.
+cycles at 1.5-4 Hz, 3-10 deg, with noise, drift, wander and posture shifts), in variants: the
+constant-amplitude bursts (``rect``), gestures that build up and die down (``sqrt_sine``), the
+same with 0.5 deg of speech-band head wobble (0.5-4 Hz, every axis), and a strongly tapered
+``hann`` envelope (informative: its smallest swings fall below ``min_swing_deg``). Prints, for
+the zero-phase (default) and the causal detector: the share of gestures found within 150 ms of
+their true time (the last significant extremum, where an event ends and its CE is marked
+offline), the share whose start is also within 150 ms of the first extremum, the spurious
+events among gestures, the false events per minute on gesture-free motion (with the variant's
+wobble), the causal mode's confirmation latency (``confirmed_at`` minus the event's end:
+negative = known before the gesture is over, as a gesture is counted once its first
+``min_extrema`` extrema are confirmed), and the median detection time per hour of motion.
 
 With ``--simulated`` it also scores the detector against the nods and shakes the simulator
 (``dyad.simulate``) annotates for the speakers whose head motion it renders: a gesture counts
 as found when a detected event of its type overlaps it (within the tolerance).
 
 Run:
-    python benchmarks/head_gestures.py              # 5 seeds x 10 min each
-    python benchmarks/head_gestures.py --wander 2 --shifts 3
+    python benchmarks/head_gestures.py              # 5 seeds (20-24) x 10 min per variant
+    python benchmarks/head_gestures.py --variants rect --wander 2 --shifts 3
     python benchmarks/head_gestures.py --simulated  # plus 4 simulated dialogs of 4 min
 """
 
@@ -26,14 +32,25 @@ import time
 
 import numpy as np
 
-from dyad.rewards import HeadGestureConfig, detect_head_gestures
+from dyad.rewards import HeadGestureConfig
+from dyad.rewards.head_gestures import detect_gestures
 from dyad.rewards.synthetic import match, synthetic_head
+
+VARIANTS = {
+    "rect": {},
+    "sqrt_sine": {"envelope": "sqrt_sine"},
+    "sqrt_sine+wobble0.5": {"envelope": "sqrt_sine", "wobble_deg": 0.5},
+    "rect+wobble0.5": {"wobble_deg": 0.5},
+    "hann": {"envelope": "hann"},
+}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--first-seed", type=int, default=20, help="the defaults were tuned on seeds 0-5")
     ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {list(VARIANTS)}")
     ap.add_argument("--wander", type=float, default=1.0, help="head wander std (deg)")
     ap.add_argument("--shifts", type=float, default=1.0, help="posture shifts per minute")
     ap.add_argument("--tolerance", type=float, default=0.150)
@@ -41,30 +58,34 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-sessions", type=int, default=4)
     ap.add_argument("--sim-minutes", type=float, default=4.0)
     args = ap.parse_args(argv)
-    kw = dict(minutes=args.minutes, wander_deg=args.wander, posture_shifts_per_min=args.shifts)
-    gest = [synthetic_head(s, **kw) for s in range(args.seeds)]
-    quiet = [synthetic_head(1000 + s, gestures=False, **kw)[0] for s in range(args.seeds)]
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     total_min = args.seeds * args.minutes
-    print(f"{args.seeds} x {args.minutes:g} min, {sum(len(t) for _, t in gest)} gestures; "
-          f"wander {args.wander:g} deg, {args.shifts:g} posture shifts/min")
-    for causal in (False, True):
-        cfg = HeadGestureConfig(causal=causal)
-        found = n = spurious = 0
-        ends: list[float] = []
-        times = []
-        for head, truth in gest:
-            t0 = time.perf_counter()
-            ev = detect_head_gestures(head, cfg)
-            times.append(time.perf_counter() - t0)
-            f, fp, _, end_err = match(ev, truth, args.tolerance)
-            found, n, spurious = found + f, n + len(truth), spurious + fp
-            ends += list(np.abs(end_err))
-        false = sum(len(detect_head_gestures(h, cfg)) for h in quiet)
-        per_hour = statistics.median(times) * 60.0 / args.minutes
-        print(f"{'causal' if causal else 'zero-phase':>10}: found {found}/{n} = {100 * found / n:.1f} % within "
-              f"{1000 * args.tolerance:.0f} ms, {spurious} spurious, {false / total_min:.2f} false/min without gestures, "
-              f"ends within tolerance {100 * np.mean(np.asarray(ends) <= args.tolerance):.1f} %, "
-              f"{per_hour:.2f} s per hour of motion")
+    print(f"{args.seeds} seeds x {args.minutes:g} min per variant; wander {args.wander:g} deg, {args.shifts:g} posture shifts/min; "
+          f"tolerance {1000 * args.tolerance:.0f} ms")
+    for name in args.variants.split(","):
+        kw = dict(minutes=args.minutes, wander_deg=args.wander, posture_shifts_per_min=args.shifts, **VARIANTS[name])
+        gest = [synthetic_head(s, **kw) for s in seeds]
+        quiet = [synthetic_head(1000 + s, gestures=False, **kw)[0] for s in seeds]
+        for causal in (False, True):
+            cfg = HeadGestureConfig(causal=causal)
+            found = starts = n = spurious = 0
+            latency: list[float] = []
+            times = []
+            for head, truth in gest:
+                t0 = time.perf_counter()
+                det = detect_gestures(head, cfg)
+                times.append(time.perf_counter() - t0)
+                ev = [g.event for g in det]
+                latency += [g.confirmed_at - g.event.end for g in det]
+                f, fp, _, _ = match(ev, truth, args.tolerance, on="end")
+                found, n, spurious = found + f, n + len(truth), spurious + fp
+                starts += match(ev, truth, args.tolerance, on="start")[0]
+            false = sum(len(detect_gestures(h, cfg)) for h in quiet)
+            per_hour = statistics.median(times) * 60.0 / args.minutes
+            lat = f", confirmed {np.median(latency):+.2f} s (p95 {np.percentile(latency, 95):+.2f}) after the end" if causal else ""
+            print(f"{name:>20} {'causal' if causal else 'zero-phase':>10}: found {found}/{n} = {100 * found / n:.1f} %, "
+                  f"start too {100 * starts / n:.1f} %, {spurious} spurious, {false / total_min:.2f} false/min without gestures"
+                  f"{lat}, {per_hour:.2f} s per hour of motion", flush=True)
     if args.simulated:
         simulated(args)
     return 0
@@ -87,7 +108,7 @@ def simulated(args: argparse.Namespace) -> None:
             c = HeadGestureConfig(causal=causal)
             found = n = unmatched = 0
             for head, annotated in heads:
-                ev = detect_head_gestures(head, c)
+                ev = [g.event for g in detect_gestures(head, c)]
                 used: set[int] = set()
                 for a in annotated:
                     hit = [i for i, e in enumerate(ev) if i not in used and e.type == a.type

@@ -19,7 +19,7 @@ from dyad.rewards.connection_events import (
     summarize_connection_events,
 )
 from dyad.rewards.gaze import facing_partner, partner_direction
-from dyad.rewards.head_gestures import detect_head_gestures, speaker_gestures
+from dyad.rewards.head_gestures import DetectedGesture, detect_gestures, detect_head_gestures, speaker_gesture_times, speaker_gestures
 from dyad.rewards.pace import (
     agent_rewards,
     counted_events,
@@ -35,6 +35,7 @@ __all__ = [
     "ALIGNMENTS",
     "CE_TYPES",
     "ConnectionEvent",
+    "DetectedGesture",
     "GazeProxyConfig",
     "HeadGestureConfig",
     "RewardConfig",
@@ -42,6 +43,7 @@ __all__ = [
     "as_reward_config",
     "connection_events",
     "counted_events",
+    "detect_gestures",
     "detect_head_gestures",
     "facing_partner",
     "mtbce",
@@ -51,6 +53,7 @@ __all__ = [
     "pace_components",
     "pace_from_events",
     "partner_direction",
+    "speaker_gesture_times",
     "speaker_gestures",
     "summarize_connection_events",
     "window_frames",

@@ -32,9 +32,12 @@ class HeadGestureConfig:
             shakes live below about 5 Hz; 8 Hz keeps them intact and removes marker jitter.
         filter_order: order of the Butterworth filter (2 = gentle roll-off, little ringing).
         causal: ``True`` filters with a one-sided (causal) filter and a trailing moving
-            median, so the detector only uses the past, as a robot would online. ``False``
-            (default) uses a zero-phase filter and a centred median: offline, more accurate
-            timing, the same information an annotator has.
+            median, so the detector only uses the past, as a robot would online, and each
+            gesture's connection event is counted when the detector could first know it
+            (``DetectedGesture.confirmed_at``: the reversal after its ``min_extrema``-th
+            extremum, or the end of the dominance window). ``False`` (default) uses a
+            zero-phase filter and a centred median and counts the CE at the gesture's last
+            extremum: offline, more accurate timing, the information an annotator has.
         median_window_s: length of the (centred) moving median subtracted from each angle to
             remove posture and slow drift.
         causal_median_window_s: length of the trailing moving median used with ``causal``. A
@@ -48,9 +51,12 @@ class HeadGestureConfig:
         min_prominence_deg: minimum prominence of an extremum within ``2 * max_interval_s``
             (how far the angle moves away from it on both sides); rejects the end of a
             one-way head turn and noise wiggles.
-        min_relative_prominence: the first and last extremum of a gesture must have a
-            prominence of at least this fraction of the gesture's median swing (a sine
-            gesture has 0.5); trims a posture wiggle chained to the start or end of a gesture.
+        min_relative_prominence: the first extremum of a gesture must stand out on its left
+            (its prominence from the past) by at least this fraction of the gesture's median
+            swing before it is confirmed (a sine gesture has 0.5); when a gesture closes, an
+            end extremum with less prominence than this fraction of the rest's median swing,
+            or closer to the gesture's centre line than this fraction of half a swing, is
+            trimmed: a posture wiggle or speech wobble chained to the start or end of a gesture.
         min_interval_s: minimum time between consecutive extrema of a gesture.
         max_interval_s: maximum time between consecutive extrema of a gesture.
         max_interval_ratio: a gesture's rhythm is regular: a chain of extrema is split where an

@@ -14,7 +14,10 @@ Four CE types (``dyad.rewards.config.CE_TYPES``):
   completed once the facing held ``gaze_proxy.hold_s``; party: that speaker.
 - ``backchannel``: an event of a type in ``backchannel_types`` (laugh, smile, nod, shake)
   that overlaps a turn of the partner or starts within ``backchannel_after_turn_s`` after
-  one. Completes at its end. Party: the speaker who produced it.
+  one. Completes at its end (a detected nod/shake: when the detector knows it, see
+  :func:`dyad.rewards.head_gestures.detect_gestures`). Events of one type and speaker that
+  overlap or touch are one backchannel, counted when the first of them completes
+  (:func:`first_of_overlapping`). Party: the speaker who produced it.
 - ``directed_gaze``: both speakers' ``directed_gaze_event_type`` intervals overlap (joint
   attention to a shared object; the corpus model has no object identity). Zero unless
   annotated. Party: the one who looked last.

@@ -9,18 +9,22 @@ The detector (after the recipe in ``shared/reference/engagement.md``):
 3. subtract a moving median of ``median_window_s`` (posture and drift; a trailing one of
    ``causal_median_window_s`` in causal mode);
 4. find the extrema of the detrended angle that stand out by ``min_prominence_deg`` within
-   ``2 * max_interval_s``;
-5. chain consecutive extrema that alternate, lie ``min_interval_s``..``max_interval_s`` apart
-   and swing by at least ``min_swing_deg``; split chains at irregular intervals
-   (``max_interval_ratio``) and at ``max_duration_s``; trim weak end extrema
-   (``min_relative_prominence``); a chain of ``min_extrema`` or more extrema is a gesture when
-   its axis oscillates at the chain's rhythm with ``dominance_ratio`` times the amplitude of
-   the other axis (:func:`oscillation_amplitudes`).
+   ``2 * max_interval_s``; each is known once the angle has moved back by that much;
+5. walk forward through the extrema (:func:`_gesture_pieces`): consecutive extrema that
+   alternate, lie ``min_interval_s``..``max_interval_s`` apart and swing by at least
+   ``min_swing_deg`` form a candidate; it is confirmed as a gesture once ``min_extrema`` of
+   them pass the left-prominence check (``min_relative_prominence``) and the axis dominates
+   the other at the candidate's rhythm (``dominance_ratio``, :func:`oscillation_amplitudes`);
+   it then grows through further links, also weaker ones that keep its rhythm
+   (``weak_swing_ratio``, ``weak_rhythm_tolerance``: gestures that build up and die down),
+   until a link fails, its rhythm breaks (``max_interval_ratio``) or it would exceed
+   ``max_duration_s``; when it closes, weak end extrema are trimmed and tapered ones taken.
 
-A gesture becomes an :class:`~dyad.corpus.model.Event` from its first to its last extremum
-(the connection event it yields completes at the last one; for the minimal two-extremum
-gesture that is the second extremum). Sign conventions of the mocap angles are unknown, so
-only absolute swings are used.
+A gesture becomes an :class:`~dyad.corpus.model.Event` from its first to its last extremum.
+Whether and when it is known (:class:`DetectedGesture`) is decided in the forward pass from
+the extrema so far only; with ``causal=True`` that time is where its connection event is
+counted (the offline detector counts it at the last extremum). Sign conventions of the mocap
+angles are unknown, so only absolute swings are used.
 
 Example:
     >>> import numpy as np
@@ -34,6 +38,7 @@ Example:
 
 from __future__ import annotations
 
+import statistics
 import warnings
 from dataclasses import dataclass
 
@@ -193,10 +198,12 @@ def _gesture_pieces(d: np.ndarray, k: int, ext: dict[str, np.ndarray], rate: flo
     wiggle chained to the start), and the axis oscillates at the piece's rhythm with
     ``dominance_ratio`` times the amplitude of the other axis (:func:`oscillation_amplitudes`);
     while the checks fail, the piece's first extremum is dropped. A confirmed gesture then grows
-    by each further link until a link fails, an interval exceeds ``max_interval_ratio`` times
-    the gesture's median interval (two nods in a row) or the gesture would get longer than
-    ``max_duration_s`` (then a new piece starts). Offline (not ``causal``) a weak last extremum
-    (``min_relative_prominence``) is trimmed from a closed gesture.
+    by each further link (or a weak one, see ``weak_swing_ratio``) until a link fails, an
+    interval exceeds ``max_interval_ratio`` times the gesture's median interval (two nods in a
+    row) or the gesture would get longer than ``max_duration_s`` (then a new piece starts).
+    When it closes, its extent is settled from the whole gesture: a slow leading interval and
+    weak end extrema are trimmed, and weak-swing extrema that keep its rhythm on its own side
+    of its centre line are added at both ends (the smaller swings of a tapered gesture).
 
     Every decision uses the extrema so far and, for the checks, the signal up to the
     confirming extremum plus half an interval, so a gesture is known at a sample computable
@@ -206,18 +213,28 @@ def _gesture_pieces(d: np.ndarray, k: int, ext: dict[str, np.ndarray], rate: flo
     Returns:
         ``(first, confirming, last, confirm_sample)`` per gesture; the first three index ``ext``.
     """
-    t = ext["idx"] / rate
-    v = d[ext["idx"], k]
-    sgn, left, prom = ext["sign"], ext["left"], ext["prom"]
-    known_so_far = np.maximum.accumulate(ext["known"]) if t.size else ext["known"]
+    # plain Python lists and statistics: the per-extremum work is on a handful of numbers, where
+    # numpy's call overhead would dominate
+    t = (ext["idx"] / rate).tolist()
+    v = d[ext["idx"], k].tolist()
+    sgn, prom = ext["sign"].tolist(), ext["prom"].tolist()
+    left = ext["left"].tolist()
+    known_so_far = np.maximum.accumulate(ext["known"]) if len(t) else ext["known"]
     out: list[tuple[int, int, int, int]] = []
     rel = cfg.min_relative_prominence
 
+    def swings(first: int, last: int) -> list[float]:
+        return [abs(v[j + 1] - v[j]) for j in range(first, last)]
+
+    def intervals(first: int, last: int) -> list[float]:
+        return [t[j + 1] - t[j] for j in range(first, last)]
+
     def shape(first: int, last: int) -> tuple[float, float, float]:
         """Median swing, median interval and centre line of the extrema first..last."""
-        vv, ss = v[first : last + 1], sgn[first : last + 1]
-        centre = 0.5 * (float(np.mean(vv[ss > 0])) + float(np.mean(vv[ss < 0]))) if np.any(ss > 0) and np.any(ss < 0) else float(np.mean(vv))
-        return float(np.median(np.abs(np.diff(vv)))), float(np.median(np.diff(t[first : last + 1]))), centre
+        hi = [v[j] for j in range(first, last + 1) if sgn[j] > 0]
+        lo = [v[j] for j in range(first, last + 1) if sgn[j] < 0]
+        centre = 0.5 * (statistics.fmean(hi) + statistics.fmean(lo)) if hi and lo else statistics.fmean(hi or lo)
+        return statistics.median(swings(first, last)), statistics.median(intervals(first, last)), centre
 
     def weak_link(j: int, i: int, first: int, last: int) -> bool:
         """Whether j continues the gesture first..last (j next to i, one of its ends) with a weak swing.
@@ -227,10 +244,12 @@ def _gesture_pieces(d: np.ndarray, k: int, ext: dict[str, np.ndarray], rate: flo
         ``min_relative_prominence`` of half a swing): a tapered gesture's small first or last
         extremum does, a wiggle of the resting head next to the gesture does not.
         """
+        if sgn[i] == sgn[j]:
+            return False
         typical, rhythm, centre = shape(first, last)
         dt = abs(t[i] - t[j])
         tol = cfg.weak_rhythm_tolerance
-        return bool(sgn[i] != sgn[j] and cfg.min_interval_s <= dt <= cfg.max_interval_s and (1 - tol) * rhythm <= dt <= (1 + tol) * rhythm
+        return bool(cfg.min_interval_s <= dt <= cfg.max_interval_s and (1 - tol) * rhythm <= dt <= (1 + tol) * rhythm
                     and abs(v[i] - v[j]) >= cfg.weak_swing_ratio * typical and sgn[j] * (v[j] - centre) >= rel * typical / 2)
 
     def close(first: int, last: int, ceiling: int) -> int:
@@ -262,14 +281,15 @@ def _gesture_pieces(d: np.ndarray, k: int, ext: dict[str, np.ndarray], rate: flo
 
     a, conf, conf_at = 0, -1, -1
     i = 1
-    while i < t.size:
+    n_ext = len(t)
+    while i < n_ext:
         dt = t[i] - t[i - 1]
         link = sgn[i] != sgn[i - 1] and cfg.min_interval_s <= dt <= cfg.max_interval_s and abs(v[i] - v[i - 1]) >= cfg.min_swing_deg
         if not link and conf >= 0 and weak_link(i, i - 1, a, i - 1):
             link = True  # hysteresis: a confirmed gesture goes on through a weaker swing
         if link and i - 1 > a:
             # a gesture has a regular rhythm: a far longer interval ends it
-            link = dt <= cfg.max_interval_ratio * float(np.median(np.diff(t[a:i])))
+            link = dt <= cfg.max_interval_ratio * statistics.median(intervals(a, i - 1))
         if link and t[i] - t[a] > cfg.max_duration_s + 1e-9:
             link = False
         if not link:
@@ -280,7 +300,7 @@ def _gesture_pieces(d: np.ndarray, k: int, ext: dict[str, np.ndarray], rate: flo
             i = nxt + 1
             continue
         while conf < 0 and i - a + 1 >= cfg.min_extrema:
-            typical = float(np.median(np.abs(np.diff(v[a : i + 1]))))
+            typical = statistics.median(swings(a, i))
             ok = left[a] >= rel * typical
             if ok:
                 first, last = int(ext["idx"][a]), int(ext["idx"][i])
@@ -293,7 +313,7 @@ def _gesture_pieces(d: np.ndarray, k: int, ext: dict[str, np.ndarray], rate: flo
                 a += 1
         i += 1
     if conf >= 0:
-        close(a, t.size - 1, t.size - 1)
+        close(a, n_ext - 1, n_ext - 1)
     return out
 
 
