@@ -11,21 +11,21 @@ action_names:
 - none
 - laugh
 turns:
-  median_s: 1.5
-  sigma: 0.55
+  median_s: 3.0
+  sigma: 0.6
   min_s: 0.6
   max_s: 10.0
-  p_switch: 0.85
+  p_switch: 0.75
   p_laughable: 0.6
   p_question: 0.2
   plan_lead_s: 0.5
-  quick_gap_min_s: -0.4
-  quick_gap_max_s: 0.8
-  slow_gap_min_s: 1.05
-  slow_gap_median_s: 0.8
-  slow_gap_sigma: 0.6
-  p_quick: 0.45
-  p_quick_slope: 1.5
+  quick_gap_min_s: -0.25
+  quick_gap_max_s: 0.55
+  slow_gap_min_s: 0.6
+  slow_gap_median_s: 0.55
+  slow_gap_sigma: 0.5
+  p_quick: 0.85
+  p_quick_slope: 2.5
   p_quick_holder_weight: 0.5
   p_quick_min: 0.05
   p_quick_max: 0.97
@@ -66,10 +66,10 @@ laugh:
   level: 0.1
   breathiness: 0.5
 backchannels:
-  p_laugh_at_cue: 0.2
+  p_laugh_at_cue: 0.15
   laugh_delay_max_s: 0.8
   random_laugh_rate_hz: 0.03
-  nod_rate_hz: 0.14
+  nod_rate_hz: 0.1
   nod_min_s: 0.5
   nod_max_s: 1.1
   smile_rate_hz: 0.06
@@ -79,7 +79,7 @@ backchannels:
   shake_max_s: 1.1
   listen_window_s: 1.0
 gaze:
-  on_rate_hz: 0.05
+  on_rate_hz: 0.04
   listener_factor: 1.5
   p_turn_end: 0.3
   median_s: 1.2
@@ -89,9 +89,9 @@ gaze:
   turn_time_s: 0.15
 engagement:
   reference: 0.5
-  baseline_min: 0.415
-  baseline_max: 0.615
-  tau_s: 8.0
+  baseline_min: 0.465
+  baseline_max: 0.665
+  tau_s: 12.0
   noise_std: 0.03
   cue_pre_s: 0.25
   cue_post_s: 1.5
@@ -105,7 +105,7 @@ engagement:
   shared_laugh_delay_max_s: 0.5
   p_return_gaze: 1.0
   return_gaze_delay_max_s: 0.8
-  rate_exponent: 2.5
+  rate_exponent: 3.0
   max_rate_factor: 4.0
 head:
   rate_hz: 120.0

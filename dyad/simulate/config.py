@@ -67,21 +67,21 @@ class TurnConfig:
         pause_max_s: longest pause inside a turn (uniform from one frame).
     """
 
-    median_s: float = 1.5
-    sigma: float = 0.55
+    median_s: float = 3.0
+    sigma: float = 0.6
     min_s: float = 0.6
     max_s: float = 10.0
-    p_switch: float = 0.85
+    p_switch: float = 0.75
     p_laughable: float = 0.6
     p_question: float = 0.2
     plan_lead_s: float = 0.5
-    quick_gap_min_s: float = -0.4
-    quick_gap_max_s: float = 0.8
-    slow_gap_min_s: float = 1.05
-    slow_gap_median_s: float = 0.8
-    slow_gap_sigma: float = 0.6
-    p_quick: float = 0.45
-    p_quick_slope: float = 1.5
+    quick_gap_min_s: float = -0.25
+    quick_gap_max_s: float = 0.55
+    slow_gap_min_s: float = 0.6
+    slow_gap_median_s: float = 0.55
+    slow_gap_sigma: float = 0.5
+    p_quick: float = 0.85
+    p_quick_slope: float = 2.5
     p_quick_holder_weight: float = 0.5
     p_quick_min: float = 0.05
     p_quick_max: float = 0.97
@@ -190,10 +190,10 @@ class BackchannelConfig:
             this long after the partner's turn.
     """
 
-    p_laugh_at_cue: float = 0.2
+    p_laugh_at_cue: float = 0.15
     laugh_delay_max_s: float = 0.8
     random_laugh_rate_hz: float = 0.03
-    nod_rate_hz: float = 0.14
+    nod_rate_hz: float = 0.1
     nod_min_s: float = 0.5
     nod_max_s: float = 1.1
     smile_rate_hz: float = 0.06
@@ -220,7 +220,7 @@ class GazeConfig:
         turn_time_s: time constant of the head turning toward its gaze target.
     """
 
-    on_rate_hz: float = 0.05
+    on_rate_hz: float = 0.04
     listener_factor: float = 1.5
     p_turn_end: float = 0.3
     median_s: float = 1.2
@@ -267,9 +267,9 @@ class EngagementConfig:
     """
 
     reference: float = 0.5
-    baseline_min: float = 0.415
-    baseline_max: float = 0.615
-    tau_s: float = 8.0
+    baseline_min: float = 0.465
+    baseline_max: float = 0.665
+    tau_s: float = 12.0
     noise_std: float = 0.03
     cue_pre_s: float = 0.25
     cue_post_s: float = 1.5
@@ -283,7 +283,7 @@ class EngagementConfig:
     shared_laugh_delay_max_s: float = 0.5
     p_return_gaze: float = 1.0
     return_gaze_delay_max_s: float = 0.8
-    rate_exponent: float = 2.5
+    rate_exponent: float = 3.0
     max_rate_factor: float = 4.0
 
 
