@@ -12,6 +12,7 @@ chosen on it are executed by the partner during frame ``t + 1`` (a decision at t
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -170,11 +171,16 @@ def simulated_backend_factory(dialogs: Sequence[Any], *, partner_cfg: Any = None
 
 
 class PaceReward:
-    """Rewards of both agents at a frame: the partners' pace from the events so far.
+    """Rewards of both agents at a frame: the partners' pace from what is observable so far.
 
-    Runs the reward stage's ``agent_rewards`` on ``partner.dialog_so_far()`` (the events and
-    turns the interactive partner has completed up to now), so the reward reacts to what the
-    agents did. Only a causal (``"past"``) pace window can be computed online.
+    The dialog so far is what an online observer knows at ``now`` (the end of the frame
+    just simulated), as ``dyad.rewards.observed_until`` defines it: the partner's completed
+    events; turns and looks (``gaze_event_type``, ``directed_gaze_event_type``: states whose
+    connection events count at their onset) that have started, the ongoing ones closed at
+    ``now``; ongoing backchannels are left out (they count when they end). So the online
+    reward of a rollout equals ``agent_rewards`` of the finished rollout on every frame (with
+    the two-sided gaze rule; the one-sided rule may differ within the first window).
+    Only a causal (``"past"``) pace window can be computed online.
     """
 
     def __init__(self, cfg: Any, hop_s: float) -> None:
@@ -182,13 +188,36 @@ class PaceReward:
             raise MdpError(
                 f"simulated rewards need a causal pace window (reward.alignment='past'), got {cfg.alignment!r}"
             )
+        # The simulator observes both speakers' gaze, and a dialog so far must not decide the
+        # gaze rule from later events: "auto" becomes "two" (what "auto" gives offline on
+        # every simulated dialog in which both speakers look at each other at least once).
+        if getattr(cfg, "gaze_sides", "two") == "auto":
+            cfg = dataclasses.replace(cfg, gaze_sides="two")
         self.cfg = cfg
         self.hop_s = hop_s
+        self.states = {getattr(cfg, "gaze_event_type", "gaze_at_partner"),
+                       getattr(cfg, "directed_gaze_event_type", "directed_gaze")}
+
+    def dialog_so_far(self, partner: Any) -> Any:
+        """The partner's dialog as observable at the end of its last simulated frame."""
+        from dataclasses import replace
+
+        from dyad.rewards import observed_until
+
+        closed = partner.dialog_so_far()
+        with_open = partner.dialog_so_far(include_open=True)
+        opened = partner.open_events()
+        speakers = []
+        for i, (c, o) in enumerate(zip(closed.speakers, with_open.speakers)):
+            looks = [e for e in opened[i] if e.type in self.states]  # ongoing looks count at onset
+            events = sorted([*c.events, *looks], key=lambda e: (e.start, e.end, e.type))
+            speakers.append(replace(c, turns=list(o.turns), events=events))
+        return observed_until(replace(closed, speakers=tuple(speakers)), closed.duration, self.cfg)
 
     def __call__(self, partner: Any, frame: int) -> np.ndarray:
         from dyad.rewards import agent_rewards
 
-        r = np.asarray(agent_rewards(partner.dialog_so_far(), self.cfg, hop_s=self.hop_s), dtype=np.float32)
+        r = np.asarray(agent_rewards(self.dialog_so_far(partner), self.cfg, hop_s=self.hop_s), dtype=np.float32)
         if r.shape[1] != frame + 1:
             raise MdpError(f"simulated rewards: expected {frame + 1} frames so far, the partner has {r.shape[1]}")
         return r[:, frame]

@@ -106,3 +106,34 @@ def test_simulated_reward_needs_a_causal_window():
     with pytest.raises(MdpError, match="causal"):
         PaceReward(RewardConfig(alignment="centred"), 0.025)
 
+
+
+@pytest.mark.parametrize("dialog_index", [0, 2, 3])
+def test_online_reward_equals_offline_reward_of_the_recording(dialog_index):
+    """Following the recorded (behaviour) actions, the simulated env's reward at each frame is
+    ``agent_rewards`` of the recorded dialog, except a connection event whose time is exactly
+    a frame's end stamp: offline it counts at that frame, online one frame later, when the
+    next frame shows the onset or that the backchannel stopped. Frames after the first 15 s
+    (a full window) are compared."""
+    from dyad.mdp.simulated import FOLLOW_BEHAVIOUR, PaceReward, builtin_partner
+    from dyad.rewards import RewardConfig, agent_rewards, connection_events
+
+    hop = 0.025
+    cfg = RewardConfig()
+    reward = PaceReward(cfg, hop)
+    partner = builtin_partner(dialog_index, audio=False)
+    online = np.zeros((2, partner.n_frames), dtype=np.float32)
+    for t in range(partner.n_frames):
+        partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
+        online[:, t] = reward(partner, t)
+    recorded = partner.recording.to_dialog()
+    offline = agent_rewards(recorded, reward.cfg, hop_s=hop)
+    first = int(round(cfg.window_s / hop))
+    on_stamp = {int(round(ce.time / hop)) - 1 for ce in connection_events(recorded, reward.cfg)
+                if abs(ce.time / hop - round(ce.time / hop)) < 1e-6}
+    differ = np.flatnonzero(np.abs(online - offline).max(0) > 1e-6)
+    differ = differ[differ >= first]
+    assert set(differ.tolist()) <= on_stamp
+    assert (online[:, differ] <= offline[:, differ] + 1e-6).all()  # only ever a CE not yet seen
+    compared = partner.n_frames - first
+    assert len(differ) <= 0.05 * compared and offline[:, first:].max() > 0
