@@ -242,7 +242,7 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
     else:
         # symmetric: the actor wraps the single MLP itself (the same Parameter objects), which
         # keeps the per-step functional parameter swaps of torchrl's losses shallow
-        actor = make_qvalue_actor(qnet.nets[0] if qnet.n_groups == 1 else qnet, group_key)
+        actor = make_qvalue_actor(qnet.nets[0] if group_key is None else qnet, group_key)
         if cfg.objective == "bc":
             loss_module = BCLoss(qnet, group_key=group_key)
         elif cfg.objective == "cql":
