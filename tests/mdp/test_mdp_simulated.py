@@ -137,3 +137,37 @@ def test_online_reward_equals_offline_reward_of_the_recording(dialog_index):
     assert (online[:, differ] <= offline[:, differ] + 1e-6).all()  # only ever a CE not yet seen
     compared = partner.n_frames - first
     assert len(differ) <= 0.05 * compared and offline[:, first:].max() > 0
+
+
+@pytest.mark.slow
+def test_partner_reacts_to_a_timed_laugh():
+    """A laugh in the window of the partner's laughable cue versus no laugh: the partner's own
+    engagement, its later events and the agent's reward differ (not only the agent's own
+    channel leaking into the partner's microphone)."""
+    env = _sim()
+    after = 150  # frames compared after the cue
+
+    def run(laugh_at: int | None):
+        env.reset(options={"dialog": 0})
+        p = env._backend.partner
+        engagement, reward, cue = [], [], laugh_at
+        while env.agents and (cue is None or env.steps < cue + after):
+            if cue is None:  # speaker 1's first laughable cue whose window is open now
+                first, last, used = p.cue_window(1)
+                if first <= p.frame <= last and not used and last - p.frame > 10:
+                    cue = env.steps
+            a0 = 1 if laugh_at is not None and laugh_at <= env.steps < laugh_at + 20 else 0
+            _, r, *_ = env.step({"speaker_0": a0, "speaker_1": 0})
+            engagement.append(p.engagement()[1])
+            reward.append(r["speaker_0"])
+        assert cue is not None, "dialog 0 should hold a laughable cue of speaker 1"
+        later = [(e.type, e.start) for e in p.history_events()[1] + p.open_events()[1]
+                 if e.start > (cue + 1) * env._backend.hop_s]
+        return cue, np.array(engagement), np.array(reward), later
+
+    cue, *quiet = run(None)
+    _, *laughed = run(cue)
+    assert np.array_equal(quiet[0][:cue], laughed[0][:cue])  # identical until the laugh
+    assert laughed[0][-1] > quiet[0][-1]                     # a timed laugh engages the partner
+    assert quiet[2] != laughed[2]                            # who then behaves differently
+    assert laughed[1][cue:].sum() > quiet[1][cue:].sum()     # and the agent is rewarded for it
