@@ -12,3 +12,4 @@ env_mode: replay                 # replay | simulated
 env_max_steps: null
 collector_frames_per_batch: 65536
 build_chunk_frames: 262144
+orphan_max_age_h: 6.0              # remove .tmp-*/.stale-* leftovers of killed builds older than this

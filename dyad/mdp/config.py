@@ -47,6 +47,10 @@ class MdpConfig:
             collector (both agents counted).
         build_chunk_frames: dataset rows written per chunk while building; bounds the
             builder's working memory independently of the corpus size.
+        orphan_max_age_h: a build removes ``.tmp-*`` / ``.stale-*`` directories in the dataset
+            cache that have not changed for this many hours: leftovers of builds killed
+            before they could clean up (a live build never leaves its directory unchanged
+            that long). ``null`` keeps them.
     """
 
     own_action_state: bool = False
@@ -61,6 +65,7 @@ class MdpConfig:
     env_max_steps: int | None = None
     collector_frames_per_batch: int = 65536
     build_chunk_frames: int = 262144
+    orphan_max_age_h: float | None = 6.0
 
     def __post_init__(self) -> None:
         if self.own_action_max_run_s <= 0:
@@ -73,6 +78,8 @@ class MdpConfig:
             raise ValueError(f"mdp.env_mode must be one of {ENV_MODES}, got {self.env_mode!r}")
         if self.env_max_steps is not None and self.env_max_steps < 1:
             raise ValueError(f"mdp.env_max_steps must be >= 1 or null, got {self.env_max_steps}")
+        if self.orphan_max_age_h is not None and self.orphan_max_age_h <= 0:
+            raise ValueError(f"mdp.orphan_max_age_h must be > 0 or null, got {self.orphan_max_age_h}")
         if self.collector_frames_per_batch < 1 or self.build_chunk_frames < 1:
             raise ValueError("mdp.collector_frames_per_batch and mdp.build_chunk_frames must be >= 1")
 

@@ -406,6 +406,8 @@ def build_dataset_from_arrays(
     root = Path(cache_dir if cache_dir is not None else mdp.cache_dir)
     root.mkdir(parents=True, exist_ok=True)
     final = root / digest
+    if mdp.orphan_max_age_h is not None:
+        remove_orphans(root, mdp.orphan_max_age_h * 3600.0)
     with FileLock(str(root / f"{digest}.lock")):
         if final.exists() and not force:
             why = _mismatch(read_meta(final), expected)
@@ -425,6 +427,33 @@ def build_dataset_from_arrays(
     ds = DyadDataset.load(final, reused=False)
     assert ds.meta["config_hash"] == meta["config_hash"]
     return ds
+
+
+def remove_orphans(root: Path, max_age_s: float, *, now: float | None = None) -> list[str]:
+    """Delete ``.tmp-*`` and ``.stale-*`` directories under ``root`` unchanged for ``max_age_s``.
+
+    A build that is killed (SIGKILL, power loss) cannot remove its ``.tmp-*`` directory, and
+    those can be gigabytes. A live build creates all its files when it starts and then only
+    writes into them, so its directory's mtime stays at the start; the age is taken as the
+    newest mtime of the directory and its files, so only a directory nobody has touched for
+    ``max_age_s`` is deleted. Returns the names removed.
+    """
+    import time
+
+    now = time.time() if now is None else now
+    removed = []
+    for entry in root.iterdir():
+        if not entry.name.startswith((".tmp-", ".stale-")) or not entry.is_dir():
+            continue
+        try:
+            newest = max([entry.stat().st_mtime] + [p.stat().st_mtime for p in entry.rglob("*")])
+        except OSError:  # vanished meanwhile (its build finished or another cleaner got it)
+            continue
+        if now - newest > max_age_s:
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry.name)
+            log.warning("removed orphaned dataset build %s (unchanged for %.1f h)", entry, (now - newest) / 3600)
+    return removed
 
 
 def _publish(tmp: Path, final: Path) -> None:

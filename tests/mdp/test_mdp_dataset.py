@@ -322,3 +322,25 @@ def test_changed_content_behind_the_same_dialog_ids_is_rebuilt(tmp_path):
     base3 = synthetic_corpus_arrays(5, 1, n_frames=50, n_features=4, seed=1)
     base3[4].roles = ("M", "F")
     assert not build(base3).reused
+
+
+def test_orphaned_build_directories_are_removed(arrays, tmp_path):
+    import time
+
+    old_tmp, old_stale, fresh, other = (tmp_path / n for n in (".tmp-abc-1-x", ".stale-def-y", ".tmp-new-2-z", "keep"))
+    for d in (old_tmp, old_stale, fresh, other):
+        d.mkdir()
+        (d / "observation.memmap").write_bytes(b"0" * 16)
+    past = time.time() - 7 * 3600
+    for d in (old_tmp, old_stale, other):
+        os.utime(d / "observation.memmap", (past, past))
+        os.utime(d, (past, past))
+    _build(arrays[:2], tmp_path, mdp=MdpConfig(orphan_max_age_h=6.0))
+    names = {p.name for p in tmp_path.iterdir()}
+    assert old_tmp.name not in names and old_stale.name not in names
+    assert fresh.name in names and other.name in names  # a live build and foreign files stay
+    # off: nothing is removed
+    old_tmp.mkdir()
+    os.utime(old_tmp, (past, past))
+    _build(arrays[:3], tmp_path, mdp=MdpConfig(orphan_max_age_h=None))
+    assert old_tmp.exists()
