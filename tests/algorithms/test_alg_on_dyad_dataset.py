@@ -29,8 +29,11 @@ COMMON = dict(epochs=2, hidden=[8], batch_size=64, progress=False, logger="none"
 
 
 @pytest.mark.parametrize("name, policy", [
-    ("batch_dqn", PolicyConfig()), ("nfq", PolicyConfig(kind="asymmetric", group_key="role")),
-    ("drqn", PolicyConfig()), ("cql", PolicyConfig()), ("bc", PolicyConfig())])
+    ("batch_dqn", PolicyConfig()),
+    pytest.param("nfq", PolicyConfig(kind="asymmetric", group_key="role"), marks=pytest.mark.slow),
+    ("drqn", PolicyConfig()),
+    pytest.param("cql", PolicyConfig(), marks=pytest.mark.slow),
+    pytest.param("bc", PolicyConfig(), marks=pytest.mark.slow)])
 def test_trains_on_a_loso_fold(fold, name, policy):
     before = fold.train.clone()
     res = train(fold.train, algorithm_preset(name, **COMMON), policy, n_actions=len(ACTIONS),

@@ -88,6 +88,7 @@ def test_recovers_q_star(mdp, name):
     assert err < Q_TOL, (name, err, q)
 
 
+@pytest.mark.slow
 def test_nfq_rprop_full_batch_recovers_q_star(mdp):
     td, q_star, _ = mdp
     _, q = _run("nfq", td, epochs=300, iteration_epochs=10, optimizer="rprop")

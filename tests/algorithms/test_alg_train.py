@@ -170,6 +170,7 @@ def test_accepts_a_mapping_config(data):
         train(td, {"epoch": 3}, n_actions=2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kill_at, resumed_from", [(5, 5), (7, 5), (14, 10), (40, 40)])
 def test_batch_dqn_resumes_from_any_kill_point(data, tmp_path, kill_at, resumed_from):
     """Kill right at a checkpoint, at an epoch boundary, after an evaluation, near the end."""
@@ -269,6 +270,7 @@ def test_a_given_logger_receives_every_history_field(data):
     assert {step for _, step in rec.rows} == {7, 14}
 
 
+@pytest.mark.slow
 def test_ablation_runs_the_three_on_one_budget(data, tmp_path):
     from algorithms import ABLATION, bellman_curves, run_ablation
     td, test = data
