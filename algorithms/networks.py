@@ -158,8 +158,11 @@ class GroupedQNetwork(nn.Module):
         return out, hid
 
 
-def make_qvalue_actor(qnet: GroupedQNetwork, group_key: str | None) -> QValueActor:
-    """Wrap a feed-forward :class:`GroupedQNetwork` as a torchrl ``QValueActor``.
+def make_qvalue_actor(qnet: nn.Module, group_key: str | None) -> QValueActor:
+    """Wrap a feed-forward Q-network as a torchrl ``QValueActor``.
+
+    ``qnet`` is a :class:`GroupedQNetwork` (``(observation, group) -> [B, A]``) or, for a
+    symmetric policy, the single MLP itself (``observation -> [B, A]``, with ``group_key=None``).
 
     The actor reads ``observation`` (and ``group_key`` for asymmetric policies) and writes
     ``action_value`` [B, A], ``chosen_action_value`` and the greedy ``action``.

@@ -92,7 +92,3 @@ def compact_transitions(td: TensorDictBase, *, group_key: str | None = None,
             out.set(key, td.get(key))
     return out
 
-
-def gather(data: TensorDictBase, idx: torch.Tensor) -> TensorDict:
-    """Rows ``idx`` of ``data`` as a fresh, contiguous tensordict (one copy per leaf)."""
-    return data[idx]
