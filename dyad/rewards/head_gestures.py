@@ -300,15 +300,17 @@ def _gesture_pieces(d: np.ndarray, k: int, ext: dict[str, np.ndarray], rate: flo
             i = nxt + 1
             continue
         while conf < 0 and i - a + 1 >= cfg.min_extrema:
-            typical = statistics.median(swings(a, i))
-            ok = left[a] >= rel * typical
-            if ok:
-                first, last = int(ext["idx"][a]), int(ext["idx"][i])
-                amp = oscillation_amplitudes(d, rate, first, last, i - a + 1)
-                ok = bool(amp[k] >= cfg.dominance_ratio * amp[1 - k])
-            if ok:
-                half = max(1, int(round((last - first) / max(1, i - a) / 2)))
-                conf, conf_at = i, int(min(d.shape[0] - 1, max(known_so_far[i], last + half)))
+            if left[a] < rel * statistics.median(swings(a, i)):
+                a += 1  # known from the past alone
+                continue
+            first, last = int(ext["idx"][a]), int(ext["idx"][i])
+            half = max(1, int(round((last - first) / max(1, i - a) / 2)))
+            needed = max(int(known_so_far[i]), last + half)
+            if cfg.causal and needed > d.shape[0] - 1:
+                break  # the dominance window is not complete yet: undecided, not rejected
+            amp = oscillation_amplitudes(d, rate, first, last, i - a + 1)
+            if amp[k] >= cfg.dominance_ratio * amp[1 - k]:
+                conf, conf_at = i, min(d.shape[0] - 1, needed)
             else:
                 a += 1
         i += 1

@@ -188,3 +188,28 @@ def test_two_nods_in_a_row_are_two_gestures(causal):
     # without the rhythm rule they chain into one 1.1 s gesture
     loose = detect_head_gestures(_head(pitch, np.zeros_like(t), t), HeadGestureConfig(causal=causal, max_interval_ratio=10.0))
     assert len(loose) == 1
+
+
+def test_causal_gestures_are_known_at_their_confirmation_time():
+    """Cut the head motion at a gesture's ``confirmed_at``: the causal detector already reports
+    it, with the same start and time, and a sample earlier it does not (also across dropouts)."""
+    from dyad.rewards import detect_gestures
+
+    head, _ = synthetic_head(12, minutes=1.5, envelope="sqrt_sine", wobble_deg=0.3)
+    angles = head.angles.copy()
+    cfg = HeadGestureConfig(causal=True)
+    full = detect_gestures(HeadMotion(head.times, angles, head.names, head.rate), cfg)
+    # put a bridged dropout (0.2 s < max_gap_interp_s) right over some confirmation times
+    for g in full[::3]:
+        angles[(head.times > g.confirmed_at - 0.1) & (head.times < g.confirmed_at + 0.1)] = np.nan
+    h = HeadMotion(head.times, angles, head.names, head.rate)
+    full = detect_gestures(h, cfg)
+    assert len(full) >= 15
+    for g in full:
+        keep = h.times <= g.confirmed_at
+        cut = detect_gestures(HeadMotion(h.times[keep], h.angles[keep], h.names, h.rate), cfg)
+        same = [x for x in cut if x.event.start == g.event.start and x.event.type == g.event.type]
+        assert same and same[0].confirmed_at == g.confirmed_at, f"gesture at {g.event.start}"
+        keep = h.times < g.confirmed_at
+        earlier = detect_gestures(HeadMotion(h.times[keep], h.angles[keep], h.names, h.rate), cfg)
+        assert not [x for x in earlier if x.confirmed_at >= g.confirmed_at - 1e-9 or x.event.start == g.event.start]
