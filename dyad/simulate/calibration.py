@@ -104,10 +104,16 @@ class OraclePolicy:
 
 
 def default_reward_fn() -> RewardFn:
-    """``dyad.rewards.agent_rewards`` with its default config (the platform's reward)."""
+    """``dyad.rewards.agent_rewards`` with its default config, mutual gaze always two-sided.
+
+    Both simulated speakers' gaze is observed, but a rollout's dialog is cut short: with
+    ``gaze_sides="auto"`` a speaker who has not completed a gaze yet would make the other's
+    mutual gaze one-sided in the rollout and not in the full recording. ``"two"`` gives the
+    full recording's rewards on every prefix.
+    """
     from dyad.rewards import RewardConfig, agent_rewards
 
-    cfg = RewardConfig()
+    cfg = RewardConfig(gaze_sides="two")
     return lambda dialog: agent_rewards(dialog, cfg)
 
 

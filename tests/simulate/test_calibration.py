@@ -18,7 +18,7 @@ from dyad.simulate.writer import dialog_plan
 
 GAMMA, HORIZON = 0.99, 250
 LAUGH = EVENT_TYPES.index("laugh")
-RC = RewardConfig()
+RC = RewardConfig(gaze_sides="two")  # both gazes observed; rollouts are dialog prefixes
 
 
 def reward_fn(dialog):
@@ -56,15 +56,37 @@ def _laugh_durations(recs) -> np.ndarray:
     return np.concatenate([(r.events[r.events[:, 1] == LAUGH][:, 3] - r.events[r.events[:, 1] == LAUGH][:, 2]) * 0.025 for r in recs])
 
 
-def test_corpus_laughs_have_human_mean_duration(hour) -> None:
-    # One hour holds ~350 laughs: enough for the mean (standard error ~5 %). The sample std of
-    # a log-normal this skewed has a ~13 % standard error at that size, so std and max are
-    # checked on the paper-scale corpus (slow tier) where it is ~4 %.
+def test_corpus_laughs_have_human_mean_std_and_bounded_max(hour) -> None:
+    # Behaviour laugh durations come from a corpus-wide stratified quantile sequence, so even
+    # the ~200 laughs of one hour meet the paper's mean and std within 15 %. The maximum is an
+    # order statistic (~6 s expected at this size); it is capped at the paper's 9.17 s here and
+    # checked within 15 % of it on the paper-scale corpus (slow tier).
     _, recs, _ = hour
     dur = _laugh_durations(recs)
-    assert len(dur) > 300
+    assert len(dur) > 150
     assert dur.mean() == pytest.approx(0.95, rel=0.15)
-    assert dur.max() <= 9.17 + 0.025
+    assert dur.std() == pytest.approx(0.89, rel=0.15)
+    assert 3.0 < dur.max() <= 9.17 + 0.025
+
+
+def test_turn_gaps_are_mostly_a_few_hundred_ms_with_some_overlaps(hour) -> None:
+    """Speaker switches: median gap < 0.5 s, some overlaps, a minority of slow (> 1 s) responses,
+    and quick responses (adjacency pairs) more frequent when the responder is more engaged."""
+    cfg, recs, _ = hour
+    gaps, eng = [], []
+    for r in recs:
+        turns = r.turns[np.argsort(r.turns[:, 1], kind="stable")]
+        for a, b in zip(turns[:-1], turns[1:]):
+            if a[0] != b[0]:
+                gaps.append((b[1] - a[2]) * cfg.hop_s)
+                eng.append(r.engagement[max(0, a[2] - 20), b[0]])  # responder, at onset planning time
+    g, e = np.array(gaps), np.array(eng)
+    assert len(g) > 400
+    assert np.median(g) < 0.5
+    assert 0.05 < np.mean(g < 0) < 0.35
+    assert 0.1 < np.mean(g > 1.0) < 0.45
+    hi, lo = e > np.median(e), e <= np.median(e)
+    assert np.mean(g[hi] < 1.0) > np.mean(g[lo] < 1.0) + 0.05
 
 
 def test_pace_and_behaviour_value_match_the_paper(hour) -> None:
@@ -81,7 +103,7 @@ def test_corpus_laughs_at_paper_scale_have_human_mean_std_and_max() -> None:
     cfg = SimConfig(dialogs_per_session=24, minutes=5.0)
     recs = [record_dialog(cfg, cfg.seed, p.index, p.session_index, audio=False)[0] for p in dialog_plan(cfg)]
     dur = _laugh_durations(recs)
-    assert len(dur) > 2500
+    assert len(dur) > 1800
     assert dur.mean() == pytest.approx(0.95, rel=0.15)
     assert dur.std() == pytest.approx(0.89, rel=0.15)
     assert dur.max() == pytest.approx(9.17, rel=0.15)
