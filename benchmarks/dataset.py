@@ -14,7 +14,18 @@
    simulated mode with the simulator's InteractivePartner, streaming features and pace
    rewards, if ``dyad.simulate`` is available.
 
-Run: ``python benchmarks/dataset.py [--hours 10] [--out /tmp/dyad-bench-mdp]``.
+4. **From a simulated corpus** (``--simulated-corpus``): a real corpus written by
+   ``dyad.simulate`` (default 0.5 h: 5 sessions x 2 dialogs), its feature cache warmed by
+   ``dyad.features.cached_features`` (not timed), then ``dyad.mdp.build_dataset`` timed in a
+   child process: the real path, reading the cached features and computing rewards and labels
+   with the real stages. Targets scaled to its size: <= 120 s per 10 hours; peak RSS growth
+   during the build <= 1.5x the output (at this scale the interpreter's own ~0.8 GB would
+   dominate an absolute ratio).
+
+Every target is checked; the script exits with status 1 if any is missed.
+
+Run: ``python benchmarks/dataset.py [--hours 10] [--out /tmp/dyad-bench-mdp] [--simulated-corpus
+[--sim-hours 0.5]]``.
 """
 
 from __future__ import annotations
@@ -106,6 +117,52 @@ def build_child(cache_root: Path, out: Path) -> dict:
             "observation_bytes": obs_bytes, "tuples": len(ds), "path": str(ds.path),
             "fold_load_s": load_s, "fold_load_and_normalise_s": norm_s, "next_fold_normalised_s": norm2_s, "fold_n_train": len(fold.train_index),
             "peak_rss_after_fold": _vm_hwm_bytes()}
+
+
+def simulated_corpus_child(root: Path, out: Path) -> dict:
+    """Child process: ``build_dataset`` on a simulated corpus whose feature cache is warm."""
+    import dyad.simulate  # noqa: F401 - registers the "simulated" reader
+    from dyad.corpus import read_corpus
+    from dyad.mdp import build_dataset
+
+    corpus = read_corpus("simulated", root=root)
+    rss0 = _vm_hwm_bytes()
+    t0 = time.perf_counter()
+    ds = build_dataset(corpus, action_space="laugh", cache_dir=out / "datasets",
+                       feature_cache_dir=out / "features", force=True)
+    elapsed = time.perf_counter() - t0
+    size = sum(p.stat().st_size for p in ds.path.rglob("*.memmap"))
+    return {"seconds": elapsed, "peak_rss": _vm_hwm_bytes(), "rss_before": rss0, "output_bytes": size,
+            "tuples": len(ds), "dialogs": ds.meta["counts"]["dialogs"], "frames": ds.meta["counts"]["frames"],
+            "hop_s": ds.meta["hop_s"], "mean_reward": ds.meta["counts"]["mean_reward"],
+            "actions": ds.meta["counts"]["actions"]}
+
+
+def bench_simulated_corpus(out: Path, hours: float, sessions: int) -> dict:
+    """Simulate a corpus, warm its feature cache (untimed), time ``build_dataset`` in a child."""
+    from dyad.corpus import read_corpus
+    from dyad.features import FeatureConfig, cached_features
+    from dyad.simulate import simulate_corpus
+    from dyad.simulate.config import SimConfig
+
+    per_session = 2
+    cfg = SimConfig(seed=0, sessions=sessions, dialogs_per_session=per_session,
+                    minutes=hours * 60.0 / (sessions * per_session))
+    t0 = time.perf_counter()
+    root = simulate_corpus(cfg, out / "corpus", progress=False, overwrite=True)
+    sim_s = time.perf_counter() - t0
+    corpus = read_corpus("simulated", root=root)
+    t0 = time.perf_counter()
+    feats = FeatureConfig()
+    for d in corpus.dialogs:
+        for i in (0, 1):
+            cached_features(d, i, feats, out / "features")
+    feat_s = time.perf_counter() - t0
+    proc = subprocess.run([sys.executable, __file__, "--child", "simcorpus", "--out", str(out)],
+                          capture_output=True, text=True, check=True)
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    res.update({"simulate_s": sim_s, "feature_cache_s": feat_s, "hours": hours})
+    return res
 
 
 def baseline_write(out_dir: Path, nbytes: int, chunk: int = 64 << 20) -> float:
@@ -209,14 +266,27 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("/tmp/dyad-bench-mdp"))
     p.add_argument("--keep", action="store_true", help="keep the caches and dataset")
     p.add_argument("--skip-build", action="store_true")
-    p.add_argument("--child", choices=["build"], help=argparse.SUPPRESS)
+    p.add_argument("--simulated-corpus", action="store_true",
+                   help="also build from a simulated corpus's real feature cache via build_dataset")
+    p.add_argument("--sim-hours", type=float, default=0.5, help="size of that simulated corpus")
+    p.add_argument("--child", choices=["build", "simcorpus"], help=argparse.SUPPRESS)
     args = p.parse_args()
 
     if args.child == "build":
         print(json.dumps(build_child(args.out / "caches", args.out / "datasets")))
         return
+    if args.child == "simcorpus":
+        print(json.dumps(simulated_corpus_child(args.out / "corpus", args.out)))
+        return
 
     results: dict = {}
+    misses: list[str] = []
+
+    def check(ok: bool, what: str) -> str:
+        if not ok:
+            misses.append(what)
+        return "met" if ok else "MISSED"
+
     if not args.skip_build:
         t0 = time.perf_counter()
         index = synthesise_caches(args.out / "caches", args.hours, args.dialog_minutes, args.sessions)
@@ -229,10 +299,17 @@ def main() -> None:
         gb = 1e9
         print(f"dataset: {build['tuples']:,} tuples, observations {build['observation_bytes'] / gb:.2f} GB, "
               f"output {build['output_bytes'] / gb:.2f} GB")
-        print(f"build time: {build['seconds']:.1f} s (target <= 120 s); baseline sequential write of the same "
-              f"bytes: {base:.1f} s; ratio {build['seconds'] / base:.2f}x")
+        limit_s = 120.0 * args.hours / 10.0
+        verdict = check(build["seconds"] <= limit_s, f"build {build['seconds']:.1f} s > {limit_s:.0f} s")
+        print(f"build time: {build['seconds']:.1f} s (target <= {limit_s:.0f} s: {verdict}); baseline sequential "
+              f"write of the same bytes: {base:.1f} s; ratio {build['seconds'] / base:.2f}x")
+        # at the issue's scale the absolute peak is checked; below it the interpreter's own
+        # memory would dominate, so the growth during the build is
+        full = args.hours >= 10.0
+        rss = build["peak_rss"] if full else build["peak_rss"] - build["rss_before"]
+        verdict = check(rss <= 1.5 * build["output_bytes"], f"peak RSS {rss / gb:.2f} GB > 1.5x output")
         print(f"peak RSS: {build['peak_rss'] / gb:.2f} GB (before build {build['rss_before'] / gb:.2f} GB); "
-              f"ratio to output {build['peak_rss'] / build['output_bytes']:.2f}x (target <= 1.5x)")
+              f"{'peak' if full else 'growth'} / output {rss / build['output_bytes']:.2f}x (target <= 1.5x: {verdict})")
         print(f"loading middle fold 2 (open + LOSO views, no copy): {build['fold_load_s']:.2f} s; with the "
               f"train-only standardisation over {build['fold_n_train']:,} rows: {build['fold_load_and_normalise_s']:.1f} s; "
               f"next fold (cached session statistics): {build['next_fold_normalised_s']:.2f} s; "
@@ -247,11 +324,34 @@ def main() -> None:
     sim = bench_simulated()
     results["simulated"] = sim
     if sim and "simulated_steps_per_s" in sim:
+        verdict = check(sim["simulated_steps_per_s"] >= 40.0, f"simulated {sim['simulated_steps_per_s']:.1f} steps/s < 40")
         print(f"simulated interactive steps/s: {sim['simulated_steps_per_s']:.1f} raw, "
-              f"{sim['simulated_torchrl_steps_per_s']:.1f} through torchrl, over {sim['steps']} steps (target >= 40)")
+              f"{sim['simulated_torchrl_steps_per_s']:.1f} through torchrl, over {sim['steps']} steps "
+              f"(target >= 40: {verdict})")
     else:
         print(f"simulated interactive stepping: {sim['skipped']}")
+        misses.append("simulated stepping not measured")
+    if args.simulated_corpus:
+        out = args.out / "simulated-corpus"
+        sc = bench_simulated_corpus(out, args.sim_hours, args.sessions)
+        results["simulated_corpus"] = sc
+        gb = 1e9
+        limit_s = 120.0 * args.sim_hours / 10.0
+        verdict = check(sc["seconds"] <= limit_s, f"simulated-corpus build {sc['seconds']:.1f} s > {limit_s:.1f} s")
+        growth = sc["peak_rss"] - sc["rss_before"]
+        verdict_rss = check(growth <= 1.5 * sc["output_bytes"],
+                            f"simulated-corpus RSS growth {growth / gb:.2f} GB > 1.5x output")
+        print(f"simulated corpus ({sc['hours']} h, {sc['dialogs']} dialogs; simulated in {sc['simulate_s']:.0f} s, "
+              f"features cached in {sc['feature_cache_s']:.0f} s, not timed): build_dataset {sc['tuples']:,} tuples "
+              f"in {sc['seconds']:.1f} s (target <= {limit_s:.1f} s: {verdict}); output {sc['output_bytes'] / gb:.3f} GB; "
+              f"peak RSS {sc['peak_rss'] / gb:.2f} GB, growth {growth / gb:.3f} GB = "
+              f"{growth / sc['output_bytes']:.2f}x output (target <= 1.5x: {verdict_rss})")
+        if not args.keep:
+            shutil.rmtree(out, ignore_errors=True)
     print(json.dumps(results))
+    if misses:
+        print("targets missed: " + "; ".join(misses), file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == "__main__":
