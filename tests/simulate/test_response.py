@@ -99,3 +99,76 @@ def test_missed_cue_loss_applies_to_a_cue_overtaken_by_a_new_laughable_turn() ->
     np.testing.assert_array_equal(with_loss[:4], no_loss[:4])  # frames up to the window's last one
     e = no_loss[4]
     assert with_loss[4] < no_loss[4] - 0.5 * cfg.engagement.missed_cue_loss * e
+
+
+# ------------------------------------------------------------------- common random numbers
+def _quiet_frame(p: InteractivePartner, ahead: int = 300) -> int:
+    """A frame with no laughable cue of speaker 1 from 100 frames before to ``ahead`` frames after."""
+    cues = p.recording.laughable_cues(1)
+    labels = p.recorded_actions()
+    return int(next(t for t in range(400, p.n_frames - ahead)
+                    if not np.any((cues > t - 100) & (cues < t + ahead)) and labels[0, t - 100 : t].max() == 0))
+
+
+def test_common_random_numbers_one_laugh_changes_engagement_deterministically() -> None:
+    """Restore the same frame twice: one rollout with a single mistimed laugh, one without. The
+    exogenous draws are identical, so the partner's engagement difference is the laugh's jump,
+    then decays by exactly ``(1 - hop / tau)`` per frame (no noise difference at all)."""
+    cfg = SimConfig(minutes=2.0)
+    p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
+    t0 = _quiet_frame(p)
+    noise = [FrameStream(p.seed, p.dialog_index, i, Stream.CONTROL, 32).block(t0, 60) for i in (0, 1)]
+    quiet = _run(p, t0, 0, [0], 60)
+    laugh = _run(p, t0, 0, [1], 60)
+    d = quiet - laugh
+    assert d[0] > 0.02  # the mistimed laugh's loss
+    k = np.arange(len(d))
+    # clipping at 0/1 never happens at this engagement, so the decay is exact to rounding
+    np.testing.assert_allclose(d, d[0] * (1.0 - cfg.hop_s / cfg.engagement.tau_s) ** k, rtol=1e-9, atol=1e-12)
+    # the noise of those frames is a function of (seed, dialog, speaker, frame) alone
+    for i in (0, 1):
+        np.testing.assert_array_equal(np.stack([p.model.noise[i].frame(t0 + j) for j in range(60)]), noise[i])
+
+
+# --------------------------------------------------------------------- losses and gains
+def test_overlong_laugh_costs_engagement_beyond_long_laugh_s() -> None:
+    """A 5 s laugh vs a 1 s laugh from the same frame: identical until ``long_laugh_s``, then the
+    partner loses ``long_laugh_loss_per_s * hop`` per frame (same noise in both runs)."""
+    cfg = SimConfig(minutes=2.0)
+    p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
+    t0 = _quiet_frame(p)
+    short = _run(p, t0, 0, [1] * 40, 240)
+    long = _run(p, t0, 0, [1] * 200, 240)
+    n_long = int(round(cfg.engagement.long_laugh_s / cfg.hop_s))
+    np.testing.assert_allclose(short[:n_long], long[:n_long], rtol=0, atol=1e-12)
+    per_frame = cfg.engagement.long_laugh_loss_per_s * cfg.hop_s
+    assert short[n_long + 20] - long[n_long + 20] > 0.5 * per_frame * 20
+    assert long[199] < short[199] - 0.1
+    # with the loss switched off the two laughs are indistinguishable to the partner
+    q = InteractivePartner(_with(cfg, long_laugh_loss_per_s=0.0), seed=0, dialog_index=3, audio=False)
+    np.testing.assert_allclose(_run(q, t0, 0, [1] * 40, 240), _run(q, t0, 0, [1] * 200, 240), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["nod", "smile"])
+def test_nod_and_smile_during_the_partners_turn_raise_engagement(name: str) -> None:
+    """A nod or smile (through the step API) while the partner speaks moves its engagement
+    ``backchannel_gain`` of the way to 1; the same backchannel while the partner is silent does not."""
+    names = ("none", "laugh", "nod", "smile")
+    cfg = SimConfig(minutes=2.0)
+    p = InteractivePartner(cfg, seed=0, dialog_index=3, action_names=names, audio=False)
+    a = names.index(name)
+    rec = p.recording
+    turn = next(row for row in rec.turns.tolist() if row[0] == 1 and row[1] > 400 and row[2] - row[1] > 60)
+    t = turn[1] + 20  # inside speaker 1's turn
+    p.restore(t)
+    s = p.step([a, -1])
+    assert (0, name) in [(i, e.type) for i, e in s.started] and s.actions[0] == a
+    base = _run(p, t, 0, [0], 3)
+    bc = _run(p, t, 0, [a], 3)
+    e0 = base[0]
+    assert bc[0] - e0 == pytest.approx(cfg.engagement.backchannel_gain * (1 - e0) * (1 - cfg.hop_s / cfg.engagement.tau_s),
+                                       rel=0.05)
+    # silent partner: no gain
+    gap = next(g for g in range(400, rec.n_frames - 10)
+               if not np.any((rec.turns[:, 0] == 1) & (rec.turns[:, 1] <= g + 2) & (rec.turns[:, 2] > g - 2)))
+    np.testing.assert_allclose(_run(p, gap, 0, [a], 3), _run(p, gap, 0, [0], 3), rtol=0, atol=1e-12)
