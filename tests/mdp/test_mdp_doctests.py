@@ -8,7 +8,8 @@ import importlib
 import pytest
 
 
-@pytest.mark.parametrize("module", ["dyad.mdp.tuples", "dyad.mdp.folds", "dyad.mdp.synthetic"])
+@pytest.mark.parametrize("module", ["dyad.mdp.tuples", "dyad.mdp.folds", "dyad.mdp.synthetic", "dyad.mdp.dataset",
+                                    "dyad.mdp.schema", "dyad.mdp.wiring"])
 def test_docstring_examples(module):
     mod = importlib.import_module(module)
     result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)
