@@ -162,14 +162,14 @@ def test_actions_change_the_future_with_common_random_numbers() -> None:
     timed = [p.step([1, -1]).engagement[1] for _ in range(10)][-1]
     assert timed > base + 0.1
     # a mistimed laugh (far from any cue of the partner) lowers it
-    quiet = int(next(t for t in range(400, p.n_frames - 100) if np.all(np.abs(cues - t) > 160) and labels[0, t] == 0))
+    quiet = int(next(t for t in range(400, p.n_frames - 100)
+                     if np.all(np.abs(cues - t) > 160) and labels[0, t] == 0 and p.recording.engagement[t, 1] > 0.3))
     p.restore(quiet)
     base = [p.step([0, -1]).engagement[1] for _ in range(5)][-1]
     p.restore(quiet)
     bad = [p.step([1, -1]).engagement[1] for _ in range(5)][-1]
     assert bad < base - 0.02
-    # the exogenous noise is the same: the engagement paths differ by the jump only
-    assert abs((base - bad) / max(base, 1e-9)) < 0.5
+    # exact common-random-numbers checks: tests/simulate/test_response.py
 
 
 def test_step_api_contract() -> None:
