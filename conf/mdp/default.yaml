@@ -1,6 +1,6 @@
 # MDP config (dyad.mdp.config.MdpConfig); keys are exactly its fields.
 # See docs/schema.md for the tuple schema and what each choice means.
-own_action_state: false          # paper-faithful: the agent does not see its own recent actions
+own_action_state: false          # paper-faithful; true appends own-action columns to the observation
 own_action_max_run_s: 10.0       # run-length feature saturates here (own_action_state only)
 allow_agents_without_events: false
 cache_dir: .cache/dyad/mdp

@@ -12,11 +12,14 @@ class MdpConfig:
     Every field has a YAML twin in ``conf/mdp/default.yaml`` with the same name.
 
     Attributes:
-        own_action_state: append the agent's own recent actions to the state, under the
-            separate key ``own_action_state`` (see :mod:`dyad.mdp.schema`). Off by default,
-            which is paper-faithful: the paper's agents did not know they were already
-            laughing. When on, the state carries a one-hot of the agent's previous action and
-            the time it has spent in its current non-"none" action.
+        own_action_state: append the agent's own recent actions to the state: ``observation``
+            (and the next observation) become the partner's features followed by ``A + 1``
+            own-action columns, in the dataset and in the env alike, so learners see them
+            unchanged; the columns are also stored under ``own_action_state`` (see
+            :mod:`dyad.mdp.schema`). Off by default, which is paper-faithful: the paper's
+            agents did not know they were already laughing. When on, the state carries a
+            one-hot of the agent's previous action and the time it has spent in its current
+            non-"none" action.
         own_action_max_run_s: the run-length feature of ``own_action_state`` is
             ``min(run_seconds, own_action_max_run_s) / own_action_max_run_s`` so it lies in
             [0, 1]; longer runs saturate.
