@@ -172,3 +172,24 @@ def test_nod_and_smile_during_the_partners_turn_raise_engagement(name: str) -> N
     gap = next(g for g in range(400, rec.n_frames - 10)
                if not np.any((rec.turns[:, 0] == 1) & (rec.turns[:, 1] <= g + 2) & (rec.turns[:, 2] > g - 2)))
     np.testing.assert_allclose(_run(p, gap, 0, [a], 3), _run(p, gap, 0, [0], 3), rtol=0, atol=1e-12)
+
+
+def test_higher_engagement_produces_more_connection_events() -> None:
+    """Raising both speakers' engagement baselines raises every engagement-driven CE count
+    (gaze, nods, smiles, laughs, quick responses) on the same noise."""
+    from dyad.rewards import RewardConfig, connection_events
+
+    def counts(lo: float, hi: float) -> dict[str, int]:
+        cfg = _with(SimConfig(minutes=3.0), baseline_min=lo, baseline_max=hi)
+        out: dict[str, int] = {}
+        for d in range(4):
+            rec = record_dialog(cfg, 0, d, d // 2, audio=False)[0]
+            for ce in connection_events(rec.to_dialog(), RewardConfig(gaze_sides="two")):
+                key = ce.kind if ce.type == "backchannel" else ce.type
+                out[key] = out.get(key, 0) + 1
+        return out
+
+    low, high = counts(0.3, 0.4), counts(0.6, 0.7)
+    assert sum(high.values()) > 1.5 * sum(low.values())
+    for key in ("adjacency_pair", "mutual_gaze", "nod"):
+        assert high.get(key, 0) > low.get(key, 0), key

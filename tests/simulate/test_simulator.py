@@ -110,8 +110,13 @@ def test_restore_then_replay_reproduces_recorded_frames(generic_corpus: Path) ->
     assert rate == 16000 and wav.shape[1] == 2
     T = partner.n_frames
     events_by_end: dict[int, list[tuple[int, str, float]]] = {}
+    events_by_start: dict[int, list[tuple[int, str]]] = {}
     for s, c, a, b in partner.recording.events.tolist():
         events_by_end.setdefault(b, []).append((s, EVENT_TYPES[c], a * 0.025))
+        events_by_start.setdefault(a, []).append((s, EVENT_TYPES[c]))
+    turn_starts = {(s, a) for s, a, b, _, _ in partner.recording.turns.tolist()}
+    turn_ends = {(s, b) for s, a, b, _, _ in partner.recording.turns.tolist() if b < T}
+    n_started = 0
     for f in (0, 1, 39, 40, 517, T - 30):
         partner.restore(f)
         assert partner.frame == f
@@ -122,7 +127,12 @@ def test_restore_then_replay_reproduces_recorded_frames(generic_corpus: Path) ->
             got = sorted((i, e.type, e.start) for i, e in step.ended)
             want = sorted(x for x in events_by_end.get(t, []))
             assert got == want, f"ended events differ at frame {t}"
+            assert sorted((i, e.type) for i, e in step.started) == sorted(events_by_start.get(t, [])), f"started events at {t}"
+            assert {(i, t) for i, _ in step.turn_started} == {x for x in turn_starts if x[1] == t}, f"turn starts at {t}"
+            assert {(i, t) for i, _ in step.turn_ended} == {x for x in turn_ends if x[1] == t}, f"turn ends at {t}"
+            n_started += len(step.started) + len(step.turn_started) + len(step.turn_ended)
             np.testing.assert_array_equal(step.engagement.astype(np.float32), partner.recording.engagement[t])
+    assert n_started > 0  # the checks above saw starts and turns
 
 
 def test_interactive_rollout_with_recorded_actions_reproduces_dialog(generic_corpus: Path) -> None:
