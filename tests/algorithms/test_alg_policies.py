@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from alg_tabular import all_states, sample_tuples
+from .alg_tabular import all_states, sample_tuples
 
 from algorithms import PolicyConfig, algorithm_preset, train
 from algorithms.networks import GroupedQNetwork, QFunction, make_mlp, make_qvalue_actor

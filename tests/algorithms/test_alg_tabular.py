@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from alg_tabular import all_states, chain_mdp, empirical_model, sample_tuples, value_iteration
+from .alg_tabular import all_states, chain_mdp, empirical_model, sample_tuples, value_iteration
 
 from algorithms import PolicyConfig, algorithm_preset, train
 

@@ -15,7 +15,7 @@ from dyad.mdp.dataset import META_FILE, DyadDataset, build_dataset_from_arrays
 from dyad.mdp.synthetic import synthetic_dialog
 from dyad.mdp.tuples import DialogArrays, MdpError, own_action_features
 
-from conftest import ACTIONS, FEATURE_NAMES, N_FEATURES
+from .conftest import ACTIONS, FEATURE_NAMES, N_FEATURES
 
 
 def _build(arrays, path, **kw):
