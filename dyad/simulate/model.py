@@ -35,7 +35,7 @@ from dyad.simulate.rng import FrameStream, Stream
 
 __all__ = [
     "DyadModel", "FrameOutput", "SpeakerTraits", "speaker_traits", "CONTROL_FIELDS", "STATE_FIELDS",
-    "N_VOWELS", "FRICATIVE", "pseudo_text", "CONTROL_WIDTH",
+    "N_VOWELS", "FRICATIVE", "pseudo_text", "CONTROL_WIDTH", "frame_time",
 ]
 
 #: Synthesis controls per speaker and frame (values at the frame end; see ``synthesis.py``).
@@ -175,6 +175,20 @@ class FrameOutput:
     turn_started: list[tuple[int, Turn]] = field(default_factory=list)
     turn_ended: list[tuple[int, Turn]] = field(default_factory=list)
     engagement: np.ndarray | None = None
+
+
+def frame_time(frame: int, hop: float) -> float:
+    """The time in seconds of a frame boundary, ``frame * hop`` rounded to 1e-9 s.
+
+    ``101 * 0.025`` is ``2.5250000000000004`` in floating point; rounding gives the double
+    nearest to the decimal value (``2.525``), the same a reader gets from a text file, so event
+    times of the step API, the recording and a read-back corpus agree exactly.
+
+    Examples:
+        >>> frame_time(101, 0.025)
+        2.525
+    """
+    return round(frame * hop, 9)
 
 
 _CONSONANTS = "ptkmnslrdgbvhfwj"
@@ -400,7 +414,7 @@ class DyadModel:
     def _turn(self, i: int, start: int, end: int) -> Turn:
         hop = self.hop
         text = pseudo_text(self.seed, self.dialog_index, i, start, (end - start) * hop, self.cfg.turns.syllable_rate_hz)
-        return Turn(start * hop, end * hop, text, "")
+        return Turn(frame_time(start, hop), frame_time(end, hop), text, "")
 
     def _start_turn(self, i: int, t: int, u: list[float], out: FrameOutput) -> None:
         s, tc = self.sp[i], self.cfg.turns
@@ -417,7 +431,7 @@ class DyadModel:
             s.cue_frame, s.cue_used = s.turn_end, 0
         s.syl_end = t  # a new syllable starts now
         s.n_turns += 1
-        out.turn_started.append((i, Turn(t * self.hop, (t + d) * self.hop, "", "")))
+        out.turn_started.append((i, Turn(frame_time(t, self.hop), frame_time(t + d, self.hop), "", "")))
 
     def _slow_gap(self, u: float) -> int:
         tc = self.cfg.turns
@@ -466,11 +480,11 @@ class DyadModel:
             a_start = getattr(s, a_name)
             if active and a_start < 0:
                 setattr(s, a_name, t)
-                out.started.append((i, Event(BACKCHANNEL_TYPES[k], t * hop, t * hop, "simulator", 0.0)))
+                out.started.append((i, Event(BACKCHANNEL_TYPES[k], frame_time(t, hop), frame_time(t, hop), "simulator", 0.0)))
                 self._respond(i, k, t, s, p, uu[1 - i])
             elif not active and a_start >= 0:
                 setattr(s, a_name, -1)
-                out.ended.append((i, Event(BACKCHANNEL_TYPES[k], a_start * hop, t * hop, "simulator", 0.0)))
+                out.ended.append((i, Event(BACKCHANNEL_TYPES[k], frame_time(a_start, hop), frame_time(t, hop), "simulator", 0.0)))
         # an overlong laugh wears the partner's engagement down while it lasts
         if s.a_start0 >= 0 and t - s.a_start0 >= self._long:
             p.e = max(0.0, p.e - self.cfg.engagement.long_laugh_loss_per_s * hop)
@@ -512,7 +526,7 @@ class DyadModel:
         if s.g_start >= 0 and s.pending_gaze >= 0:
             s.pending_gaze = -1  # already looking
         if s.g_start >= 0 and t >= s.g_end:
-            out.ended.append((i, Event("gaze_at_partner", s.g_start * hop, t * hop, "simulator", 0.0)))
+            out.ended.append((i, Event("gaze_at_partner", frame_time(s.g_start, hop), frame_time(t, hop), "simulator", 0.0)))
             s.g_start = -1
             a = u[U["away"]]
             side = 1.0 if a < 0.5 else -1.0
@@ -535,7 +549,7 @@ class DyadModel:
                 s.pending_gaze = -1
                 s.g_start = t
                 s.g_end = t + max(1, self._lognormal_frames(g.median_s, g.sigma, v))
-                out.started.append((i, Event("gaze_at_partner", t * hop, t * hop, "simulator", 0.0)))
+                out.started.append((i, Event("gaze_at_partner", frame_time(t, hop), frame_time(t, hop), "simulator", 0.0)))
 
     # --------------------------------------------------------------- controls
     def _controls(self, i: int, t: int, u: list[float], c: np.ndarray) -> None:

@@ -32,7 +32,7 @@ import numpy as np
 
 from dyad.corpus.model import AudioChannel, Dialog, Event, HeadMotion, Speaker, Turn
 from dyad.simulate.config import BACKCHANNEL_TYPES, SimConfig, sim_config_from
-from dyad.simulate.model import DyadModel
+from dyad.simulate.model import DyadModel, frame_time
 from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
 from dyad.simulate.synthesis import Synthesizer
 from dyad.timebase import n_frames as _n_frames
@@ -279,9 +279,9 @@ class InteractivePartner:
             for k, name in enumerate(BACKCHANNEL_TYPES):
                 a = getattr(st, f"a_start{k}")
                 if a >= 0:
-                    out[i].append(Event(name, a * hop, t * hop, "simulator", 0.0))
+                    out[i].append(Event(name, frame_time(a, hop), frame_time(t, hop), "simulator", 0.0))
             if st.g_start >= 0:
-                out[i].append(Event("gaze_at_partner", st.g_start * hop, t * hop, "simulator", 0.0))
+                out[i].append(Event("gaze_at_partner", frame_time(st.g_start, hop), frame_time(t, hop), "simulator", 0.0))
         return out
 
     def dialog_so_far(self, *, include_open: bool = False, dialog_id: str | None = None, session: str | None = None) -> Dialog:
@@ -307,7 +307,7 @@ class InteractivePartner:
                 events[i].extend(evs)
             for i, st in enumerate(self.model.sp):
                 if st.in_turn:
-                    turns[i].append(Turn(st.turn_start * hop, t * hop, "", ""))
+                    turns[i].append(Turn(frame_time(st.turn_start, hop), frame_time(t, hop), "", ""))
         roles = ("F", "M")
         sess = session or f"Session{self.session_index + 1}"
         speakers = tuple(
@@ -316,7 +316,7 @@ class InteractivePartner:
                     sorted(events[i], key=lambda e: (e.start, e.end, e.type)))
             for i in (0, 1)
         )
-        return Dialog(dialog_id or self.dialog_id or f"sim{self.dialog_index}", sess, speakers, t * hop,
+        return Dialog(dialog_id or self.dialog_id or f"sim{self.dialog_index}", sess, speakers, frame_time(t, hop),
                       {"sim_frame": t})
 
     # -------------------------------------------------------------- recording

@@ -26,7 +26,7 @@ import numpy as np
 
 from dyad.corpus.model import Event, Turn
 from dyad.simulate.config import BACKCHANNEL_TYPES, SimConfig, sim_config_from
-from dyad.simulate.model import CONTROL_FIELDS, DyadModel, pseudo_text
+from dyad.simulate.model import CONTROL_FIELDS, DyadModel, frame_time, pseudo_text
 from dyad.simulate.synthesis import Synthesizer
 
 __all__ = ["Recording", "record_dialog", "EVENT_TYPES", "FORMAT_VERSION"]
@@ -79,7 +79,7 @@ class Recording:
         rows = self.events[self.events[:, 0] == speaker]
         if before is not None:
             rows = rows[rows[:, 3] < before]
-        return [Event(EVENT_TYPES[c], s * hop, e * hop, "simulator", 0.0) for _, c, s, e in rows.tolist()]
+        return [Event(EVENT_TYPES[c], frame_time(s, hop), frame_time(e, hop), "simulator", 0.0) for _, c, s, e in rows.tolist()]
 
     def turn_objects(self, speaker: int, *, before: int | None = None) -> list[Turn]:
         """The speaker's turns as :class:`Turn` (only those ended before frame ``before``)."""
@@ -89,7 +89,7 @@ class Recording:
             rows = rows[rows[:, 2] < before]
         rate = self.cfg.turns.syllable_rate_hz
         return [
-            Turn(s * hop, e * hop, pseudo_text(self.seed, self.dialog_index, speaker, s, (e - s) * hop, rate), "")
+            Turn(frame_time(s, hop), frame_time(e, hop), pseudo_text(self.seed, self.dialog_index, speaker, s, (e - s) * hop, rate), "")
             for _, s, e, _, _ in rows.tolist()
         ]
 
@@ -103,7 +103,7 @@ class Recording:
             for i in (0, 1)
         )
         return Dialog(dialog_id or self.dialog_id or f"sim{self.dialog_index}", f"Session{self.session_index + 1}",
-                      speakers, self.n_frames * self.hop, {})
+                      speakers, frame_time(self.n_frames, self.hop), {})
 
     def laughable_cues(self, speaker: int) -> np.ndarray:
         """End frames of the speaker's laughable turns (the cues its partner can laugh at)."""

@@ -331,4 +331,4 @@ def iter_event_rows(rec: Recording) -> Iterator[tuple[int, str, float, float]]:
     """``(speaker, type, start, end)`` of a recording's events (for tests and reports)."""
     hop = rec.hop
     for s, c, a, b in rec.events.tolist():
-        yield s, EVENT_TYPES[c], a * hop, b * hop
+        yield s, EVENT_TYPES[c], round(a * hop, 9), round(b * hop, 9)

@@ -151,12 +151,11 @@ def test_interactive_rollout_with_recorded_actions_reproduces_dialog(generic_cor
     wav, _ = sf.read(str(generic_corpus / "audio" / f"{dialog.id}.wav"), dtype="int16", always_2d=True)
     assert np.array_equal(_int16(np.concatenate(audio, axis=1)).T, wav)
     for i in (0, 1):
-        want = sorted((e.type, round(e.start, 6), round(e.end, 6)) for e in dialog.speakers[i].events)
-        got = sorted((e.type, round(e.start, 6), round(e.end, 6)) for e in rolled.speakers[i].events)
+        # exact: the step API's times are the decimal frame times the corpus files store
+        want = sorted((e.type, e.start, e.end) for e in dialog.speakers[i].events)
+        got = sorted((e.type, e.start, e.end) for e in rolled.speakers[i].events)
         assert got == want
-        assert [(round(t.start, 6), round(t.end, 6)) for t in rolled.speakers[i].turns] == [
-            (round(t.start, 6), round(t.end, 6)) for t in dialog.speakers[i].turns
-        ]
+        assert [(t.start, t.end) for t in rolled.speakers[i].turns] == [(t.start, t.end) for t in dialog.speakers[i].turns]
 
 
 def test_actions_change_the_future_with_common_random_numbers() -> None:
@@ -192,6 +191,10 @@ def test_step_api_contract() -> None:
     s = p.step([0, -1])
     assert [(i, e.type, e.start, e.end) for i, e in s.ended if i == 0] == [(0, "nod", 0.0, 0.025)]
     assert p.history_events()[0][0].type == "nod"
+    # event times are decimal frame times (101 * 0.025 would be 2.5250000000000004)
+    p.restore(101)
+    s = p.step([3, -1])
+    assert [e.start for i, e in s.started if i == 0] == [2.525]
     with pytest.raises(ValueError, match="out of range"):
         p.step([7, -1])
     with pytest.raises(ValueError, match="outside the recording"):
