@@ -186,8 +186,7 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     algos = algorithms_to_train(rc, algorithm_on_command_line=algorithm_on_command_line)
     guard_run_dir(run_dir, rc.overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
-    if rc.torch_threads:
-        torch.set_num_threads(int(rc.torch_threads))
+    set_threads(rc)
     torch.manual_seed(rc.seed)
     np.random.seed(rc.seed % (2**32))
     cache = ArtifactCache(os.path.expanduser(rc.cache_dir))
@@ -260,6 +259,7 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
             with stage(timings, f"train {name}"):
                 from algorithms.train import train as train_algorithm
 
+                set_threads(rc)
                 ckpt = run_dir / CHECKPOINT_DIR / name / f"fold_{k}"
                 if not rc.progress and getattr(algo_cfg, "progress", False):
                     algo_cfg = dataclasses.replace(algo_cfg, progress=False)  # progress=false silences every bar
@@ -317,6 +317,15 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     primary = next(iter(algos))
     vals = results.values(primary, METRIC_BELLMAN)
     return float(np.mean(vals)) if vals else None
+
+
+def set_threads(rc: RunConfig) -> None:
+    """Apply ``torch_threads``, again before every training: building the behaviour index
+    (pynndescent, numba, threadpoolctl) resets the OpenMP thread count torch shares, and two
+    spinning threads per tiny matrix product made training several times slower (measured:
+    NFQ 6.4 s CPU for 1800 steps at 1 thread, 38 s after the reset)."""
+    if rc.torch_threads:
+        torch.set_num_threads(int(rc.torch_threads))
 
 
 def _ground_truth(rc: RunConfig, qnet: Any, test: Any, ctx: Any, corpus: Any, ds: Any, norm: Any,
