@@ -16,9 +16,9 @@ from algorithms.checkpoint import load_checkpoint, load_qfunction, save_checkpoi
 from algorithms.config import AlgorithmConfig, PolicyConfig
 from algorithms.networks import GroupedQNetwork, QFunction, RecurrentQNetwork, make_mlp
 from algorithms.presets import algorithm_preset
-from algorithms.train import TIMING_KEYS, TrainResult, build_qnetwork, train
+from algorithms.train import TIMING_KEYS, TrainResult, build_loss_module, build_qnetwork, train
 
 __all__ = ["AlgorithmConfig", "PolicyConfig", "train", "TrainResult", "QFunction", "GroupedQNetwork",
-           "RecurrentQNetwork", "make_mlp", "build_qnetwork", "residual_stats", "save_checkpoint",
+           "RecurrentQNetwork", "make_mlp", "build_qnetwork", "build_loss_module", "residual_stats", "save_checkpoint",
            "load_checkpoint", "save_qfunction", "load_qfunction", "algorithm_preset", "TIMING_KEYS",
            "ABLATION", "run_ablation", "bellman_curves"]

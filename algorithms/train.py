@@ -110,6 +110,40 @@ def build_qnetwork(cfg: AlgorithmConfig, in_features: int, n_actions: int, n_gro
     return GroupedQNetwork(make_base, n_groups, recurrent=cfg.recurrent)
 
 
+def build_loss_module(cfg: AlgorithmConfig, qnet: GroupedQNetwork, group_key: str | None):
+    """The loss module of ``cfg`` for ``qnet`` (the one :func:`train` optimises).
+
+    Args:
+        cfg: the algorithm config (objective, target, gamma, loss function, double DQN, burn-in).
+        qnet: the Q-network from :func:`build_qnetwork`.
+        group_key: the id key an asymmetric policy routes on, ``None`` for a symmetric one.
+
+    Returns:
+        a torchrl ``LossModule``: ``DQNLoss`` (offline DQN, batch-DQN), ``DiscreteCQLLoss``,
+        :class:`NFQLoss`, :class:`BCLoss` or :class:`RecurrentTDLoss`.
+
+    Examples:
+        >>> cfg = algorithm_preset("dqn", double_dqn=True)               # doctest: +SKIP
+        >>> build_loss_module(cfg, build_qnetwork(cfg, 209, 2, 1), None).double_dqn  # doctest: +SKIP
+        True
+    """
+    if cfg.recurrent:
+        return RecurrentTDLoss(qnet, gamma=cfg.gamma, burn_in=cfg.burn_in,
+                               loss_function=cfg.loss_function, double_dqn=cfg.double_dqn,
+                               group_key=group_key)
+    if cfg.objective == "bc":
+        return BCLoss(qnet, group_key=group_key)
+    if cfg.target == "iteration":
+        return NFQLoss(qnet, gamma=cfg.gamma, loss_function=cfg.loss_function, group_key=group_key)
+    # symmetric: the actor wraps the single MLP itself (the same Parameter objects), which
+    # keeps the per-step functional parameter swaps of torchrl's losses shallow
+    actor = make_qvalue_actor(qnet.nets[0] if group_key is None else qnet, group_key)
+    if cfg.objective == "cql":
+        return make_cql_loss(actor, gamma=cfg.gamma, loss_function=cfg.loss_function)
+    return make_dqn_loss(actor, gamma=cfg.gamma, loss_function=cfg.loss_function,
+                         double_dqn=cfg.double_dqn)
+
+
 class _EpochSampler:
     """Exact passes: a fresh seeded permutation per epoch, consumed batch by batch."""
 
@@ -235,24 +269,7 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
 
     # ---- the parts: loss module, target refresh, optimizer, sampler ----------------------------
     updater = None
-    if cfg.recurrent:
-        loss_module = RecurrentTDLoss(qnet, gamma=cfg.gamma, burn_in=cfg.burn_in,
-                                      loss_function=cfg.loss_function, double_dqn=cfg.double_dqn,
-                                      group_key=group_key)
-    else:
-        # symmetric: the actor wraps the single MLP itself (the same Parameter objects), which
-        # keeps the per-step functional parameter swaps of torchrl's losses shallow
-        actor = make_qvalue_actor(qnet.nets[0] if group_key is None else qnet, group_key)
-        if cfg.objective == "bc":
-            loss_module = BCLoss(qnet, group_key=group_key)
-        elif cfg.objective == "cql":
-            loss_module = make_cql_loss(actor, gamma=cfg.gamma, loss_function=cfg.loss_function)
-        elif cfg.target == "iteration":
-            loss_module = NFQLoss(qnet, gamma=cfg.gamma, loss_function=cfg.loss_function,
-                                  group_key=group_key)
-        else:
-            loss_module = make_dqn_loss(actor, gamma=cfg.gamma, loss_function=cfg.loss_function,
-                                        double_dqn=cfg.double_dqn)
+    loss_module = build_loss_module(cfg, qnet, group_key)
     if cfg.target == "network":
         updater = HardUpdate(loss_module, value_network_update_interval=cfg.target_update_interval)
     elif cfg.target == "iteration":
