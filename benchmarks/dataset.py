@@ -348,6 +348,8 @@ def main() -> None:
               f"{growth / sc['output_bytes']:.2f}x output (target <= 1.5x: {verdict_rss})")
         if not args.keep:
             shutil.rmtree(out, ignore_errors=True)
+    if not args.keep and args.out.is_dir() and not any(args.out.iterdir()):
+        args.out.rmdir()
     print(json.dumps(results))
     if misses:
         print("targets missed: " + "; ".join(misses), file=sys.stderr)
