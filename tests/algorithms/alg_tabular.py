@@ -94,3 +94,20 @@ def all_states(n_states: int, **ids) -> TensorDict:
     for k, v in ids.items():
         td[k] = torch.full((n_states,), v, dtype=torch.int64)
     return td
+
+
+def two_goal_line_mdp(n_states: int = 5, near_reward: float = 0.7, far_reward: float = 1.0):
+    """A line whose optimal action depends on the state: action 0 moves left, action 1 right.
+    Taking action 0 at the left end pays ``near_reward`` per step (and stays), action 1 at the
+    right end pays ``far_reward`` (and stays); nothing else pays. Near the left end the smaller,
+    closer reward is worth more (go left), further right the larger one (go right).
+    Deterministic. Returns (P [S, A, S], R [S, A])."""
+    S, A = n_states, 2
+    P = np.zeros((S, A, S))
+    R = np.zeros((S, A))
+    for s in range(S):
+        P[s, 0, max(s - 1, 0)] = 1.0
+        P[s, 1, min(s + 1, S - 1)] = 1.0
+    R[0, 0] = near_reward
+    R[S - 1, 1] = far_reward
+    return P, R

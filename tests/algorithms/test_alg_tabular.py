@@ -4,7 +4,10 @@ The chain MDP is built so that the *myopic* policy and the *behaviour* policy ar
 action 0 pays 0.1 now and resets the chain, action 1 pays nothing until the end of the chain
 (1 per step there). The behaviour policy takes action 0 70% of the time. Q* (gamma 0.8) has the
 optimal greedy policy "always 1" with gaps >= 0.3, so an algorithm that imitates the data, or
-that ignores the future, fails these tests.
+that ignores the future, fails these tests. Its optimal action is the same (1) in every state,
+so the recover-the-optimal-policy tests also run on a second MDP whose optimal action depends on
+the state (``two_goal_line_mdp``: go left near a small reward, right further away; gaps >= 0.24),
+with a behaviour policy that takes the wrong action 70% of the time in every state.
 """
 
 from __future__ import annotations
@@ -12,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from .alg_tabular import all_states, chain_mdp, empirical_model, sample_tuples, value_iteration
+from .alg_tabular import (all_states, chain_mdp, empirical_model, sample_tuples, two_goal_line_mdp,
+                          value_iteration)
 
 from algorithms import PolicyConfig, algorithm_preset, train
 
@@ -32,23 +36,38 @@ CONFIGS = {
 }
 
 
+_MDPS: dict = {}
+
+
+def _mdp(kind: str):
+    """(tuples, Q*, Q* of the data's empirical model) of the chain or the two-goal line."""
+    if kind not in _MDPS:
+        if kind == "chain":
+            P, R = chain_mdp(N_STATES)
+            behaviour = np.tile([0.7, 0.3], (N_STATES, 1))
+            td = sample_tuples(P, R, behaviour, 1000, seed=0)
+        else:
+            P, R = two_goal_line_mdp(N_STATES)
+            optimal = value_iteration(P, R, GAMMA).argmax(-1)
+            behaviour = np.where(optimal[:, None] == 0, [0.3, 0.7], [0.7, 0.3])  # mostly wrong
+            td = sample_tuples(P, R, behaviour, 1000, seed=0, episode_len=10)
+        q_star = value_iteration(P, R, GAMMA)
+        P_hat, R_hat = empirical_model(td, N_STATES, 2)
+        _MDPS[kind] = td, q_star, value_iteration(P_hat, R_hat, GAMMA)
+    return _MDPS[kind]
+
+
 @pytest.fixture(scope="module")
 def mdp():
-    P, R = chain_mdp(N_STATES)
-    behaviour = np.tile([0.7, 0.3], (N_STATES, 1))
-    td = sample_tuples(P, R, behaviour, 1000, seed=0)
-    q_star = value_iteration(P, R, GAMMA)
-    P_hat, R_hat = empirical_model(td, N_STATES, 2)
-    q_star_data = value_iteration(P_hat, R_hat, GAMMA)
-    return td, q_star, q_star_data
+    return _mdp("chain")
 
 
 _RUNS: dict = {}
 
 
 def _run(name: str, td, **extra):
-    """Train once per (algorithm, overrides) and share the result between tests."""
-    key = (name, tuple(sorted(extra.items())))
+    """Train once per (algorithm, data, overrides) and share the result between tests."""
+    key = (name, id(td), tuple(sorted(extra.items())))
     if key not in _RUNS:
         _RUNS[key] = _train(name, td, **extra)
     return _RUNS[key]
@@ -73,16 +92,31 @@ def test_mdp_is_a_real_test(mdp):
     np.testing.assert_allclose(q_star_data, q_star, atol=1e-8)
 
 
+def test_two_goal_mdp_is_a_real_test():
+    td, q_star, q_star_data = _mdp("two_goal")
+    optimal = q_star.argmax(-1)
+    assert optimal.tolist() == [0, 0, 1, 1, 1]                 # state-dependent
+    assert np.abs(q_star[:, 0] - q_star[:, 1]).min() > 0.2
+    # the data's majority action is the wrong one in every state
+    s, a = td["observation"].argmax(-1).numpy(), td["action"].numpy()
+    majority = [np.bincount(a[s == i], minlength=2).argmax() for i in range(N_STATES)]
+    assert (np.array(majority) != optimal).all()
+    np.testing.assert_allclose(q_star_data, q_star, atol=1e-8)
+
+
+@pytest.mark.parametrize("kind", ["chain", "two_goal"])
 @pytest.mark.parametrize("name", ["nfq", "dqn", "double_dqn", "batch_dqn", "cql"])
-def test_recovers_optimal_greedy_policy(mdp, name):
-    td, q_star, _ = mdp
+def test_recovers_optimal_greedy_policy(kind, name):
+    td, q_star, _ = _mdp(kind)
     _, q = _run(name, td)
     assert q.argmax(-1).tolist() == q_star.argmax(-1).tolist(), (name, q)
 
 
-@pytest.mark.parametrize("name", ["nfq", "dqn"])
-def test_recovers_q_star(mdp, name):
-    td, q_star, q_star_data = mdp
+# offline DQN at this budget is within 0.27 of Q* on the two-goal line (greedy policy right),
+# NFQ within Q_TOL: the Q* tolerance is asserted where the budget reaches it
+@pytest.mark.parametrize("name, kind", [("nfq", "chain"), ("dqn", "chain"), ("nfq", "two_goal")])
+def test_recovers_q_star(name, kind):
+    td, q_star, q_star_data = _mdp(kind)
     _, q = _run(name, td)
     err = (q - torch.from_numpy(q_star_data)).abs().max().item()
     assert err < Q_TOL, (name, err, q)
