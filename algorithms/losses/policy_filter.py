@@ -6,7 +6,11 @@ state: with probability epsilon it takes the *logged* action, otherwise the gree
 ``argmax_a Q(s, a)``. A tuple is admitted only if that action equals the logged one, i.e. with
 probability ``epsilon + (1 - epsilon) * [greedy(s) == a_logged]``. As epsilon decays the buffer
 converges to tuples the greedy policy would itself have produced. The update minibatch is then
-sampled uniformly from the buffer (torchrl ``ReplayBuffer`` + ``LazyTensorStorage``).
+sampled uniformly from the buffer.
+
+The buffer is a preallocated tensordict ring (allocated on the first push, shaped like the
+tuples) with index sampling: at batch 256 torchrl's ``ReplayBuffer.extend``/``sample`` machinery
+cost ~30 ms per step against ~4 ms for plain indexing, which is the whole of the update.
 """
 
 from __future__ import annotations
@@ -15,7 +19,6 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import LazyTensorStorage, RandomSampler, ReplayBuffer
 
 from dyad.mdp import schema
 
@@ -48,15 +51,41 @@ class PolicyFilteredReplay:
     """
 
     def __init__(self, capacity: int, *, generator: torch.Generator) -> None:
+        if capacity <= 0:
+            raise ValueError(f"PolicyFilteredReplay: capacity must be > 0, got {capacity}")
         self.capacity = int(capacity)
         self.generator = generator
-        self.buffer = ReplayBuffer(storage=LazyTensorStorage(self.capacity), sampler=RandomSampler(),
-                                   generator=generator)
+        self.storage: TensorDictBase | None = None     # [capacity], allocated on the first push
+        self.cursor = 0                                # next slot to write
+        self.size = 0
         self.offered = 0
         self.admitted = 0
 
     def __len__(self) -> int:
-        return len(self.buffer)
+        return self.size
+
+    def stored(self) -> TensorDictBase:
+        """The tuples in the buffer, in slot order (a view)."""
+        if self.storage is None:
+            raise RuntimeError("PolicyFilteredReplay: the buffer is empty")
+        return self.storage[:self.size]
+
+    def _write(self, tuples: TensorDictBase) -> None:
+        k = tuples.batch_size[0]
+        if k > self.capacity:                          # only the newest capacity tuples survive
+            self.cursor = (self.cursor + k - self.capacity) % self.capacity
+            tuples, k = tuples[k - self.capacity:], self.capacity
+        if self.storage is None:
+            self.storage = tuples[:1].expand(self.capacity).clone()
+        end = self.cursor + k
+        if end <= self.capacity:
+            self.storage[self.cursor:end] = tuples
+        else:                                          # wrap around
+            first = self.capacity - self.cursor
+            self.storage[self.cursor:] = tuples[:first]
+            self.storage[:k - first] = tuples[first:]
+        self.cursor = end % self.capacity
+        self.size = min(self.size + k, self.capacity)
 
     @torch.no_grad()
     def admit_mask(self, logged_action: torch.Tensor, greedy_action: torch.Tensor,
@@ -95,27 +124,35 @@ class PolicyFilteredReplay:
     def _push(self, admitted, logged, greedy_action, mask) -> dict[str, float]:
         n_admit = int(mask.sum())
         if n_admit:
-            self.buffer.extend(admitted())
+            self._write(admitted())
         self.offered += logged.numel()
         self.admitted += n_admit
         return {
             "agreement": n_admit / max(logged.numel(), 1),
             "greedy_agreement": float((greedy_action == logged).float().mean()),
-            "buffer_size": float(len(self.buffer)),
+            "buffer_size": float(self.size),
         }
 
     def sample(self, batch_size: int) -> TensorDictBase:
         """A minibatch drawn uniformly (with replacement) from the buffer."""
-        return self.buffer.sample(batch_size)
+        if self.size == 0:
+            raise RuntimeError("PolicyFilteredReplay: cannot sample from an empty buffer")
+        idx = torch.randint(self.size, (batch_size,), generator=self.generator)
+        return self.storage[idx]
 
     def state_dict(self) -> dict[str, Any]:
-        return {"buffer": self.buffer.state_dict(), "offered": self.offered,
-                "admitted": self.admitted, "generator": self.generator.get_state()}
+        return {"storage": self.stored().clone() if self.size else None, "cursor": self.cursor,
+                "size": self.size, "offered": self.offered, "admitted": self.admitted,
+                "generator": self.generator.get_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.buffer.load_state_dict(state["buffer"])
-        # torchrl restores its own copy of the generator; keep one shared generator instead
-        self.buffer.set_rng(self.generator)
+        self.storage, self.cursor, self.size = None, 0, 0
+        if state["storage"] is not None:
+            stored = state["storage"]
+            self.storage = stored[:1].expand(self.capacity).clone()
+            self.storage[:stored.batch_size[0]] = stored
+            self.size = int(state["size"])
+        self.cursor = int(state["cursor"])
         self.offered = int(state["offered"])
         self.admitted = int(state["admitted"])
         self.generator.set_state(state["generator"])

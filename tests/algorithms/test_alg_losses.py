@@ -175,7 +175,7 @@ def test_batch_dqn_buffer_admits_only_greedy_agreeing_tuples_at_epsilon_zero():
     agree = greedy == td["action"]
     assert 0 < agree.sum() < len(td)
     assert len(rb) == int(agree.sum())
-    stored = rb.buffer[:]
+    stored = rb.stored()
     # every stored tuple is one of the agreeing ones and is unchanged
     agreeing = td[agree]
     torch.testing.assert_close(stored["observation"], agreeing["observation"])
@@ -212,3 +212,22 @@ def test_linear_epsilon():
     assert linear_epsilon(0, start=1.0, end=0.1, decay_steps=10) == 1.0
     assert linear_epsilon(5, start=1.0, end=0.1, decay_steps=10) == pytest.approx(0.55)
     assert linear_epsilon(50, start=1.0, end=0.1, decay_steps=10) == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("chunk", [30, 64, 130])
+def test_batch_dqn_ring_keeps_the_newest_capacity_tuples(chunk):
+    td = compact_transitions(_batch(390, seed=3))
+    td.set("action", torch.arange(390))                       # a row id to follow each tuple
+    rb = PolicyFilteredReplay(100, generator=torch.Generator().manual_seed(0))
+    for start in range(0, 390, chunk):
+        part = td[start:start + chunk]
+        rb.offer(part, part["action"], epsilon=0.0)            # greedy == logged: all admitted
+    assert len(rb) == 100
+    assert sorted(rb.stored()["action"].tolist()) == list(range(290, 390))
+    torch.testing.assert_close(rb.stored()["observation"], td[rb.stored()["action"]]["observation"])
+    state = rb.state_dict()
+    rb2 = PolicyFilteredReplay(100, generator=torch.Generator().manual_seed(9))
+    rb2.load_state_dict(state)
+    rb.offer(td[:7], td[:7]["action"], epsilon=0.0)
+    rb2.offer(td[:7], td[:7]["action"], epsilon=0.0)           # same slots overwritten
+    assert torch.equal(rb.stored()["action"], rb2.stored()["action"])
