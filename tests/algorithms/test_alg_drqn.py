@@ -112,3 +112,66 @@ def test_recurrent_q_values_batched_equal_one_episode_at_a_time():
     seq = torch.cat([td["observation"][rows], td["next", "observation"][rows[-1:]]])[None]
     out, _ = qf.net(seq)
     torch.testing.assert_close(q_all[rows], out[0, :-1])
+
+
+def _slices(S=4, L=7, F=5, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict({
+        "observation": torch.randn(S, L, F, generator=g),
+        "action": torch.randint(0, 2, (S, L), generator=g),
+        "next": TensorDict({
+            "observation": torch.randn(S, L, F, generator=g),
+            "reward": torch.randn(S, L, 1, generator=g),
+            "terminated": torch.zeros(S, L, 1, dtype=torch.bool),
+            "done": torch.zeros(S, L, 1, dtype=torch.bool),
+        }, [S, L]),
+    }, [S, L])
+
+
+def _recurrent_loss(burn_in):
+    from algorithms.losses import RecurrentTDLoss
+    from algorithms.networks import GroupedQNetwork, RecurrentQNetwork
+    torch.manual_seed(0)
+    net = GroupedQNetwork(lambda: RecurrentQNetwork(5, 2, rnn_hidden=8, hidden=[8]), 1, recurrent=True)
+    return RecurrentTDLoss(net, gamma=0.9, burn_in=burn_in)
+
+
+def test_burn_in_steps_get_no_loss_and_no_gradient():
+    b = 3
+    loss = _recurrent_loss(b)
+    td = _slices()
+    base = loss(td)["loss"]
+    # rewards and actions of burn-in steps do not enter the loss
+    other = td.clone()
+    other["action"][:, :b] = 1 - other["action"][:, :b]
+    other["next", "reward"][:, :b] += 10.0
+    torch.testing.assert_close(loss(other)["loss"], base, rtol=0, atol=0)
+    # no gradient flows into the burn-in part: d loss / d s_t = 0 for t < burn_in
+    obs = td["observation"].clone().requires_grad_(True)
+    td_grad = td.clone()
+    td_grad.set("observation", obs)
+    loss(td_grad)["loss"].backward()
+    assert torch.count_nonzero(obs.grad[:, :b]) == 0
+    assert torch.count_nonzero(obs.grad[:, b:]) > 0
+
+
+def test_burn_in_hidden_state_is_carried_into_the_trained_part():
+    b = 3
+    loss = _recurrent_loss(b)
+    td = _slices()
+    q_trained = loss(td)["chosen_action_value"]
+    # the online Q of the trained steps depends on the burn-in observations (through the state) ...
+    other = td.clone()
+    other["observation"][:, :b] += 1.0
+    assert not torch.allclose(loss(other)["chosen_action_value"], q_trained)
+    # ... and equals running the network on the trained part from the burn-in's final state
+    net = loss.value_network
+    with torch.no_grad():
+        _, hidden = net(td["observation"][:, :b], None)
+        q, _ = net(td["observation"][:, b:], None, hidden)
+    pred = q.gather(-1, td["action"][:, b:].unsqueeze(-1)).squeeze(-1)
+    torch.testing.assert_close(pred.mean(), q_trained)
+    # and differs from a zero initial state (burn-in that carried nothing would match this)
+    with torch.no_grad():
+        q0, _ = net(td["observation"][:, b:], None)
+    assert not torch.allclose(q0.gather(-1, td["action"][:, b:].unsqueeze(-1)).squeeze(-1).mean(), q_trained)
