@@ -71,7 +71,10 @@ class AlgorithmConfig:
             ``burn_in + seq_len``).
         epochs: length of training in epochs (pass-equivalents, see module docstring).
         iteration_epochs: NFQ only: epochs E fitted per iteration; the number of iterations is
-            ``epochs // iteration_epochs``.
+            ``ceil(epochs / iteration_epochs)`` (the last one is shorter if E does not divide
+            ``epochs``). Default 4: Riedmiller fits each iteration to convergence; 4 warm-started
+            epochs get most of the way on our data while the ablation keeps DQN's epoch budget
+            (20 epochs = 5 NFQ iterations). See docs/algorithms.md.
         reinit_each_iteration: NFQ only: re-initialise the network's weights at the start of
             every iteration (fitting Q_{k+1} from scratch) instead of warm-starting from Q_k.
         target_update_interval: gradient steps between two copies of the online network into
@@ -124,7 +127,7 @@ class AlgorithmConfig:
     loss_function: str = "smooth_l1"
     batch_size: int = 256
     epochs: int = 20
-    iteration_epochs: int = 1
+    iteration_epochs: int = 4
     reinit_each_iteration: bool = False
     target_update_interval: int = 1000
     double_dqn: bool = False

@@ -11,7 +11,7 @@ from algorithms.config import AlgorithmConfig
 #: field overrides of each named algorithm over the dataclass defaults
 PRESETS: dict[str, dict[str, Any]] = {
     "nfq": {"name": "nfq", "objective": "td", "target": "iteration", "sampling": "epoch",
-            "optimizer": "adam", "iteration_epochs": 1},
+            "optimizer": "adam"},
     "dqn": {"name": "dqn", "objective": "td", "target": "network", "sampling": "uniform"},
     "batch_dqn": {"name": "batch_dqn", "objective": "td", "target": "network",
                   "sampling": "policy_filtered"},

@@ -295,9 +295,7 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
     total_steps = cfg.epochs * steps_per_epoch
     eval_every = cfg.eval_every_steps or steps_per_epoch
     steps_per_iteration = cfg.iteration_epochs * steps_per_epoch
-    if cfg.target == "iteration" and cfg.epochs % cfg.iteration_epochs:
-        raise ValueError(f"AlgorithmConfig: epochs={cfg.epochs} must be a multiple of "
-                         f"iteration_epochs={cfg.iteration_epochs} (NFQ runs whole iterations)")
+    # NFQ: iterations start every steps_per_iteration steps; a last, shorter one fits the rest
     epoch_sampler = _EpochSampler(n, cfg.batch_size, rng) if cfg.sampling == "epoch" else None
     replay = None
     if cfg.sampling == "policy_filtered":

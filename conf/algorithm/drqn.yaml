@@ -10,7 +10,7 @@ gamma: 0.99
 loss_function: smooth_l1
 batch_size: 256
 epochs: 20
-iteration_epochs: 1
+iteration_epochs: 4
 reinit_each_iteration: false
 target_update_interval: 1000
 double_dqn: false

@@ -283,3 +283,15 @@ def test_ablation_runs_the_three_on_one_budget(data, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(ABLATION)
     cfgs = {name: r.config.to_dict() for name, r in results.items()}
     assert {k for k in cfgs["nfq"] if cfgs["nfq"][k] != cfgs["dqn"][k]} == {"name", "target", "sampling"}
+
+
+def test_nfq_default_fits_several_epochs_per_iteration_and_a_short_last_one(data):
+    """Riedmiller fits each iteration (near) to convergence: the default is several epochs per
+    iteration, and a budget E does not divide ends with a shorter iteration."""
+    from algorithms import AlgorithmConfig
+    assert algorithm_preset("nfq").iteration_epochs >= 3
+    assert AlgorithmConfig().iteration_epochs == algorithm_preset("nfq").iteration_epochs
+    td, _ = data
+    res = train(td, _cfg("nfq", epochs=5, iteration_epochs=2), n_actions=2)
+    assert res.column("epoch") == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert res.column("iteration") == [0.0, 0.0, 1.0, 1.0, 2.0]
