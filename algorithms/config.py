@@ -73,7 +73,7 @@ class AlgorithmConfig:
         iteration_epochs: NFQ only: epochs E fitted per iteration; the number of iterations is
             ``ceil(epochs / iteration_epochs)`` (the last one is shorter if E does not divide
             ``epochs``). Default 4: Riedmiller fits each iteration to convergence; 4 warm-started
-            epochs get most of the way on our data while the ablation keeps DQN's epoch budget
+            epochs are a compromise so that the ablation keeps DQN's epoch budget
             (20 epochs = 5 NFQ iterations). See docs/algorithms.md.
         reinit_each_iteration: NFQ only: re-initialise the network's weights at the start of
             every iteration (fitting Q_{k+1} from scratch) instead of warm-starting from Q_k.

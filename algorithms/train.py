@@ -21,6 +21,7 @@ import dataclasses
 import math
 import os
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -176,11 +177,20 @@ def _sorted_by_episode(data: TensorDictBase) -> TensorDictBase:
     return data[torch.argsort(key, stable=True)]
 
 
-def _make_logger(cfg: AlgorithmConfig, ckpt_dir: Path | None):
+def _make_logger(cfg: AlgorithmConfig, ckpt_dir: Path | None, run_dir: Path | None):
+    """The default torchrl logger: ``cfg.logger`` (CSV by default) in ``cfg.log_dir``, else
+    ``<run_dir>/logs``, else ``<ckpt_dir>/logs``; with none of them, no files (a warning says
+    so: the history stays in memory, in ``TrainResult.history``)."""
     if cfg.logger == "none":
         return None
-    log_dir = cfg.log_dir or (str(ckpt_dir / "logs") if ckpt_dir is not None else None)
+    log_dir = cfg.log_dir
+    for base in (run_dir, ckpt_dir):
+        if log_dir is None and base is not None:
+            log_dir = str(base / "logs")
     if log_dir is None:
+        warnings.warn(f"train({cfg.name}): logger={cfg.logger!r} but no log_dir, run_dir or ckpt_dir: "
+                      "nothing is written, the history is only in TrainResult.history "
+                      "(set logger='none' to silence this)", stacklevel=3)
         return None
     if cfg.logger == "csv":
         from torchrl.record.loggers import CSVLogger
@@ -197,7 +207,8 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
           policy_cfg: PolicyConfig | Mapping | None = None, *, n_actions: int,
           eval_td: TensorDictBase | None = None, logger=None,
           ckpt_dir: str | os.PathLike | None = None, seed: int = 0,
-          on_step: Callable[[int], None] | None = None) -> TrainResult:
+          on_step: Callable[[int], None] | None = None,
+          run_dir: str | os.PathLike | None = None) -> TrainResult:
     """Train a Q-function (or BC policy) on a batch of tuples in the dyad schema.
 
     Args:
@@ -207,12 +218,16 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
         policy_cfg: :class:`PolicyConfig` (symmetric or asymmetric); ``None`` = symmetric.
         n_actions: size of the action space.
         eval_td: held-out tuples for the test Bellman residual in the history.
-        logger: a torchrl logger (``log_scalar``); ``None`` = built from ``cfg.logger`` in
-            ``cfg.log_dir`` or ``<ckpt_dir>/logs`` (none if neither is set).
+        logger: a torchrl logger (``log_scalar``); ``None`` = built from ``cfg.logger`` (CSV
+            by default) in ``cfg.log_dir``, else ``<run_dir>/logs``, else ``<ckpt_dir>/logs``.
+            If none of the three is set nothing is written to disk (with a warning, unless
+            ``cfg.logger == "none"``): the history is kept in memory in the result.
         ckpt_dir: directory for atomic checkpoints; a run with the same config and seed resumes
             from it (``cfg.resume``).
         seed: seeds network initialisation and every random draw.
         on_step: called with the step count after every step (e.g. to stop a run early).
+        run_dir: the run's output directory (e.g. Hydra's); the default CSV logs go to
+            ``<run_dir>/logs`` when ``cfg.log_dir`` is not set.
 
     Returns:
         :class:`TrainResult`.
@@ -360,7 +375,7 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
         })
 
     if logger is None:
-        logger = _make_logger(cfg, ckpt_dir)
+        logger = _make_logger(cfg, ckpt_dir, Path(run_dir) if run_dir is not None else None)
     if logger is not None and resumed_from is None:
         logger.log_hparams({**cfg.to_dict(), **{f"policy_{k}": v for k, v in policy_cfg.to_dict().items()},
                             "seed": seed})

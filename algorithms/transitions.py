@@ -77,10 +77,10 @@ def compact_transitions(td: TensorDictBase, *, group_key: str | None = None,
         schema.OBSERVATION: td.get(schema.OBSERVATION),
         schema.ACTION: td.get(schema.ACTION),
         schema.NEXT: TensorDict({
-            "observation": td.get(schema.NEXT_OBSERVATION),
-            "reward": td.get(schema.REWARD).to(torch.float32),
-            "terminated": td.get(schema.TERMINATED),
-            "done": td.get(schema.TERMINATED),
+            schema.OBSERVATION: td.get(schema.NEXT_OBSERVATION),
+            schema.REWARD_LEAF: td.get(schema.REWARD).to(torch.float32),
+            schema.TERMINATED_LEAF: td.get(schema.TERMINATED),
+            schema.DONE_LEAF: td.get(schema.TERMINATED),
         }, [n]),
     }, [n])
     if group_key is not None:

@@ -295,3 +295,16 @@ def test_nfq_default_fits_several_epochs_per_iteration_and_a_short_last_one(data
     res = train(td, _cfg("nfq", epochs=5, iteration_epochs=2), n_actions=2)
     assert res.column("epoch") == [1.0, 2.0, 3.0, 4.0, 5.0]
     assert res.column("iteration") == [0.0, 0.0, 1.0, 1.0, 2.0]
+
+
+def test_default_logging_is_csv_in_the_run_dir_or_a_warned_in_memory_history(data, tmp_path, monkeypatch):
+    td, test = data
+    assert AlgorithmConfig().logger == "csv"
+    cfg = _cfg("dqn", epochs=2, logger="csv")
+    train(td, cfg, n_actions=2, eval_td=test, run_dir=tmp_path / "run")
+    files = {p.name for p in (tmp_path / "run" / "logs").rglob("*.csv")}
+    assert {"loss.csv", "test_bellman_residual.csv"} <= files
+    monkeypatch.chdir(tmp_path / "run")
+    with pytest.warns(UserWarning, match="no log_dir, run_dir or ckpt_dir"):
+        res = train(td, cfg, n_actions=2)
+    assert len(res.history) == 2 and {p.name for p in (tmp_path / "run").iterdir()} == {"logs"}
