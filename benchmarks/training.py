@@ -186,14 +186,16 @@ def main() -> None:
     for name in ("batch_dqn", "dqn", "nfq"):
         cfg = config(name, args.steps, args.n)
         ours, plain, diff = [], [], float("nan")
+        # the plain loop gets the preset's NFQ iteration length (the same update)
+        extra = {"iteration_epochs": cfg.iteration_epochs} if name == "nfq" else {}
         train(td, cfg, n_actions=A)                           # warm-up (allocator, lazy inits)
-        PLAIN[name](td, args.steps // 4, 0)
+        PLAIN[name](td, args.steps // 4, 0, **extra)
         for _ in range(args.repeats):
             t = time.perf_counter()
             res = train(td, cfg, n_actions=A, seed=0)
             ours.append(args.steps / (time.perf_counter() - t))
             t = time.perf_counter()
-            net = PLAIN[name](td, args.steps, 0)
+            net = PLAIN[name](td, args.steps, 0, **extra)
             plain.append(args.steps / (time.perf_counter() - t))
         if name in ("dqn", "nfq"):                           # same minibatches: same weights
             diff = max_weight_diff(res.qnet.net.nets[0], net)
