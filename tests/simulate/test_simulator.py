@@ -321,3 +321,20 @@ def test_laughs_are_breathy_bursts_at_4_to_5_hz_and_raised_pitch() -> None:
     f0_s = librosa.yin(speech.astype(np.float64), fmin=70, fmax=600, sr=16000, frame_length=1024, hop_length=400, center=False)
     voiced_s = f0_s[(f0_s > 80) & (f0_s < 590)]
     assert np.median(f0_l[(f0_l > 80) & (f0_l < 590)]) > 1.3 * np.median(voiced_s)
+
+
+def test_iemocap_round_trip_carries_head_gestures_and_gaze_as_motion(generic_corpus: Path, iemocap_corpus: Path) -> None:
+    """The IEMOCAP layout has no nod/shake/gaze annotations (only laughs); they travel as the
+    wearer's head motion, which reads back equal to the generic layout's (4-decimal text)."""
+    ge = {d.id: d for d in read_corpus("simulated", root=generic_corpus).dialogs}
+    n_gestures = 0
+    for d in read_corpus("iemocap", root=iemocap_corpus).dialogs:
+        rec = Recording.load(ge[d.id].metadata["sim_state"])
+        wearer = d.speaker(d.id[5])
+        i = [s.id for s in d.speakers].index(wearer.id)
+        g = ge[d.id].speakers[i].head
+        assert g is not None and wearer.head is not None
+        np.testing.assert_allclose(wearer.head.angles, g.angles, atol=2e-4)
+        kinds = [EVENT_TYPES.index(k) for k in ("nod", "shake", "gaze_at_partner")]
+        n_gestures += int(np.sum((rec.events[:, 0] == i) & np.isin(rec.events[:, 1], kinds)))
+    assert n_gestures > 0  # the compared motion contains simulated gestures or gaze turns
