@@ -594,8 +594,9 @@ def estimates(stats: WindowStats, counts: Tensor | None = None) -> dict[str, Ten
 
     Returns:
         ``{name: value}`` for :data:`ESTIMATORS`, plus ``"ess"`` (``[T]`` or ``[B, T]``) and
-        ``"unsupported_steps"``; values are 0-d (or ``[B]``) float64. An estimator that is
-        undefined for a resample (no window, or no support at the last step) is NaN.
+        ``"unsupported_steps"``; values are 0-d (or ``[B]``) float64. A resample with no window
+        gives NaN; step-WIS steps and trajectory WIS without support (every weight 0) give 0,
+        like the pure functions.
     """
     single = counts is None or counts.ndim == 1
     c = torch.ones(1, stats.n.numel(), dtype=torch.float64) if counts is None else counts.to(torch.float64)
@@ -611,12 +612,16 @@ def estimates(stats: WindowStats, counts: Tensor | None = None) -> dict[str, Ten
         "step_wis": (wis_t * disc).sum(1),
         "per_decision_is": (_times_exp(stats.log_scale[None, :], WR) * disc).sum(1) / n_safe,
         "ordinary_is": _times_exp(stats.log_scale[-1], c @ stats.w_ret) / n_safe,
-        "weighted_is": (c @ stats.w_ret) / torch.where(W[:, -1] > 0, W[:, -1], torch.full_like(n, float("nan"))),
+        # 0 when every final weight is 0, as the pure weighted_is and docs/evaluation.md say
+        "weighted_is": torch.where(
+            W[:, -1] > 0, (c @ stats.w_ret) / torch.where(W[:, -1] > 0, W[:, -1], torch.ones_like(n)), torch.zeros_like(n)
+        ),
         "behaviour": (R * disc).sum(1) / n_safe,
         "ess": torch.where(W2 > 0, W * W / torch.where(W2 > 0, W2, torch.ones_like(W2)), torch.zeros_like(W2)),
         "unsupported_steps": (~ok).sum(1).to(torch.float64),
     }
-    out["step_wis"] = torch.where(n > 0, out["step_wis"], torch.full_like(n, float("nan")))
+    for name in ("step_wis", "weighted_is"):
+        out[name] = torch.where(n > 0, out[name], torch.full_like(n, float("nan")))
     if single:
         out = {k: v[0] for k, v in out.items()}
     return out

@@ -203,7 +203,9 @@ def _random_fold(seed: int, lengths=(40, 25, 9, 60), n_actions=3, zero_frac=0.02
 @pytest.mark.parametrize(
     "horizon,block_elems,factorise,zero_frac",
     [(1, 1 << 19, True, 0.02), (5, 1 << 19, True, 0.02), (20, 1 << 19, True, 0.0), (20, 1 << 19, False, 0.02),
-     (5, 7, True, 0.0), (20, 45, True, 0.02), (20, 45, False, 0.0)],
+     (5, 7, True, 0.0), (20, 45, True, 0.02), (20, 45, False, 0.0),
+     # every pi_e = 0: every final weight is 0, trajectory WIS is 0 (not NaN) in both paths
+     (5, 1 << 19, True, 1.0), (5, 45, False, 1.0)],
 )
 def test_streaming_statistics_match_pure_estimators(horizon, block_elems, factorise, zero_frac):
     ep, fr, dialog, r, pe, pb = _random_fold(3, zero_frac=zero_frac)
