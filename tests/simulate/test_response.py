@@ -193,3 +193,22 @@ def test_higher_engagement_produces_more_connection_events() -> None:
     assert sum(high.values()) > 1.5 * sum(low.values())
     for key in ("adjacency_pair", "mutual_gaze", "nod"):
         assert high.get(key, 0) > low.get(key, 0), key
+
+
+def test_state_vectors_of_the_first_format_still_load() -> None:
+    """State files written before the previous cue and the laugh count were kept (3 fields fewer
+    per speaker) still restore; the new fields start as 'no previous cue, no laughs'."""
+    from dyad.simulate.model import STATE_FIELDS, DyadModel
+
+    cfg = SimConfig(minutes=0.5)
+    m = DyadModel(cfg, 0, 0, 0)
+    for _ in range(300):
+        m.step((-1, -1))
+    v = m.state_vector()
+    n = len(STATE_FIELDS)
+    old = np.concatenate([v[:1], v[1 : 1 + n - 3], v[1 + n : 1 + 2 * n - 3]])
+    m2 = DyadModel(cfg, 0, 0, 0)
+    m2.load_state(old)
+    assert m2.frame == 300 and m2.sp[1].e == m.sp[1].e and m2.sp[0].prev_cue_used == 1 and m2.sp[0].n_laughs == 0
+    with pytest.raises(ValueError, match="state vector has"):
+        m2.load_state(v[:-1])
