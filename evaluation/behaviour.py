@@ -130,10 +130,24 @@ class PyNNDescentIndex:
             n_jobs=cfg.n_jobs,
         )
         self._nnd.prepare()
-        self._epsilon = cfg.query_epsilon
+        self.query_epsilon: float | None = cfg.query_epsilon
+
+    # query_epsilon is a search-time setting, not part of the cached graph: it is left out of
+    # the pickle, and NearestNeighbourBehaviour.fit sets it from the current config after a
+    # cache load (otherwise a cached index would keep the epsilon it was built with).
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state.pop("query_epsilon", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.query_epsilon = None
 
     def query(self, x: np.ndarray, k: int) -> np.ndarray:
-        idx, _ = self._nnd.query(np.ascontiguousarray(x, dtype=np.float32), k=k, epsilon=self._epsilon)
+        if self.query_epsilon is None:
+            raise RuntimeError("PyNNDescentIndex.query_epsilon is unset (a loaded index must get it from the config)")
+        idx, _ = self._nnd.query(np.ascontiguousarray(x, dtype=np.float32), k=k, epsilon=self.query_epsilon)
         return idx.astype(np.int64)
 
 
@@ -257,6 +271,7 @@ class NearestNeighbourBehaviour:
             if path is not None and path.exists():
                 with open(path, "rb") as f:
                     self.index = pickle.load(f)
+                self.index.query_epsilon = self.cfg.query_epsilon  # search setting comes from cfg, not the cache
                 self.from_cache = True
             else:
                 self.index = PyNNDescentIndex(xs, self.cfg)

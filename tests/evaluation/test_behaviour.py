@@ -7,7 +7,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from evaluation.behaviour import NearestNeighbourBehaviour, exact_knn, smoothed_action_probs
+import pickle
+
+import evaluation.behaviour as behaviour_mod
+from evaluation.behaviour import NearestNeighbourBehaviour, PyNNDescentIndex, exact_knn, smoothed_action_probs
 from evaluation.config import BehaviourConfig
 
 
@@ -84,6 +87,45 @@ def test_fit_rejects_bad_input():
         NearestNeighbourBehaviour(BehaviourConfig(k=5)).fit(_td(x, a + 1), 2)
     with pytest.raises(RuntimeError, match="fit"):
         NearestNeighbourBehaviour().probs(_td(x, a))
+
+
+class _StandInIndex:
+    """Picklable stand-in for PyNNDescentIndex (exact search, no numba), recording its epsilon."""
+
+    method = "pynndescent"
+
+    def __init__(self, data: np.ndarray, cfg: BehaviourConfig) -> None:
+        self._data = data
+        self.query_epsilon = cfg.query_epsilon
+        self.used_epsilon: list[float | None] = []
+
+    def query(self, x: np.ndarray, k: int) -> np.ndarray:
+        self.used_epsilon.append(self.query_epsilon)
+        return exact_knn(self._data, x, k)
+
+
+def test_cached_index_takes_query_epsilon_from_config(tmp_path, monkeypatch):
+    # A cached index must search with the configured epsilon, not the one it was built with.
+    monkeypatch.setattr(behaviour_mod, "PyNNDescentIndex", _StandInIndex)
+    x, a, _ = _clustered(300, 11, d=4)
+    mk = lambda eps: BehaviourConfig(k=5, exact_threshold=10, cache_dir=str(tmp_path), query_epsilon=eps)
+    first = NearestNeighbourBehaviour(mk(0.05)).fit(_td(x, a), 2)
+    assert not first.from_cache and first.index.query_epsilon == 0.05
+    second = NearestNeighbourBehaviour(mk(0.4)).fit(_td(x, a), 2)
+    assert second.from_cache
+    second.probs(_td(x[:3], a[:3]))
+    assert second.index.used_epsilon[-1] == 0.4
+
+
+def test_pynndescent_index_pickle_drops_query_epsilon():
+    # The real wrapper (built without pynndescent: only its pickling is under test).
+    idx = object.__new__(PyNNDescentIndex)
+    idx._nnd = {"graph": [1, 2, 3]}
+    idx.query_epsilon = 0.05
+    back = pickle.loads(pickle.dumps(idx))
+    assert back._nnd == {"graph": [1, 2, 3]} and back.query_epsilon is None
+    with pytest.raises(RuntimeError, match="query_epsilon"):
+        back.query(np.zeros((1, 2), dtype=np.float32), 1)
 
 
 @pytest.mark.slow
