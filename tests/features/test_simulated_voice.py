@@ -36,7 +36,10 @@ def test_pitch_tracks_the_simulated_voice(backend):
         found = voiced & np.isfinite(f0)
         assert found.sum() >= 0.85 * voiced.sum()
         assert np.median(np.abs(f0[found] - truth[found]) / truth[found]) <= 0.02
-        quiet = (amp == 0) & (np.roll(amp, 1) == 0) & (np.roll(amp, 2) == 0)
+        # Quiet = both speakers silent: the partner's voice leaks into this channel through
+        # crosstalk, so a frame where only this speaker is silent can still be voiced.
+        both = np.maximum(amp, controls[:, 1 - spk, C["voicing"]])
+        quiet = (both == 0) & (np.roll(both, 1) == 0) & (np.roll(both, 2) == 0)
         assert np.median(base[voiced, cfg.n_mfcc + 2]) > np.median(base[quiet, cfg.n_mfcc + 2]) + 0.5
 
 
