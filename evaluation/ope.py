@@ -71,6 +71,9 @@ def evaluation_policy_probs(q: Tensor, greedy_prob: float = 0.9, dtype: torch.dt
     Returns:
         ``[N, A]`` probabilities (rows sum to 1).
 
+    Raises:
+        ValueError: if any Q-value is NaN or inf (the message counts the rows).
+
     Examples:
         >>> evaluation_policy_probs(torch.tensor([[0.0, 1.0, 0.5]]), 0.9).round(decimals=6).tolist()
         [[0.05, 0.9, 0.05]]
@@ -79,6 +82,14 @@ def evaluation_policy_probs(q: Tensor, greedy_prob: float = 0.9, dtype: torch.dt
         raise ValueError(f"q must be [N, A] with A >= 2 actions, got shape {tuple(q.shape)}")
     if not 0.0 <= greedy_prob <= 1.0:
         raise ValueError(f"greedy_prob must be in [0, 1], got {greedy_prob}")
+    # argmax treats NaN as the maximum, so a diverged network would silently become a valid policy
+    bad = ~torch.isfinite(q).all(1)
+    if bool(bad.any()):
+        first = int(torch.nonzero(bad)[0, 0])
+        raise ValueError(
+            f"Q-values are non-finite (NaN or inf) in {int(bad.sum())} of {q.shape[0]} rows "
+            f"(first: row {first}); the evaluation policy is undefined there (diverged network?)"
+        )
     n_actions = q.shape[1]
     probs = torch.full(q.shape, (1.0 - greedy_prob) / (n_actions - 1), dtype=dtype)
     probs.scatter_(1, q.argmax(1, keepdim=True).cpu(), greedy_prob)

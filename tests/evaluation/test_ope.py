@@ -170,6 +170,12 @@ def test_evaluation_policy_probs():
         taken_probs(p, T_([0, 3]))
 
 
+def test_evaluation_policy_rejects_non_finite_q():
+    # argmax would pick the NaN: [[nan, 1]] must not silently become [0.9, 0.1]
+    with pytest.raises(ValueError, match=r"non-finite .* in 2 of 3 rows"):
+        evaluation_policy_probs(T_([[float("nan"), 1.0], [0.0, 1.0], [0.0, float("inf")]]), 0.9)
+
+
 def test_make_windows_shuffled_rows_and_gaps():
     # episode 0: frames 0..4 (5), episode 1: frames 0..2 then a gap then 10..13
     ep = T_([0] * 5 + [1] * 3 + [1] * 4)
