@@ -188,7 +188,7 @@ _KILL_SCRIPT = """
 import os, signal, sys
 sys.path[:0] = [{root!r}, {here!r}]
 import numpy as np, torch
-from .alg_tabular import chain_mdp, sample_tuples
+from alg_tabular import chain_mdp, sample_tuples  # a standalone script: not a package import
 from algorithms import algorithm_preset, train
 P, R = chain_mdp(5)
 td = sample_tuples(P, R, np.tile([0.6, 0.4], (5, 1)), {n}, seed=3, episode_len=40)
