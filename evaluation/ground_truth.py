@@ -44,7 +44,7 @@ from dyad.mdp import schema
 from evaluation.config import GroundTruthConfig
 from evaluation.ope import Windows, _discounts, evaluation_policy_probs
 
-__all__ = ["sample_windows", "rollout_rewards", "ground_truth_value", "estimator_errors"]
+__all__ = ["sample_windows", "rollout_rewards", "ground_truth_value", "estimator_errors", "OwnActionState"]
 
 FOLLOW_BEHAVIOUR = -1
 _ID_KEYS = (schema.AGENT, schema.SPEAKER, schema.ROLE, schema.DIALOG, schema.SESSION, schema.EPISODE)
@@ -130,6 +130,61 @@ def rollout_rewards(
     return r[start + 1 : start + horizon + 1], actions, (np.stack(rows) if rows else np.zeros((0, 0)))
 
 
+class OwnActionState:
+    """The own-action columns of the observation, tracked through a rollout.
+
+    Exactly ``dyad.mdp.tuples.own_action_features``: the row at frame t is a one-hot of the
+    agent's action at t - 1 followed by ``min(run_s, max_run_s) / max_run_s``, the length in
+    seconds of the non-"none" run that action ends (0 after "none"). It starts from the
+    dataset's own-action columns at the window start (the warm-up replays the recording, so
+    they are the rollout's too) and is advanced with each action the rollout takes.
+
+    Args:
+        initial: ``[A + 1]`` own-action columns of the window's first row.
+        hop_s: frame hop.
+        max_run_s: ``mdp.own_action_max_run_s`` the dataset was built with.
+
+    Examples:
+        >>> s = OwnActionState(np.array([1.0, 0.0, 0.0]), hop_s=0.5, max_run_s=1.0)
+        >>> [s.push(a) for a in (1, 1, 1)] and s.state().tolist()  # run of 3 frames = 1.5 s, capped at 1 s
+        [0.0, 1.0, 1.0]
+    """
+
+    def __init__(self, initial: np.ndarray, *, hop_s: float, max_run_s: float) -> None:
+        initial = np.asarray(initial, dtype=np.float64).reshape(-1)
+        self.n_actions = initial.size - 1
+        if self.n_actions < 2:
+            raise ValueError(f"own-action columns must be [A + 1] with A >= 2, got {initial.size} values")
+        self.hop_s, self.max_run_s = float(hop_s), float(max_run_s)
+        self.last = int(np.argmax(initial[: self.n_actions]))
+        # the run feature is exact below the cap; once capped it stays capped while the run lasts,
+        # so decoding a capped value as exactly the cap reproduces every later row too
+        self.run = 0 if self.last == 0 else int(round(float(initial[-1]) * self.max_run_s / self.hop_s))
+
+    def state(self) -> np.ndarray:
+        out = np.zeros(self.n_actions + 1, dtype=np.float32)
+        out[min(max(self.last, 0), self.n_actions - 1)] = 1.0
+        out[self.n_actions] = np.float32(min(self.run * self.hop_s, self.max_run_s) / self.max_run_s)
+        return out
+
+    def push(self, action: int) -> None:
+        """Advance by one frame in which the agent took ``action``."""
+        action = int(action)
+        self.run = 0 if action == 0 else (self.run + 1 if action == self.last else 1)
+        self.last = action
+
+
+def _with_own_action(choose: Callable[[np.ndarray, int], int], own: OwnActionState) -> Callable[[np.ndarray, int], int]:
+    """``choose`` on ``[partner features, own-action columns]``, advancing the own-action state."""
+
+    def wrapped(row: np.ndarray, frame: int) -> int:
+        a = int(choose(np.concatenate([np.asarray(row, dtype=np.float32), own.state()]), frame))
+        own.push(a)
+        return a
+
+    return wrapped
+
+
 def _row_td(ids: Mapping[str, torch.Tensor], obs: np.ndarray, frame: int, transform: Callable | None) -> TensorDict:
     x = torch.as_tensor(obs, dtype=torch.float32)[None]
     if transform is not None:
@@ -154,6 +209,7 @@ def ground_truth_value(
     feature_cfg: Any = None,
     observation_transform: Callable[[torch.Tensor], torch.Tensor] | None = None,
     hop_s: float = 0.025,
+    mdp_cfg: Any = None,
 ) -> dict[str, Any]:
     """True values, by simulator rollouts, of the evaluation policy, the greedy policy and the
     behaviour policy on a sample of the OPE windows.
@@ -172,6 +228,10 @@ def ground_truth_value(
         observation_transform: what turns raw features into the Q-function's input (e.g. the
             fold's ``normalizer.transform``); ``None`` = identity.
         hop_s: frame hop.
+        mdp_cfg: the ``MdpConfig`` the dataset was built with; needed (for
+            ``own_action_max_run_s``) when the observation carries own-action columns
+            (``mdp.own_action_state``): they are then rebuilt from the rollout's own actions
+            (:class:`OwnActionState`) and appended to the streamed partner features.
 
     Returns:
         ``value``/``se``/``se_mc`` (evaluation policy), ``greedy_value``/``greedy_se``,
@@ -200,6 +260,7 @@ def ground_truth_value(
     rng = np.random.default_rng(cfg.seed + 1)
     partners: dict[int, Any] = {}
     extractor = StreamingExtractor(feature_cfg)
+    own_cols = _own_action_columns(test_td, int(extractor.n_features), mdp_cfg)
     t0 = time.perf_counter()
     ev = np.zeros((len(pick), cfg.n_rollouts))
     greedy = np.zeros(len(pick))
@@ -222,7 +283,14 @@ def ground_truth_value(
         def q_row(obs: np.ndarray, frame: int) -> torch.Tensor:
             return q_fn(_row_td(ids, obs, frame, observation_transform)).detach().reshape(1, -1)
 
-        g_r, _, _ = rollout_rewards(partner, agent, start, T, lambda o, f: int(q_row(o, f).argmax()), extractor=extractor, **kw)
+        def with_own(choose: Callable[[np.ndarray, int], int]) -> Callable[[np.ndarray, int], int]:
+            if own_cols is None:
+                return choose
+            return _with_own_action(choose, OwnActionState(own_cols[row], hop_s=hop_s, max_run_s=mdp_cfg.own_action_max_run_s))
+
+        g_r, _, _ = rollout_rewards(
+            partner, agent, start, T, with_own(lambda o, f: int(q_row(o, f).argmax())), extractor=extractor, **kw
+        )
         greedy[j] = float(disc @ g_r)
         for m in range(cfg.n_rollouts):
             draw = np.random.default_rng([cfg.seed, j, m])  # reproducible per (window, rollout)
@@ -231,7 +299,7 @@ def ground_truth_value(
                 p = evaluation_policy_probs(q_row(o, f), greedy_prob)[0].numpy()
                 return int(draw.choice(p.size, p=p / p.sum()))
 
-            e_r, _, _ = rollout_rewards(partner, agent, start, T, sample, extractor=extractor, **kw)
+            e_r, _, _ = rollout_rewards(partner, agent, start, T, with_own(sample), extractor=extractor, **kw)
             ev[j, m] = float(disc @ e_r)
     del rng
     n = len(pick)
@@ -255,6 +323,31 @@ def ground_truth_value(
         "n_rollouts": int(cfg.n_rollouts),
         "seconds": time.perf_counter() - t0,
     }
+
+
+def _own_action_columns(test_td: TensorDictBase, n_features: int, mdp_cfg: Any) -> np.ndarray | None:
+    """The dataset's own-action columns ``[N, A + 1]`` if the observation carries them, else None."""
+    width = int(test_td.get(schema.OBSERVATION).shape[-1])
+    if width == n_features:
+        return None
+    if schema.OWN_ACTION_STATE not in test_td.keys():
+        raise ValueError(
+            f"ground_truth_value: observations have {width} columns but the streaming extractor gives "
+            f"{n_features} partner features, and test_td has no {schema.OWN_ACTION_STATE!r} key to explain "
+            "the extra columns (is feature_cfg the one the dataset was built with?)"
+        )
+    own = torch.as_tensor(test_td.get(schema.OWN_ACTION_STATE)).reshape(len(test_td), -1).double().numpy()
+    if width != n_features + own.shape[1]:
+        raise ValueError(
+            f"ground_truth_value: observations have {width} columns, expected {n_features} partner features "
+            f"+ {own.shape[1]} own-action columns = {n_features + own.shape[1]}"
+        )
+    if mdp_cfg is None or getattr(mdp_cfg, "own_action_max_run_s", None) is None:
+        raise ValueError(
+            "ground_truth_value: the observations carry own-action columns (mdp.own_action_state); "
+            "pass mdp_cfg= the MdpConfig the dataset was built with (its own_action_max_run_s)"
+        )
+    return own
 
 
 def estimator_errors(ope: Mapping[str, Mapping[str, Any]], truth: float, replicates: Mapping[str, torch.Tensor] | None = None) -> dict[str, dict[str, float]]:
