@@ -11,6 +11,7 @@ gives paired intervals for differences (:func:`paired_difference_ci`).
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import torch
@@ -62,8 +63,19 @@ def bootstrap_ci(stats: WindowStats, cfg: BootstrapConfig | None = None, counts:
     Returns:
         ``{estimator: {"value", "ci_low", "ci_high", "se", "n_invalid", "replicates"}}``;
         ``n_invalid`` counts replicates where the estimator is undefined (NaN).
+
+    Warns (``RuntimeWarning``) when fewer than ``cfg.min_dialogs`` dialogs have windows.
     """
     cfg = cfg or BootstrapConfig()
+    n_dialogs = int((stats.n > 0).sum())
+    if n_dialogs < cfg.min_dialogs:
+        warnings.warn(
+            f"bootstrap over only {n_dialogs} dialog(s) with windows (bootstrap.min_dialogs="
+            f"{cfg.min_dialogs}): resampling so few dialogs understates the spread; treat the "
+            "confidence intervals as unreliable",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     if counts is None:
         counts = dialog_resample_counts(stats.n.numel(), cfg.n_resamples, cfg.seed)
     point = estimates(stats)

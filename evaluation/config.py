@@ -93,11 +93,15 @@ class BootstrapConfig:
         n_resamples: bootstrap replicates.
         level: two-sided confidence level of the percentile interval.
         seed: generator seed of the resampling.
+        min_dialogs: below this many dialogs with windows, a warning says the interval is
+            unreliable (a dialog bootstrap over so few units understates the spread; a
+            5-fold leave-one-session-out test fold can hold as few as 2 dialogs).
     """
 
     n_resamples: int = 1000
     level: float = 0.95
     seed: int = 0
+    min_dialogs: int = 5
 
 
 @dataclass

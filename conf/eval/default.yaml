@@ -29,6 +29,7 @@ bootstrap:                 # CIs resampling whole dialogs
   n_resamples: 1000
   level: 0.95
   seed: 0
+  min_dialogs: 5             # fewer dialogs with windows -> warning: the CI is unreliable
 naturalness:               # backchannel durations (paper Table III)
   bin_width_s: 0.25
   max_duration_s: 10.0     # last regular bin edge; longer segments go to one overflow bin

@@ -280,6 +280,26 @@ def test_bootstrap_ci_resamples_whole_dialogs():
     assert (again["ci_low"], again["ci_high"]) == (wis["ci_low"], wis["ci_high"])
 
 
+def test_bootstrap_warns_below_min_dialogs():
+    import warnings
+
+    from evaluation.bootstrap import bootstrap_ci
+    from evaluation.config import BootstrapConfig
+
+    def stats_for(n_dialogs: int):
+        ep = torch.arange(n_dialogs).repeat_interleave(12)
+        fr = torch.arange(12).repeat(n_dialogs)
+        p = torch.full((12 * n_dialogs,), 0.5)
+        return window_statistics(ep.double(), p, p, make_windows(ep, fr, 4), 0.9)
+
+    cfg = BootstrapConfig(n_resamples=20)
+    with pytest.warns(RuntimeWarning, match="only 4 dialog"):
+        bootstrap_ci(stats_for(4), cfg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        bootstrap_ci(stats_for(5), cfg)  # 5 = cfg.min_dialogs: no warning
+
+
 def test_windowed_long_horizon_matches_pure_and_does_not_overflow():
     # Episode 0 is a "V" of log-ratios: 150 frames of ln 1.8 then ln 0.04 (= -3.2 nats each),
     # so C's detrended spread inside a chunk is far above 300 nats: chunks are halved and
