@@ -46,3 +46,27 @@ def test_golden_bellman_residual():
     # a terminal transition would drop the bootstrap term (never happens in a conversation)
     td.set(schema.TERMINATED, torch.tensor([[True], [False], [False]]))
     assert bellman_errors(_q, td, 0.5).get(schema.EVAL_TD_TARGET)[0, 0] == pytest.approx(1.0)
+
+
+def test_matches_algorithms_residual_stats():
+    # The training history's residual (algorithms.bellman.residual_stats) and the report's
+    # (evaluation.bellman_residual) must be the same number on the same network and tuples,
+    # through both evaluation paths (QFunction.q_and_next, and a plain callable + next view).
+    from algorithms.bellman import residual_stats
+    from algorithms.networks import GroupedQNetwork, QFunction, make_mlp
+
+    torch.manual_seed(0)
+    n, f = 7, 3
+    qf = QFunction(GroupedQNetwork(lambda: make_mlp(f, 2, hidden=(5,))), None, 2)
+    term = torch.zeros(n, 1, dtype=torch.bool)
+    term[3] = True
+    td = TensorDict({
+        schema.OBSERVATION: torch.randn(n, f), schema.ACTION: torch.randint(0, 2, (n,)),
+        schema.NEXT_OBSERVATION: torch.randn(n, f), schema.REWARD: torch.randn(n, 1),
+        schema.TERMINATED: term,
+    }, batch_size=[n])
+    want = residual_stats(qf, td, 0.9)["bellman_residual"]
+    assert want > 0
+    assert bellman_residual(qf.q_values, td, 0.9) == pytest.approx(want, rel=1e-6)
+    plain = lambda t: qf.net(t.get(schema.OBSERVATION), None)  # noqa: E731  no q_and_next: uses the next view
+    assert bellman_residual(plain, td, 0.9) == pytest.approx(want, rel=1e-6)
