@@ -42,7 +42,7 @@ from algorithms.networks import (GroupedQNetwork, QFunction, RecurrentQNetwork, 
 from algorithms.transitions import compact_transitions, validate_transitions
 from dyad.mdp import schema
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: batch-DQN replay is a tensor ring (format 1 held a torchrl ReplayBuffer)
 #: history fields that measure wall-clock time (not reproducible across runs)
 TIMING_KEYS = ("steps_per_s", "samples_per_s")
 
