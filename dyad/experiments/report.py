@@ -129,7 +129,9 @@ def render_markdown(results: RunResults, *, title: str = "dyad run report", figu
     lines.append("")
     ecols, erows = tables.estimator_table(results, OPE_ESTIMATORS)
     if erows:
-        lines += ["### All estimators", "", markdown_table(
+        lines += ["### All estimators", "", "V and CI over all folds; bias and RMSE over the folds that have a ground truth "
+                  "(`ground_truth_folds`). Per-decision and ordinary IS are unnormalised: over long windows their weights "
+                  "explode, which is why the paper uses step-wise WIS.", "", markdown_table(
             ["Technique", "estimator", "V", "95 % CI", "bias vs truth", "RMSE vs truth"],
             [[r["technique"], r["estimator"], pm(r["value"], r["value_std"]), f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]",
               fmt(r["bias"]), fmt(r["rmse"])] for r in erows]), ""]
