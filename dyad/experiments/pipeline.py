@@ -348,7 +348,8 @@ def _ground_truth(rc: RunConfig, qnet: Any, test: Any, ctx: Any, corpus: Any, ds
         transform = lambda x: torch.as_tensor(norm.transform(x), dtype=torch.float32)  # noqa: E731
     return ground_truth_value(qnet.q_values, test, ctx.windows, make_partner, rc.eval.ground_truth,
                               gamma=rc.eval.ope.gamma, greedy_prob=rc.eval.ope.greedy_prob, reward_cfg=rc.reward,
-                              feature_cfg=rc.features, observation_transform=transform, hop_s=hop_s)
+                              feature_cfg=rc.features, observation_transform=transform, hop_s=hop_s,
+                              mdp_cfg=rc.mdp)
 
 
 def _history_row(h: dict[str, Any]) -> dict[str, float]:
