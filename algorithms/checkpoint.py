@@ -10,11 +10,12 @@ killed while writing leaves the previous checkpoint intact.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from dyad.atomic import atomic_write
 
 CHECKPOINT_NAME = "checkpoint.pt"
 
@@ -30,20 +31,7 @@ def save_checkpoint(ckpt_dir: str | os.PathLike, state: dict[str, Any]) -> Path:
     Examples:
         >>> save_checkpoint(tmp_path, {"step": 3})                       # doctest: +SKIP
     """
-    path = checkpoint_path(ckpt_dir)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".checkpoint-", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(state, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(checkpoint_path(ckpt_dir), lambda f: torch.save(state, f))
 
 
 def load_checkpoint(ckpt_dir: str | os.PathLike) -> dict[str, Any] | None:
@@ -72,22 +60,11 @@ def save_qfunction(path: str | os.PathLike, result) -> Path:
         >>> save_qfunction("runs/fold0/qfunction.pt", result)           # doctest: +SKIP
         >>> qf = load_qfunction("runs/fold0/qfunction.pt")               # doctest: +SKIP
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     qf = result.qnet
     state = {"config": result.config.to_dict(), "policy": result.policy.to_dict(),
              "in_features": _in_features(qf.net), "n_actions": qf.n_actions,
              "group_key": qf.group_key, "state_dict": qf.net.state_dict()}
-    fd, tmp = tempfile.mkstemp(prefix=".qfunction-", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(state, f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, lambda f: torch.save(state, f))
 
 
 def load_qfunction(path: str | os.PathLike):

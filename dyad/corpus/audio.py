@@ -14,15 +14,14 @@ Examples:
 
 from __future__ import annotations
 
-import os
 import struct
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import soundfile as sf
 
+from dyad.atomic import atomic_path
 from dyad.corpus.errors import AudioError
 from dyad.corpus.model import SAMPLE_RATE, AudioChannel
 
@@ -219,15 +218,6 @@ def write_wav(path: str | Path, samples: np.ndarray, rate: int = SAMPLE_RATE) ->
     if x.ndim not in (1, 2):
         raise ValueError(f"{p}: samples must be (n,) or (n, channels), got shape {x.shape}")
     x = np.clip(x, -1.0, 1.0)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    os.close(fd)
-    try:
+    with atomic_path(p) as tmp:
         sf.write(tmp, x, int(rate), subtype="PCM_16", format="WAV")
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
     return p

@@ -15,10 +15,10 @@ import json
 import logging
 import os
 import pickle
-import tempfile
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+from dyad.atomic import atomic_write
 from dyad.corpus.model import Corpus
 
 log = logging.getLogger("dyad.corpus")
@@ -99,16 +99,6 @@ def cached_corpus(
             log.warning("corpus cache %s unreadable (%s); reading the corpus afresh", path, exc)
     corpus = build()
     folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(corpus, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    atomic_write(path, lambda f: pickle.dump(corpus, f, protocol=pickle.HIGHEST_PROTOCOL))
     corpus.provenance["cache"] = {"path": str(path), "hit": False}
     return corpus

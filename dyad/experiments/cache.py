@@ -35,6 +35,8 @@ from typing import Any, Callable, Iterator, TypeVar
 
 from filelock import FileLock
 
+from dyad import atomic
+
 T = TypeVar("T")
 
 #: Name of the marker written inside a directory artifact once it is complete.
@@ -196,21 +198,15 @@ class ArtifactCache:
             if final.is_file():
                 return load(final)
             value = compute()
-            fd, tmp_name = tempfile.mkstemp(prefix=f".tmp-{key}-", suffix=suffix, dir=self.dir(kind))
-            os.close(fd)
-            tmp = Path(tmp_name)
-            try:
+            with atomic.atomic_path(final, suffix=suffix) as tmp:
                 save(value, tmp)
-                os.replace(tmp, final)
-            except BaseException:
-                tmp.unlink(missing_ok=True)
-                raise
         return value
 
     def _remove_stale(self, kind: str, key: str) -> None:
         # Called with the lock held: leftovers of a build that died are ours to clean.
         d = self.dir(kind)
-        for p in d.glob(f".tmp-{key}-*"):
+        # ".tmp-<key>-*" are folder builds; ".<key><suffix>.*" are file writes (dyad.atomic)
+        for p in [*d.glob(f".tmp-{key}-*"), *d.glob(f".{key}.*")]:
             if p.is_dir():
                 shutil.rmtree(p, ignore_errors=True)
             else:
@@ -226,18 +222,7 @@ def _write_json_atomic(path: Path, data: Any) -> None:
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` to ``path`` via a temp file in the same directory and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic.write_text_atomic(path, text)
 
 
 def write_json_atomic(path: str | os.PathLike[str], data: Any) -> None:

@@ -6,15 +6,14 @@ import hashlib
 import json
 import os
 import re
-import uuid
 from dataclasses import asdict
 from pathlib import Path
-from typing import BinaryIO, Callable
 
 import librosa
 import numpy as np
 import scipy
 
+from dyad.atomic import atomic_write
 from dyad.corpus.model import SAMPLE_RATE, Dialog
 from dyad.features.batch import extract_features
 from dyad.features.config import FeatureConfig, config_hash
@@ -74,36 +73,6 @@ def cache_path(dialog: Dialog, speaker_index: int, cfg: FeatureConfig, cache_dir
     return Path(cache_dir) / f"features-{cache_key(cfg)}" / name
 
 
-def _fsync_dir(folder: Path) -> None:
-    """Make a rename in ``folder`` durable (best effort: not every OS can open a folder)."""
-    try:
-        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _write_atomic(path: Path, write: Callable[[BinaryIO], object]) -> None:
-    """``write(fh)`` into a temporary file next to ``path``, fsync, rename over ``path``,
-    fsync the folder. A crash leaves either the old file or the new one, never a part."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def _write_metadata(folder: Path, cfg: FeatureConfig) -> None:
     """``meta.json`` of a cache folder: what made its files (for people; the key decides)."""
     meta = folder / "meta.json"
@@ -116,7 +85,7 @@ def _write_metadata(folder: Path, cfg: FeatureConfig) -> None:
         "feature_names": feature_names(cfg),
     }
     blob = (json.dumps(content, indent=1, sort_keys=True) + "\n").encode()
-    _write_atomic(meta, lambda fh: fh.write(blob))
+    atomic_write(meta, lambda fh: fh.write(blob))
 
 
 def channel_samples(dialog: Dialog, speaker_index: int, cfg: FeatureConfig) -> np.ndarray:
@@ -181,5 +150,5 @@ def cached_features(
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         _write_metadata(path.parent, cfg)
-        _write_atomic(path, lambda fh: np.save(fh, feats, allow_pickle=False))
+        atomic_write(path, lambda fh: np.save(fh, feats, allow_pickle=False))
     return feats

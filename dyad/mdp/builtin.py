@@ -13,12 +13,12 @@ import functools
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from dyad.atomic import atomic_write
 from dyad.mdp.tuples import DialogArrays
 
 #: Length of the built-in dialog in seconds.
@@ -70,16 +70,8 @@ def builtin_dialog() -> BuiltinDialog:
         except (OSError, KeyError, ValueError):
             pass  # unreadable cache: recompute it
     arrays = _compute(feats, reward, space)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, features_0=arrays.features[0], features_1=arrays.features[1],
-                     actions=arrays.actions, rewards=arrays.rewards)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda fh: np.savez(fh, features_0=arrays.features[0], features_1=arrays.features[1],
+                                          actions=arrays.actions, rewards=arrays.rewards))
     return BuiltinDialog(arrays, tuple(space.action_names), names)
 
 

@@ -27,8 +27,6 @@ pass and cached next to it) over the training sessions, so no fold needs its own
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -37,6 +35,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 
+from dyad.atomic import write_json_atomic
 from dyad.features import Standardizer
 from dyad.mdp import schema
 from dyad.mdp.config import VIEW_KINDS
@@ -326,10 +325,7 @@ def session_stats(ds: DyadDataset) -> dict[str, dict[str, Any]]:
     obs = ds.td.get(schema.OBSERVATION)
     stats = {s: fit_normalizer([obs[ds.session_rows(s)]]).state_dict() for s in ds.sessions}
     try:
-        fd, tmp = tempfile.mkstemp(dir=ds.path, suffix=".json.tmp")
-        with os.fdopen(fd, "w") as fh:
-            json.dump({"config_hash": ds.meta["config_hash"], "sessions": stats}, fh)
-        os.replace(tmp, path)
+        write_json_atomic(path, {"config_hash": ds.meta["config_hash"], "sessions": stats})
     except OSError:  # a read-only dataset: keep the statistics in memory only
         pass
     return stats

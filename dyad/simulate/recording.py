@@ -15,8 +15,6 @@ Examples:
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -24,6 +22,7 @@ from typing import Callable
 
 import numpy as np
 
+from dyad.atomic import atomic_path
 from dyad.corpus.model import Event, Turn
 from dyad.simulate.config import BACKCHANNEL_TYPES, SimConfig, sim_config_from
 from dyad.simulate.model import CONTROL_FIELDS, DyadModel, frame_time, pseudo_text
@@ -127,9 +126,7 @@ class Recording:
             # laughable-cue times (s) per speaker, for reports that mark them on timelines
             "cue_times_0": self.laughable_cues(0) * self.hop, "cue_times_1": self.laughable_cues(1) * self.hop,
         }
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-        os.close(fd)
-        try:
+        with atomic_path(p) as tmp:
             # np.savez stamps each member with the current time; a fixed stamp keeps the same
             # seed's corpus byte-identical.
             with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -138,10 +135,6 @@ class Recording:
                     info.compress_type = zipfile.ZIP_DEFLATED
                     with zf.open(info, "w", force_zip64=True) as f:
                         np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
-            os.replace(tmp, p)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
         return p
 
     @classmethod

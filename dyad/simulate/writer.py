@@ -38,6 +38,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from dyad.atomic import atomic_path
 from dyad.simulate.config import SimConfig, sim_config_from
 from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
 from dyad.simulate.synthesis import to_pcm16
@@ -189,15 +190,8 @@ def _write_wav(path: Path, audio: np.ndarray) -> None:
     """
     import soundfile as sf
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         sf.write(tmp, to_pcm16(audio).T, 16000, subtype="PCM_16", format="WAV")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # ---------------------------------------------------------------- generic layout

@@ -1,0 +1,42 @@
+"""dyad.atomic: a failed write leaves the old file and no temporary behind."""
+from __future__ import annotations
+
+import pytest
+
+from dyad.atomic import atomic_path, atomic_write, write_json_atomic, write_text_atomic
+
+
+def test_publish_and_overwrite(tmp_path):
+    p = tmp_path / "sub" / "a.txt"
+    write_text_atomic(p, "one")
+    write_text_atomic(p, "two")
+    assert p.read_text() == "two"
+    assert sorted(x.name for x in p.parent.iterdir()) == ["a.txt"]
+
+
+def test_failed_write_keeps_old_file_and_no_temp(tmp_path):
+    p = tmp_path / "a.bin"
+    p.write_bytes(b"old")
+
+    def boom(fh):
+        fh.write(b"half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        atomic_write(p, boom)
+    assert p.read_bytes() == b"old"
+    assert [x.name for x in tmp_path.iterdir()] == ["a.bin"]
+
+    with pytest.raises(KeyError):
+        with atomic_path(p, suffix=".wav") as tmp:
+            tmp.write_bytes(b"partial")
+            raise KeyError("x")
+    assert p.read_bytes() == b"old"
+    assert [x.name for x in tmp_path.iterdir()] == ["a.bin"]
+
+
+def test_json_roundtrip(tmp_path):
+    import json
+
+    p = write_json_atomic(tmp_path / "x.json", {"a": [1, 2]}, indent=1)
+    assert json.loads(p.read_text()) == {"a": [1, 2]}
