@@ -27,16 +27,94 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import importlib.util
+import os
+import sys
 from dataclasses import dataclass, field
+from types import ModuleType
 from typing import Any, Callable, Optional, Sequence
 
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 
-def _optional_schema(module: str, name: str) -> Any:
-    """Import a stage's config dataclass; ``None`` while that stage is not installed."""
+#: Config modules loaded without their package's ``__init__`` (see :func:`light_import`).
+_LIGHT_LOADED: list[str] = []
+
+
+def light_import(module: str) -> ModuleType:
+    """Import ``pkg.config`` without running ``pkg/__init__.py`` when ``pkg`` is not imported yet.
+
+    The stage packages' ``__init__`` re-export their heavy parts (``algorithms`` imports
+    torch, torchrl and tensordict: ~7 s CPU), but their ``config.py`` modules are plain
+    dataclasses. Loading only those keeps ``dyad run`` able to compose and validate a config
+    (and reject a bad override) in well under a second; the package is imported normally
+    later, and ``from pkg.config import X`` then finds this same module in ``sys.modules``
+    (so the classes are the same objects). :func:`bind_light_modules` sets the ``pkg.config``
+    attribute on the package once it is imported.
+
+    Args:
+        module: dotted module name, e.g. ``"algorithms.config"``.
+
+    Raises:
+        ModuleNotFoundError: the module does not exist.
+    """
+    if module in sys.modules:
+        return sys.modules[module]
+    parent, _, child = module.rpartition(".")
+    if not parent or parent in sys.modules:
+        return importlib.import_module(module)
+    grand = parent.rpartition(".")[0]
+    if grand:
+        light_import_package_parent(grand)
+    spec = importlib.util.find_spec(parent)
+    if spec is None or not spec.submodule_search_locations:
+        raise ModuleNotFoundError(f"No module named {parent!r}", name=parent)
+    path = None
+    for loc in spec.submodule_search_locations:
+        candidate = os.path.join(loc, f"{child}.py")
+        if os.path.isfile(candidate):
+            path = candidate
+            break
+    if path is None:
+        raise ModuleNotFoundError(f"No module named {module!r}", name=module)
+    mspec = importlib.util.spec_from_file_location(module, path)
+    assert mspec is not None and mspec.loader is not None
+    mod = importlib.util.module_from_spec(mspec)
+    sys.modules[module] = mod
     try:
-        return getattr(importlib.import_module(module), name)
+        mspec.loader.exec_module(mod)
+    except ImportError:
+        # the config module imports a sibling, whose package __init__ imports this module back
+        # (a cycle only the normal order resolves): import the package the normal way
+        sys.modules.pop(module, None)
+        return importlib.import_module(module)
+    except BaseException:
+        sys.modules.pop(module, None)
+        raise
+    _LIGHT_LOADED.append(module)
+    return mod
+
+
+def light_import_package_parent(package: str) -> None:
+    """Import the grand-parent package of a light module (``dyad`` for ``dyad.features.config``)."""
+    if package not in sys.modules:
+        importlib.import_module(package)
+
+
+def bind_light_modules() -> None:
+    """Set ``pkg.config`` on every package imported since its config module was light-loaded."""
+    for module in _LIGHT_LOADED:
+        parent, _, child = module.rpartition(".")
+        pkg = sys.modules.get(parent)
+        if pkg is not None and not hasattr(pkg, child):
+            setattr(pkg, child, sys.modules[module])
+
+
+def _optional_schema(module: str, name: str) -> Any:
+    """Import a stage's config dataclass (light: see :func:`light_import`); ``None`` while
+    that stage is not installed."""
+    try:
+        return getattr(light_import(module), name)
     except (ModuleNotFoundError, AttributeError):
         return None
 
@@ -226,7 +304,52 @@ def to_run_config(cfg: DictConfig) -> RunConfig:
     baselines = {name: _instantiate(f"baselines.{name}", AlgorithmConfig, node) for name, node in (cfg.get("baselines") or {}).items()}
     rest = {f.name: OmegaConf.to_container(cfg[f.name], resolve=True) if OmegaConf.is_config(cfg[f.name]) else cfg[f.name]
             for f in dataclasses.fields(RunConfig) if f.name not in GROUP_SCHEMAS and f.name not in ("corpus", "baselines")}
-    return RunConfig(corpus=corpus, baselines=baselines, **groups, **rest)
+    rc = RunConfig(corpus=corpus, baselines=baselines, **groups, **rest)
+    check_job_settings(rc)
+    return rc
+
+
+def _fold_list(key: str, value: Any, n_folds: int) -> list[int]:
+    folds = list(value)
+    bad = [k for k in folds if not 0 <= int(k) < n_folds]
+    if bad:
+        raise ConfigError(f"{key}={folds}: fold indices must be in [0, {n_folds}) (mdp.n_folds={n_folds}); bad: {bad}")
+    if len(set(folds)) != len(folds):
+        raise ConfigError(f"{key}={folds}: a fold is listed twice")
+    return folds
+
+
+def check_job_settings(rc: RunConfig) -> None:
+    """The job-level checks that need no data: fold indices, sizes, thread counts.
+
+    Everything that can be checked from the config alone is checked here, before the corpus
+    is read, so a typo costs a second, not a dataset build.
+
+    Raises:
+        ConfigError: naming the key.
+    """
+    n_folds = int(getattr(rc.mdp, "n_folds", 5) if not isinstance(rc.mdp, dict) else rc.mdp.get("n_folds", 5))
+    if n_folds < 2:
+        raise ConfigError(f"mdp.n_folds={n_folds}: leave-one-session-out needs at least 2 folds")
+    if rc.folds is not None:
+        if not list(rc.folds):
+            raise ConfigError("folds=[]: no fold to run (null runs all mdp.n_folds folds)")
+        _fold_list("folds", rc.folds, n_folds)
+    if rc.ground_truth_folds is not None:
+        _fold_list("ground_truth_folds", rc.ground_truth_folds, n_folds)
+    if not 0 <= int(rc.timeline_fold) < n_folds:
+        raise ConfigError(f"timeline_fold={rc.timeline_fold}: must be in [0, {n_folds}) (mdp.n_folds={n_folds})")
+    if not float(rc.timeline_seconds) > 0:
+        raise ConfigError(f"timeline_seconds={rc.timeline_seconds}: must be > 0")
+    if rc.torch_threads is not None and int(rc.torch_threads) < 1:
+        raise ConfigError(f"torch_threads={rc.torch_threads}: must be >= 1 (or null for torch's default)")
+    if rc.seed < 0:
+        raise ConfigError(f"seed={rc.seed}: must be >= 0")
+    corpus = rc.corpus
+    if corpus is not None and corpus.get("reader") == "simulated" and corpus.get("sessions") is not None:
+        if int(corpus.sessions) < n_folds:
+            raise ConfigError(f"corpus.sessions={corpus.sessions}: leave-one-session-out with mdp.n_folds={n_folds} "
+                              f"needs at least {n_folds} sessions")
 
 
 def _instantiate(group: str, schema: Any, node: Any) -> Any:
@@ -276,6 +399,7 @@ def algorithms_to_train(cfg: RunConfig, *, algorithm_on_command_line: bool = Fal
 __all__: list[str] = [
     "RunConfig", "ConfigError", "register_configs", "register_corpus_schema", "validate_corpus", "to_run_config",
     "compose_run_config", "algorithms_to_train", "import_plugins", "GROUP_SCHEMAS", "CORPUS_SCHEMAS",
+    "check_job_settings", "light_import", "bind_light_modules",
 ]
 
 _: Callable[..., Any] = register_configs  # keep a reference for linters

@@ -26,26 +26,39 @@ def _override_key(override: str) -> str:
 
 @hydra.main(version_base="1.3", config_path="pkg://dyad.conf", config_name="run")
 def main(cfg: DictConfig) -> float | None:
-    """Run one job; returns the primary algorithm's mean test Bellman residual (for sweepers)."""
+    """Run one job; returns the primary algorithm's mean test Bellman residual (for sweepers).
+
+    Before the pipeline (and torch) is imported, the config is validated
+    (:func:`dyad.config.to_run_config`: every stage's value checks, fold indices) and the run
+    directory is checked for a finished job, so a bad override or a refused rerun costs well
+    under a second.
+    """
     from pathlib import Path
 
     from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
 
-    from dyad.config import ConfigError
-    from dyad.experiments.pipeline import JobExists, run_experiment
+    from dyad.config import ConfigError, to_run_config
+    from dyad.experiments.rundir import JobExists, guard_run_dir, refuse_rerun
 
     hc = HydraConfig.get()
-    on_cli = any(_override_key(o) == "algorithm" for o in hc.overrides.task)
+    run_dir = Path(hc.runtime.output_dir)
+    overrides = list(hc.overrides.task)
+    on_cli = any(_override_key(o) == "algorithm" for o in overrides)
+    multirun = hc.mode == RunMode.MULTIRUN
     try:
-        return run_experiment(cfg, Path(hc.runtime.output_dir), algorithm_on_command_line=on_cli)
+        rc = to_run_config(cfg)
+        guard_run_dir(run_dir, rc.overwrite)
+        from dyad.experiments.pipeline import run_experiment
+
+        return run_experiment(cfg, run_dir, algorithm_on_command_line=on_cli, overrides=overrides)
     except ConfigError as exc:
         print(f"dyad run: invalid config: {exc}", file=sys.stderr)
         sys.exit(2)
     except JobExists as exc:
-        from hydra.types import RunMode
-
-        if hc.mode == RunMode.MULTIRUN:  # a rerun sweep skips its finished jobs, never overwrites them
-            print(f"dyad run: skipping finished job {hc.runtime.output_dir}", file=sys.stderr)
+        refuse_rerun(run_dir)  # Hydra rewrote .hydra/*.yaml before we ran: put the finished job's back
+        if multirun:  # a rerun sweep skips its finished jobs, never overwrites them
+            print(f"dyad run: skipping finished job {run_dir}", file=sys.stderr)
             return None
         print(f"dyad run: {exc}", file=sys.stderr)
         sys.exit(3)

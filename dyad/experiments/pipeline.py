@@ -36,39 +36,17 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from dyad.config import ConfigError, RunConfig, algorithms_to_train, to_run_config
-from dyad.experiments.cache import ArtifactCache, config_hash, write_json_atomic
+from dyad.config import ConfigError, RunConfig, algorithms_to_train, bind_light_modules, to_run_config
+from dyad.experiments.cache import ArtifactCache, config_hash, to_plain, write_json_atomic
 from dyad.experiments.results import BEHAVIOUR, HUMAN, METRIC_BELLMAN, FoldResult, RunResults
+from dyad.experiments.rundir import CHECKPOINT_DIR, DONE_FILE, FOLDS_DIR, JobExists, done_record, guard_run_dir
 from dyad.mdp import schema
 
 log = logging.getLogger(__name__)
+bind_light_modules()
 
-DONE_FILE = "DONE.json"
-FOLDS_DIR = "folds"
-CHECKPOINT_DIR = "checkpoints"
-
-
-class JobExists(RuntimeError):
-    """The run directory holds a finished job and ``overwrite`` is false."""
-
-
-# ------------------------------------------------------------------------------------------
-# run directory guard
-
-
-def guard_run_dir(run_dir: Path, overwrite: bool) -> None:
-    """Refuse to overwrite a finished job; with ``overwrite`` clear its previous results."""
-    done = run_dir / DONE_FILE
-    if done.is_file():
-        if not overwrite:
-            raise JobExists(
-                f"{run_dir} holds a finished job ({DONE_FILE} present): its results are kept. "
-                "Pass overwrite=true to rerun it there, or choose another hydra.run.dir."
-            )
-        log.warning("overwrite=true: removing the previous results in %s", run_dir)
-        for name in (FOLDS_DIR, CHECKPOINT_DIR):
-            shutil.rmtree(run_dir / name, ignore_errors=True)
-        done.unlink()
+#: Algorithm fields that do not change a fold's numbers (left out of the fold's config hash).
+_ALGO_BOOKKEEPING = ("progress", "log_dir", "logger", "resume", "checkpoint_every_steps")
 
 
 @contextmanager
@@ -168,7 +146,8 @@ def standardised(td: Any, norm: Any) -> Any:
 # the job
 
 
-def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command_line: bool = False) -> float | None:
+def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command_line: bool = False,
+                   overrides: list[str] | None = None) -> float | None:
     """Run one ``dyad run`` job into ``run_dir``; returns the primary algorithm's mean test Bellman residual.
 
     Args:
@@ -176,6 +155,8 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         run_dir: the job's output directory (Hydra's ``runtime.output_dir``).
         algorithm_on_command_line: ``algorithm=...`` was an override (decides whether the
             baselines are trained when ``train_baselines`` is null).
+        overrides: the job's command-line overrides, kept in ``DONE.json`` and the results
+            (``dyad report`` groups a sweep's jobs by them).
 
     Raises:
         ConfigError: an invalid config (before any work).
@@ -195,6 +176,7 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
 
     with stage(timings, "corpus"):
         corpus, corpus_info = load_corpus(rc, cache, progress=rc.progress)
+    corpus_info["skipped"] = report_skips(corpus)
     with cache.lock("datasets", config_hash(corpus_info, rc.features, rc.reward, rc.action_space)):
         with stage(timings, "features"):
             extract_features(rc, corpus, cache, progress=rc.progress)
@@ -210,14 +192,12 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     hop_s = float(getattr(rc.features, "hop_s", 0.025))
     dataset_hash = ds.meta.get("config_hash", "")
     n_folds = int(rc.mdp.n_folds)
-    folds = list(rc.folds) if rc.folds is not None else list(range(n_folds))
-    bad = [k for k in folds if not 0 <= k < n_folds]
-    if bad:
-        raise ConfigError(f"folds={folds}: fold indices must be in [0, {n_folds}) (mdp.n_folds={n_folds})")
+    folds = list(rc.folds) if rc.folds is not None else list(range(n_folds))  # checked by to_run_config
 
     results = RunResults(meta={
         "name": rc.name, "seed": rc.seed, "action_names": action_names, "ope_horizon": rc.eval.ope.horizon,
         "algorithms": list(algos), "folds": folds, "corpus": corpus_info, "dataset": _dataset_summary(ds),
+        "overrides": list(overrides) if overrides is not None else None,
     })
     from dyad.experiments.evaluate import (behaviour_metrics, file_ground_truth, file_policy_result, greedy_actions,
                                            human_durations)
@@ -228,7 +208,13 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         rc.eval, behaviour=dataclasses.replace(rc.eval.behaviour, cache_dir=str(cache.dir("behaviour_index"))))
     fold_dir = run_dir / FOLDS_DIR
     units = [(k, name) for k in folds for name in algos]
-    bar = _bar(total=len(units), desc="train+evaluate (algorithm x fold)", disable=not rc.progress)
+    gt_folds = [k for k in folds if simulated and (rc.ground_truth_folds is None or k in rc.ground_truth_folds)]
+    results.meta["ground_truth_folds"] = gt_folds
+    # one bar per stage (position keeps them on separate lines while they advance together)
+    bar = _bar(total=len(units), desc="train+evaluate (algorithm x fold)", disable=not rc.progress, position=0)
+    beh_bar = _bar(total=len(folds), desc="behaviour policy (folds)", disable=not rc.progress, position=1)
+    gt_bar = _bar(total=len(gt_folds) * len(algos), desc="ground truth (algorithm x fold)",
+                  disable=not rc.progress or not gt_folds, position=2)
     timeline_fold = rc.timeline_fold if rc.timeline_fold in folds else folds[0]
     for k in folds:
         with stage(timings, "folds"):
@@ -244,23 +230,25 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         greedy_by_algo: dict[str, torch.Tensor] = {}
         for name, algo_cfg in algos.items():
             saved = fold_dir / name / f"fold_{k}.json"
-            if saved.is_file():  # finished by an earlier, interrupted run of this job
-                results.add(FoldResult.from_dict(json.loads(saved.read_text())))
+            ckpt = run_dir / CHECKPOINT_DIR / name / f"fold_{k}"
+            fold_key = fold_config_hash(rc, algo_cfg, k, dataset_hash=dataset_hash, ground_truth=k in gt_folds)
+            done = load_fold_result(saved, fold_key, ckpt)
+            if done is not None:  # finished by an earlier, interrupted run of this job with this config
+                results.add(done)
                 bar.update(1)
+                gt_bar.update(int(k in gt_folds))
                 continue
             t0 = time.perf_counter()
             if train is None:
                 train = standardised(fold.train, norm)
             if ctx is None:
                 with stage(timings, "behaviour policy"):
-                    from evaluation.evaluate import prepare_fold
-
-                    ctx = prepare_fold(train, test, n_actions, eval_cfg)
+                    ctx = fit_behaviour(cache, train, test, n_actions, eval_cfg, dataset_hash=dataset_hash, fold=k)
+                beh_bar.update(1)
             with stage(timings, f"train {name}"):
                 from algorithms.train import train as train_algorithm
 
                 set_threads(rc)
-                ckpt = run_dir / CHECKPOINT_DIR / name / f"fold_{k}"
                 if not rc.progress and getattr(algo_cfg, "progress", False):
                     algo_cfg = dataclasses.replace(algo_cfg, progress=False)  # progress=false silences every bar
                 res = train_algorithm(train, algo_cfg, rc.policy, n_actions=n_actions, eval_td=test,
@@ -275,7 +263,7 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
                 result, eval_td = evaluate_policy(res.qnet.q_values, ctx, eval_cfg, action_names=action_names,
                                                   hop_s=hop_s, action_space=action_space)
                 file_policy_result(fr, result)
-            if simulated and (rc.ground_truth_folds is None or k in rc.ground_truth_folds):
+            if k in gt_folds:
                 with stage(timings, f"ground truth {name}"):
                     gt = _ground_truth(rc, res.qnet, test, ctx, corpus, ds, norm, action_names, hop_s)
                     if gt:
@@ -283,10 +271,14 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
             if res.history and "train_bellman_residual" in res.history[-1]:
                 fr.metrics["bellman_residual_train"] = float(res.history[-1]["train_bellman_residual"])
             fr.seconds = time.perf_counter() - t0
+            fr.config_hash = fold_key
             greedy_by_algo[name] = greedy_actions(eval_td)
             write_json_atomic(saved, fr.to_dict())
             results.add(fr)
             bar.update(1)
+            gt_bar.update(int(k in gt_folds))
+        if ctx is None:
+            beh_bar.update(1)  # every algorithm of this fold was already done
         first = next((f for f in results.of(next(iter(algos))) if f.fold == k), None)
         beh = FoldResult(algorithm=BEHAVIOUR, fold=k, test_session=fold.test_session, seed=rc.seed)
         beh.metrics = behaviour_metrics(first.metrics if first else {}, ctx.behaviour_report if ctx else None)
@@ -301,7 +293,8 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
                 write_json_atomic(tl_path, results.timeline)
             else:
                 results.timeline = json.loads(tl_path.read_text())
-    bar.close()
+    for b in (bar, beh_bar, gt_bar):
+        b.close()
 
     with stage(timings, "report"):
         from dyad.experiments.report import write_report
@@ -313,10 +306,86 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
             "algorithms": ", ".join(algos), "policy": getattr(rc.policy, "kind", "?"), "folds": len(folds), "seed": rc.seed,
         }
         write_report(results, run_dir, config=cfg, title=f"dyad run report: {rc.name}", config_summary=results.meta["summary"])
-    write_json_atomic(run_dir / DONE_FILE, {"finished_at": time.time(), "seconds": time.perf_counter() - t_start})
+    # last: DONE.json also keeps the job's overrides and .hydra files (see dyad.experiments.rundir)
+    write_json_atomic(run_dir / DONE_FILE, done_record(run_dir, overrides=overrides, seconds=time.perf_counter() - t_start))
     primary = next(iter(algos))
     vals = results.values(primary, METRIC_BELLMAN)
     return float(np.mean(vals)) if vals else None
+
+
+def fold_config_hash(rc: RunConfig, algo_cfg: Any, fold: int, *, dataset_hash: str, ground_truth: bool) -> str:
+    """Hash of everything that determines one (algorithm, fold) result file.
+
+    Stored in ``folds/<algorithm>/fold_<k>.json``; a resumed job reuses a fold file only if
+    its hash matches, so changing, say, ``algorithm.lr`` and rerunning an interrupted job in
+    the same directory recomputes the fold instead of mixing two configs in one report.
+    Bookkeeping (progress bars, log and checkpoint cadence, the cache location) is left out.
+    """
+    algo = {k: v for k, v in to_plain(algo_cfg).items() if k not in _ALGO_BOOKKEEPING}
+    ev = to_plain(rc.eval)
+    ev.get("behaviour", {}).pop("cache_dir", None)
+    if not ground_truth:
+        ev.pop("ground_truth", None)
+    return config_hash(dataset_hash, fold, algo, rc.policy, ev, rc.mdp, rc.seed, ground_truth)
+
+
+def load_fold_result(saved: Path, fold_key: str, ckpt_dir: Path) -> FoldResult | None:
+    """The finished (algorithm, fold) of an interrupted run, if it was made by this config.
+
+    A fold file (or checkpoint) made by another config is removed with a warning, and the fold
+    is recomputed.
+    """
+    if not saved.is_file():
+        return None
+    try:
+        fr = FoldResult.from_dict(json.loads(saved.read_text()))
+    except (ValueError, TypeError) as exc:
+        log.warning("%s is unreadable (%s): recomputing this fold", saved, exc)
+        fr = None
+    if fr is not None and fr.config_hash == fold_key:
+        return fr
+    if fr is not None:
+        log.warning("%s was made by another config (hash %s, this job %s): recomputing this fold",
+                    saved, fr.config_hash or "none", fold_key)
+    saved.unlink(missing_ok=True)
+    shutil.rmtree(ckpt_dir, ignore_errors=True)  # its checkpoint belongs to the same other config
+    return None
+
+
+def fit_behaviour(cache: ArtifactCache, train: Any, test: Any, n_actions: int, eval_cfg: Any, *,
+                  dataset_hash: str, fold: int) -> Any:
+    """``evaluation.evaluate.prepare_fold`` under the behaviour-index build lock.
+
+    The nearest-neighbour index (pynndescent above ``behaviour.exact_threshold`` training
+    states) is cached by ``evaluation.behaviour``; the lock makes the first of several
+    parallel jobs on the same fold build it while the others wait and then load it, instead
+    of every job building it at once. Below the threshold nothing is cached and no lock is
+    taken (exact search is cheap and needs no coordination).
+    """
+    from evaluation.evaluate import prepare_fold
+
+    bcfg = eval_cfg.behaviour
+    n_train = int(train.batch_size[0])
+    if bcfg.cache_dir is None or n_train < int(bcfg.exact_threshold):
+        return prepare_fold(train, test, n_actions, eval_cfg)
+    fields = {f: getattr(bcfg, f, None) for f in ("standardise", "std_floor", "n_neighbors", "n_trees", "low_memory", "seed")}
+    key = config_hash("behaviour_index", dataset_hash, fold, n_train, fields)
+    with cache.lock("behaviour_index", key):
+        return prepare_fold(train, test, n_actions, eval_cfg)
+
+
+def report_skips(corpus: Any) -> dict[str, Any]:
+    """Log the corpus reader's counted skips; return their count and the first few (for the report)."""
+    skipped = list(getattr(corpus, "skipped", []) or [])
+    warnings = list(getattr(corpus, "warnings", []) or [])
+    if skipped:
+        log.warning("corpus: %d item(s) skipped while reading (first: %s); `dyad inspect` lists them all",
+                    len(skipped), "; ".join(str(x) for x in skipped[:3]))
+    else:
+        log.info("corpus: nothing skipped while reading")
+    if warnings:
+        log.info("corpus: %d repair(s) while reading (first: %s)", len(warnings), "; ".join(str(x) for x in warnings[:3]))
+    return {"count": len(skipped), "first": [str(x) for x in skipped[:10]], "warnings": len(warnings)}
 
 
 def set_threads(rc: RunConfig) -> None:

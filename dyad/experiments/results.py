@@ -67,6 +67,8 @@ class FoldResult:
         durations: backchannel type -> durations (s) of the contiguous segments this policy
             produces on the test states (the human's for ``human``).
         seconds: wall time of the fold for this algorithm.
+        config_hash: hash of the config that produced this result (``fold_config_hash`` in
+            the pipeline); a resumed job reuses a saved fold only when it matches.
     """
 
     algorithm: str
@@ -77,6 +79,7 @@ class FoldResult:
     history: list[dict[str, float]] = field(default_factory=list)
     durations: dict[str, list[float]] = field(default_factory=dict)
     seconds: float = 0.0
+    config_hash: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return _finite_or_none(asdict(self))
