@@ -7,7 +7,8 @@ cache_dir: .cache/dyad/mdp
 n_folds: 5
 normalize: true
 normalize_eps: 1.0e-06
-view: pooled                     # pooled | role | speaker
+view: pooled                     # pooled | role | speaker (role/speaker: policy=asymmetric, group_key=<view>)
+view_key: null                   # train/evaluate one group of the view only, e.g. F (with view: role)
 env_mode: replay                 # replay | simulated
 env_max_steps: null
 collector_frames_per_batch: 65536

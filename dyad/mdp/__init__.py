@@ -4,7 +4,7 @@ Public API::
 
     from dyad.mdp import (MdpConfig, DialogArrays, build_dataset, build_dataset_from_arrays,
                           DyadDataset, loso_fold, Fold, view, views, DyadParallelEnv,
-                          OfflineCollector, schema)
+                          OfflineCollector, DatasetCollector, collect_fold, FoldData, schema)
 
 See ``docs/schema.md``.
 """
@@ -19,14 +19,18 @@ from dyad.mdp.config import MdpConfig
 __all__ = [
     "DialogArrays",
     "DyadDataset",
+    "DatasetCollector",
     "DyadParallelEnv",
     "Fold",
+    "FoldData",
     "MdpConfig",
     "MdpError",
     "OfflineCollector",
     "build_dataset",
     "build_dataset_from_arrays",
+    "check_policy_view",
     "check_tuples",
+    "collect_fold",
     "loso_fold",
     "schema",
     "view",
@@ -46,6 +50,10 @@ _LAZY = {
     "views": "dyad.mdp.folds",
     "DyadParallelEnv": "dyad.mdp.env",
     "OfflineCollector": "dyad.mdp.collector",
+    "DatasetCollector": "dyad.mdp.collector",
+    "FoldData": "dyad.mdp.fold_data",
+    "collect_fold": "dyad.mdp.fold_data",
+    "check_policy_view": "dyad.mdp.fold_data",
 }
 
 

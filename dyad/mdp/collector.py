@@ -17,6 +17,11 @@ Two paths produce the same tensors:
 
 Rows come in the dataset's order (session, dialog, agent, frame) with the same id tables,
 so collecting a corpus equals its :class:`~dyad.mdp.dataset.DyadDataset` row for row.
+
+:class:`DatasetCollector` collects from a stored dataset instead: its batches are slices of
+the memmap (no copy), optionally restricted to one group of a view, written into a torchrl
+storage with one slice assignment each. It is how a fold's tuples reach the learners
+(:func:`dyad.mdp.fold_data.collect_fold`).
 """
 
 from __future__ import annotations
@@ -237,6 +242,152 @@ class OfflineCollector:
                 cols[schema.NEXT_OWN_ACTION_STATE] = np.ascontiguousarray(no[:, F:])
             parts.append(columns_to_td(cols))
         return torch.cat(parts, 0)
+
+
+class DatasetCollector:
+    """Stored dataset rows -> schema batches -> torchrl storages: the learners' data path.
+
+    The stored-dataset twin of :class:`OfflineCollector`: the tuples already exist in the
+    memory-mapped dataset, so each batch is a slice of the memmap (**no copy**) of at most
+    ``frames_per_batch`` rows, never spanning two of ``rows``; with a view (``view`` =
+    ``"role"`` / ``"speaker"`` and ``view_key``) only that group's rows are kept (a gather).
+    The one copy is the write into the storage ``extend`` fills. Same collector protocol as
+    :class:`OfflineCollector` (iterate, ``replay_buffer=``, ``extend``, ``state_dict``,
+    ``reset``, ``shutdown``).
+
+    Args:
+        ds: the dataset.
+        rows: row ranges of ``ds.td`` to collect, in this order (default: every row), e.g.
+            a fold's training sessions.
+        view: ``"pooled"`` (every row), ``"role"`` or ``"speaker"``.
+        view_key: with a role / speaker view, the group kept (a name of ``ds.tables[view]``
+            or its index); ``None`` keeps every group.
+        frames_per_batch: rows per batch (default ``mdp.collector_frames_per_batch``).
+        mdp: MDP config (default batch size).
+        replay_buffer: if given, batches are written to it and the iterator yields ``None``.
+
+    Examples:
+        >>> from torchrl.data import LazyTensorStorage                             # doctest: +SKIP
+        >>> col = DatasetCollector(ds, [ds.session_rows("Ses02")])                 # doctest: +SKIP
+        >>> storage = LazyTensorStorage(col.n_rows); col.extend(storage)           # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        ds: DyadDataset,
+        rows: Sequence[slice] | None = None,
+        *,
+        view: str = "pooled",
+        view_key: int | str | None = None,
+        frames_per_batch: int | None = None,
+        mdp: MdpConfig | None = None,
+        replay_buffer: Any = None,
+    ) -> None:
+        from dyad.mdp.folds import view_mask
+
+        self.ds = ds
+        self.mdp = mdp or MdpConfig()
+        n = len(ds)
+        self.rows = [slice(*r.indices(n)[:2]) for r in (rows if rows is not None else [slice(0, n)])]
+        self.view, self.view_key = view, view_key
+        self.frames_per_batch = int(frames_per_batch or self.mdp.collector_frames_per_batch)
+        if self.frames_per_batch < 1:
+            raise ValueError(f"frames_per_batch must be >= 1, got {self.frames_per_batch}")
+        self.replay_buffer = replay_buffer
+        self._mask_of = None
+        if view_key is not None or view != "pooled":
+            if view_key is None:  # a view kind without a key keeps every group: the pooled rows
+                view_mask(ds.td[:0], view, 0, tables=ds.tables)  # still validates the kind
+            else:
+                view_mask(ds.td[:0], view, view_key, tables=ds.tables)  # validates kind and key now
+                self._mask_of = lambda td: view_mask(td, view, view_key, tables=ds.tables)
+        self._chunks = [(a, min(a + self.frames_per_batch, r.stop)) for r in self.rows
+                        for a in range(r.start, r.stop, self.frames_per_batch)]
+        self._next = 0
+        self._n_rows: int | None = None
+
+    @property
+    def n_rows(self) -> int:
+        """How many rows one pass yields (after the view's selection)."""
+        if self._n_rows is None:
+            if self._mask_of is None:
+                self._n_rows = sum(r.stop - r.start for r in self.rows)
+            else:  # reads only the id column of the selected rows
+                self._n_rows = sum(int(self._mask_of(self.ds.td[r]).sum()) for r in self.rows)
+        return self._n_rows
+
+    def row_index(self) -> torch.Tensor:
+        """Dataset row ids of the collected rows, in collection order."""
+        parts = []
+        for r in self.rows:
+            idx = torch.arange(r.start, r.stop)
+            parts.append(idx if self._mask_of is None else idx[self._mask_of(self.ds.td[r])])
+        return torch.cat(parts) if parts else torch.zeros(0, dtype=torch.int64)
+
+    def __len__(self) -> int:
+        return len(self._chunks)
+
+    def __iter__(self) -> Iterator[TensorDict | None]:
+        return self.iterator()
+
+    def iterator(self) -> Iterator[TensorDict | None]:
+        while self._next < len(self._chunks):
+            a, b = self._chunks[self._next]
+            self._next += 1
+            batch = self.ds.td[a:b]  # a view of the memmap
+            if self._mask_of is not None:
+                batch = batch[self._mask_of(batch)]
+                if batch.shape[0] == 0:
+                    continue
+            if self.replay_buffer is not None:
+                self.replay_buffer.extend(batch)
+                yield None
+            else:
+                yield batch
+
+    def extend(self, buffer: Any, *, inplace_transform: Callable[[TensorDict], None] | None = None) -> int:
+        """Write every remaining row into ``buffer``; returns the count.
+
+        A bare torchrl storage (e.g. ``LazyTensorStorage(n_rows)``) is written with one slice
+        assignment per batch, after its current length (no index tensors); a replay buffer
+        through its ``extend``. ``inplace_transform(rows)`` is then called on the storage's
+        rows just written (a view of the storage), e.g. to standardise observations in place
+        while they are in cache; it is not supported for replay buffers.
+        """
+        rb, self.replay_buffer = self.replay_buffer, None
+        n = 0
+        try:
+            for batch in self.iterator():
+                k = batch.shape[0]
+                if hasattr(buffer, "extend"):
+                    if inplace_transform is not None:
+                        raise ValueError("inplace_transform needs a bare storage, not a replay buffer")
+                    buffer.extend(batch)
+                else:
+                    start = len(buffer)
+                    buffer.set(slice(start, start + k), batch)
+                    if inplace_transform is not None:
+                        inplace_transform(buffer._storage[start : start + k])
+                n += k
+        finally:
+            self.replay_buffer = rb
+        return n
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        """Collection from a stored dataset is deterministic."""
+        return seed
+
+    def state_dict(self) -> OrderedDict:
+        return OrderedDict(next_batch=self._next)
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        self._next = int(state_dict["next_batch"])
+
+    def reset(self) -> None:
+        self._next = 0
+
+    def shutdown(self, timeout: float | None = None, close_env: bool = True, raise_on_error: bool = True) -> None:
+        """Nothing to release (no env, no worker)."""
 
 
 def _split(pending: list[TensorDict], n: int) -> tuple[TensorDict, list[TensorDict], int]:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dyad.mdp.schema import VIEW_GROUP_KEYS
+
 
 @dataclass
 class MdpConfig:
@@ -40,7 +42,15 @@ class MdpConfig:
             constant features do not divide by zero.
         view: which per-agent learning view the experiment uses: ``"pooled"`` (one symmetric
             policy for both speakers), ``"role"`` (one policy per role, e.g. female/male in
-            IEMOCAP) or ``"speaker"`` (one policy per speaker id).
+            IEMOCAP) or ``"speaker"`` (one policy per speaker id). The groups are the ids in
+            the view's column (``dyad.mdp.schema.VIEW_GROUP_KEYS``: ``role`` / ``speaker``),
+            the same column an asymmetric policy routes on, so with ``"role"`` or
+            ``"speaker"`` the policy must be ``kind=asymmetric`` with
+            ``group_key=<view>`` (``dyad.mdp.collect_fold`` checks it).
+        view_key: train (and evaluate) only one group of ``view``: a role name (e.g.
+            ``"F"``: only the female-role agents' tuples) or a speaker id. ``null`` (the
+            default) keeps every group. Needs ``view`` = ``"role"`` or ``"speaker"``; the
+            fold's normalisation is then fitted on that group's training rows only.
         env_mode: mode of ``dyad/Backchannel-v0``: ``"replay"`` steps through recorded
             dialogs (partners do not react); ``"simulated"`` drives the simulator's
             interactive partner so actions change what happens next.
@@ -64,6 +74,7 @@ class MdpConfig:
     normalize: bool = True
     normalize_eps: float = 1e-6
     view: str = "pooled"
+    view_key: str | None = None
     env_mode: str = "replay"
     env_max_steps: int | None = None
     collector_frames_per_batch: int = 65536
@@ -77,6 +88,9 @@ class MdpConfig:
             raise ValueError(f"mdp.n_folds must be >= 2, got {self.n_folds}")
         if self.view not in VIEW_KINDS:
             raise ValueError(f"mdp.view must be one of {VIEW_KINDS}, got {self.view!r}")
+        if self.view_key is not None and self.view == "pooled":
+            raise ValueError(f"mdp.view_key={self.view_key!r} selects one group of a view: set mdp.view to 'role' "
+                             "or 'speaker' (the pooled view has a single group)")
         if self.env_mode not in ENV_MODES:
             raise ValueError(f"mdp.env_mode must be one of {ENV_MODES}, got {self.env_mode!r}")
         if self.env_max_steps is not None and self.env_max_steps < 1:
@@ -87,7 +101,7 @@ class MdpConfig:
             raise ValueError("mdp.collector_frames_per_batch and mdp.build_chunk_frames must be >= 1")
 
 
-VIEW_KINDS = ("pooled", "role", "speaker")
+VIEW_KINDS = tuple(VIEW_GROUP_KEYS)  # ("pooled", "role", "speaker")
 ENV_MODES = ("replay", "simulated")
 
 #: Fields that change the tuples themselves (and so the dataset hash). The others (cache

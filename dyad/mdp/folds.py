@@ -1,4 +1,4 @@
-"""Leave-one-session-out folds, per-agent views and train-only normalisation.
+r"""Leave-one-session-out folds, per-agent views and train-only normalisation.
 
 Sessions (sorted) are split into ``n_folds`` contiguous groups; fold ``k`` tests on group
 ``k`` and trains on the rest. With as many sessions as folds (IEMOCAP's 5 sessions, the

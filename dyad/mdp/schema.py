@@ -57,6 +57,13 @@ TIME = "time"
 
 ID_KEYS = (AGENT, SPEAKER, ROLE, DIALOG, SESSION, EPISODE, FRAME)
 
+#: The one definition of the per-agent groupings: each learning view (``mdp.view``) and the id
+#: column whose values are its groups. The MDP's views select rows by this column and an
+#: asymmetric policy (``policy.kind=asymmetric``) routes each row to the network of the id in
+#: this column (``policy.group_key``), so "role" and "speaker" mean the same groups to both.
+#: ``"pooled"`` has no group column: every row belongs to one symmetric policy.
+VIEW_GROUP_KEYS: dict[str, str | None] = {"pooled": None, "role": ROLE, "speaker": SPEAKER}
+
 #: Optional (off by default): the agent's own recent actions. With
 #: ``mdp.own_action_state=true`` they are appended to ``observation`` (and to the next
 #: observation), which is what learners read, exactly as the env appends them; these keys
