@@ -13,8 +13,14 @@ Search backends, one interface (:class:`ExactIndex`, :class:`PyNNDescentIndex`):
 * below ``exact_threshold`` training states: exact brute-force search with torch (blocked
   matrix products), so small runs and the fast tests never pay pynndescent's numba
   compilation (minutes on a fresh machine);
-* otherwise pynndescent (approximate), cached on disk by a hash of the training states and
-  the index parameters. Its recall@k against exact search is measured on a sample.
+* otherwise pynndescent (approximate), optionally on a PCA projection of the standardised
+  states (``projection_dims``) with the candidates re-ranked by their exact distance in the
+  full standardised space (``rerank_candidates``), cached on disk by a hash of the training
+  states and every parameter that changes the index. Its recall@k against exact search in
+  the full space is measured on a sample.
+
+``train_stride`` optionally keeps every s-th training row (temporal subsampling; changes pi_b,
+so it applies to both backends).
 
 The estimate is itself checked: :meth:`NearestNeighbourBehaviour.calibration` (reliability
 table and expected calibration error on the test fold) and
@@ -25,9 +31,8 @@ constant-rate baseline with the training fold's action frequencies).
 from __future__ import annotations
 
 import hashlib
-import os
+import importlib.metadata
 import pickle
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Protocol
@@ -37,10 +42,17 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
+from dyad.atomic import atomic_write
 from dyad.mdp import schema
 from evaluation.config import BehaviourConfig
 
-__all__ = ["NearestNeighbourBehaviour", "ExactIndex", "PyNNDescentIndex", "exact_knn", "smoothed_action_probs"]
+__all__ = [
+    "NearestNeighbourBehaviour", "ExactIndex", "PyNNDescentIndex", "exact_knn", "pca_projection", "rerank_exact",
+    "smoothed_action_probs",
+]
+
+#: Bump when the pickled index layout changes (part of the cache key).
+CACHE_FORMAT = 2
 
 
 class NeighbourIndex(Protocol):
@@ -125,9 +137,13 @@ class PyNNDescentIndex:
             metric="euclidean",
             n_neighbors=cfg.n_neighbors,
             n_trees=cfg.n_trees,
+            n_iters=cfg.n_iters,
+            max_candidates=cfg.max_candidates,
+            diversify_prob=cfg.diversify_prob,
             random_state=cfg.seed,
             low_memory=cfg.low_memory,
             n_jobs=cfg.n_jobs,
+            parallel_batch_queries=cfg.parallel_batch_queries,
         )
         self._nnd.prepare()
         self.query_epsilon: float | None = cfg.query_epsilon
@@ -147,8 +163,9 @@ class PyNNDescentIndex:
     def query(self, x: np.ndarray, k: int) -> np.ndarray:
         if self.query_epsilon is None:
             raise RuntimeError("PyNNDescentIndex.query_epsilon is unset (a loaded index must get it from the config)")
-        idx, _ = self._nnd.query(np.ascontiguousarray(x, dtype=np.float32), k=k, epsilon=self.query_epsilon)
-        return idx.astype(np.int64)
+        idx = self._nnd.query(np.ascontiguousarray(x, dtype=np.float32), k=k, epsilon=self.query_epsilon,
+                              return_distances=False)
+        return np.asarray(idx, dtype=np.int64)
 
 
 def smoothed_action_probs(neighbour_actions: Tensor, n_actions: int, smoothing: float, min_prob: float) -> Tensor:
@@ -168,17 +185,72 @@ def smoothed_action_probs(neighbour_actions: Tensor, n_actions: int, smoothing: 
     return p
 
 
-def _atomic_pickle(obj: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def pca_projection(x: np.ndarray, m: int, *, block_rows: int = 1 << 18) -> np.ndarray:
+    """``[d, m]`` orthonormal projection on the top ``m`` principal components of ``x``.
+
+    The covariance is accumulated in float64 over row blocks (``x`` may be millions of rows);
+    each component's sign is fixed so that its largest-magnitude loading is positive, so the
+    same data always give the same matrix. With ``m = d`` the projection is a rotation: all
+    distances, hence all neighbours, are unchanged.
+
+    Args:
+        x: ``[n, d]`` states (standardised).
+        m: number of components, ``1 <= m <= d``.
+        block_rows: rows per covariance block.
+
+    Returns:
+        ``[d, m]`` float32 matrix ``P``; project with ``(x - mean) @ P`` or, for distances
+        only, ``x @ P`` (a common shift does not change them).
+
+    Examples:
+        >>> x = np.array([[0.0, 0.0], [2.0, 0.1], [4.0, -0.1]])
+        >>> [round(float(v), 3) for v in pca_projection(x, 1).ravel()]
+        [1.0, -0.025]
+    """
+    n, d = x.shape
+    if not 1 <= m <= d:
+        raise ValueError(f"behaviour.projection_dims must be in [1, {d}] (features), got {m}")
+    s1 = np.zeros(d)
+    s2 = np.zeros((d, d))
+    for i in range(0, n, block_rows):
+        b = np.asarray(x[i : i + block_rows], dtype=np.float64)
+        s1 += b.sum(0)
+        s2 += b.T @ b
+    mean = s1 / n
+    cov = s2 / n - np.outer(mean, mean)
+    vals, vecs = np.linalg.eigh(cov)
+    top = vecs[:, np.argsort(vals)[::-1][:m]]
+    signs = np.sign(top[np.abs(top).argmax(0), np.arange(m)])
+    return np.ascontiguousarray(top * np.where(signs == 0, 1.0, signs), dtype=np.float32)
+
+
+def rerank_exact(train: np.ndarray, queries: np.ndarray, candidates: np.ndarray, k: int) -> np.ndarray:
+    """Keep, per query, the ``k`` candidates nearest in exact Euclidean distance.
+
+    Args:
+        train: ``[n, d]`` indexed points (the full standardised space).
+        queries: ``[m, d]`` query points in the same space.
+        candidates: ``[m, c]`` candidate rows of ``train`` (``c >= k``; -1 = no candidate,
+            ranked last).
+        k: neighbours kept.
+
+    Returns:
+        ``[m, k]`` int64 indices, nearest first (ties by candidate order).
+
+    Examples:
+        >>> rerank_exact(np.array([[0.0], [1.0], [5.0]]), np.array([[4.0]]), np.array([[0, 1, 2]]), 2).tolist()
+        [[2, 1]]
+    """
+    cand = torch.from_numpy(np.ascontiguousarray(candidates, dtype=np.int64))
+    if cand.shape[1] < k:
+        raise ValueError(f"{cand.shape[1]} candidates per query cannot give k={k} neighbours")
+    missing = cand < 0
+    x = torch.from_numpy(np.ascontiguousarray(train, dtype=np.float32))
+    q = torch.from_numpy(np.ascontiguousarray(queries, dtype=np.float32))
+    diff = x[cand.clamp(min=0)] - q[:, None, :]
+    dist = (diff * diff).sum(-1).masked_fill(missing, float("inf"))
+    order = torch.sort(dist, dim=1, stable=True).indices[:, :k]
+    return cand.gather(1, order).numpy()
 
 
 def _as_numpy(x: Any, what: str) -> np.ndarray:
@@ -205,14 +277,24 @@ class NearestNeighbourBehaviour:
 
     def __init__(self, cfg: BehaviourConfig | None = None) -> None:
         self.cfg = cfg or BehaviourConfig()
-        if self.cfg.k < 1:
-            raise ValueError(f"behaviour.k must be >= 1, got {self.cfg.k}")
-        if self.cfg.smoothing < 0 or self.cfg.min_prob < 0 or (self.cfg.smoothing == 0 and self.cfg.min_prob == 0):
+        c = self.cfg
+        if c.k < 1:
+            raise ValueError(f"behaviour.k must be >= 1, got {c.k}")
+        if c.smoothing < 0 or c.min_prob < 0 or (c.smoothing == 0 and c.min_prob == 0):
             raise ValueError(
                 "behaviour.smoothing and behaviour.min_prob must be >= 0 and not both 0: "
                 "pi_b must never be 0 on a logged action"
             )
+        if c.train_stride < 1:
+            raise ValueError(f"behaviour.train_stride must be >= 1, got {c.train_stride}")
+        if c.rerank_candidates != 0 and c.rerank_candidates < c.k:
+            raise ValueError(f"behaviour.rerank_candidates must be 0 or >= k={c.k}, got {c.rerank_candidates}")
+        if c.projection_dims is not None and c.projection_dims < 1:
+            raise ValueError(f"behaviour.projection_dims must be None or >= 1, got {c.projection_dims}")
+        if c.query_batch_size < 1:
+            raise ValueError(f"behaviour.query_batch_size must be >= 1, got {c.query_batch_size}")
         self.index: NeighbourIndex | None = None
+        self.projection: np.ndarray | None = None
         self.n_actions = 0
         self.build_seconds = 0.0
         self.from_cache = False
@@ -224,59 +306,90 @@ class NearestNeighbourBehaviour:
             out = (out - self.mean) / self.std
         return np.ascontiguousarray(out, dtype=np.float32)
 
-    def _cache_path(self, x: np.ndarray, a: np.ndarray) -> Path | None:
-        if self.cfg.cache_dir is None:
-            return None
+    #: Config fields that change the built index (the cache key). parallel_batch_queries is
+    #: among them because pynndescent compiles its search function with it at prepare time;
+    #: the search-time settings (query_epsilon, rerank_candidates, batch sizes) are not.
+    INDEX_FIELDS = (
+        "standardise", "std_floor", "train_stride", "projection_dims", "n_neighbors", "n_trees", "n_iters",
+        "max_candidates", "diversify_prob", "low_memory", "parallel_batch_queries", "seed",
+    )
+
+    def _index_key(self, x: np.ndarray, a: np.ndarray) -> str:
         h = hashlib.blake2b(digest_size=16)
-        index_fields = ("standardise", "std_floor", "n_neighbors", "n_trees", "low_memory", "seed")
-        h.update(repr({f: getattr(self.cfg, f) for f in index_fields}).encode())
+        fields: dict[str, Any] = {f: getattr(self.cfg, f) for f in self.INDEX_FIELDS}
+        fields["_format"] = CACHE_FORMAT
+        try:  # the pickled graph belongs to one pynndescent version (read without importing numba)
+            fields["_pynndescent"] = importlib.metadata.version("pynndescent")
+        except importlib.metadata.PackageNotFoundError:
+            fields["_pynndescent"] = None
+        h.update(repr(sorted(fields.items())).encode())
         h.update(str(x.shape).encode())
         h.update(np.ascontiguousarray(x).data)
         h.update(np.ascontiguousarray(a).data)
-        return Path(self.cfg.cache_dir) / f"nn_behaviour_{h.hexdigest()}.pkl"
+        return h.hexdigest()
+
+    def _cache_path(self, x: np.ndarray, a: np.ndarray) -> Path | None:
+        if self.cfg.cache_dir is None:
+            return None
+        return Path(self.cfg.cache_dir) / f"nn_behaviour_{self._index_key(x, a)}.pkl"
+
+    def _project(self, xs: np.ndarray) -> np.ndarray:
+        if self.projection is None:
+            return xs
+        return np.ascontiguousarray(xs @ self.projection, dtype=np.float32)
 
     def fit(self, train_td: TensorDictBase, n_actions: int) -> "NearestNeighbourBehaviour":
         """Build the index on the training fold's ``observation`` and ``action``.
 
         Args:
-            train_td: training-fold TensorDict in the tuple schema.
+            train_td: training-fold TensorDict in the tuple schema (rows time-ordered within
+                each episode, as the dataset stores them; ``train_stride`` relies on it).
             n_actions: size of the action space.
 
         Returns:
             self.
         """
+        c = self.cfg
         x = _as_numpy(train_td.get(schema.OBSERVATION), "train observation")
         a = np.asarray(train_td.get(schema.ACTION)).reshape(-1).astype(np.int64)
         if len(a) != len(x):
             raise ValueError(f"train fold has {len(x)} observations but {len(a)} actions")
-        if len(x) < self.cfg.k:
-            raise ValueError(f"behaviour.k={self.cfg.k} exceeds the {len(x)} training states")
+        if c.train_stride > 1:
+            x, a = x[:: c.train_stride], a[:: c.train_stride]
+        if len(x) < c.k:
+            raise ValueError(f"behaviour.k={c.k} exceeds the {len(x)} training states (train_stride={c.train_stride})")
         if a.min() < 0 or a.max() >= n_actions:
             raise ValueError(f"training actions must be in [0, {n_actions}), got [{a.min()}, {a.max()}]")
         if not np.isfinite(x).all():
             raise ValueError("training observations contain NaN or inf")
         self.n_actions = int(n_actions)
         self.mean = x.mean(0, dtype=np.float64).astype(np.float32)
-        self.std = np.maximum(x.std(0, dtype=np.float64), self.cfg.std_floor).astype(np.float32)
-        self.train_actions = torch.from_numpy(a)
+        self.std = np.maximum(x.std(0, dtype=np.float64), c.std_floor).astype(np.float32)
+        self.train_actions = torch.from_numpy(np.ascontiguousarray(a))
         counts = np.bincount(a, minlength=n_actions).astype(np.float64)
-        self.constant_probs = torch.from_numpy((counts + self.cfg.smoothing) / (len(a) + self.cfg.smoothing * n_actions))
+        self.constant_probs = torch.from_numpy((counts + c.smoothing) / (len(a) + c.smoothing * n_actions))
         xs = self._standardise(x)
         self._train_std = xs
+        self.projection = None
         t0 = time.perf_counter()
-        if len(xs) < self.cfg.exact_threshold:
-            self.index = ExactIndex(xs, block_elems=self.cfg.exact_batch_size * 8192)
+        if len(xs) < c.exact_threshold:
+            # exact search is exact in any rotation: no projection, no re-ranking
+            self.index = ExactIndex(xs, block_elems=c.exact_batch_size * 8192)
         else:
             path = self._cache_path(x, a)
             if path is not None and path.exists():
                 with open(path, "rb") as f:
-                    self.index = pickle.load(f)
-                self.index.query_epsilon = self.cfg.query_epsilon  # search setting comes from cfg, not the cache
+                    cached = pickle.load(f)
+                self.index, self.projection = cached["index"], cached["projection"]
+                self.index.query_epsilon = c.query_epsilon  # search setting comes from cfg, not the cache
                 self.from_cache = True
             else:
-                self.index = PyNNDescentIndex(xs, self.cfg)
+                if c.projection_dims is not None and c.projection_dims < xs.shape[1]:
+                    self.projection = pca_projection(xs, c.projection_dims)
+                self.index = PyNNDescentIndex(self._project(xs), c)
                 if path is not None:
-                    _atomic_pickle(self.index, path)
+                    payload = {"index": self.index, "projection": self.projection}
+                    atomic_write(path, lambda fh: pickle.dump(payload, fh, protocol=pickle.HIGHEST_PROTOCOL))
         self.build_seconds = time.perf_counter() - t0
         return self
 
@@ -286,37 +399,71 @@ class NearestNeighbourBehaviour:
         return self.index
 
     # -- querying --------------------------------------------------------------------------
-    def neighbours(self, observation: Tensor | np.ndarray) -> np.ndarray:
-        """``[N, k]`` indices of the k nearest training states of raw observations."""
+    def _search(self, qs: np.ndarray) -> np.ndarray:
+        """k nearest (strided) training rows of standardised queries, in query batches."""
         index = self._require_fit()
-        return index.query(self._standardise(_as_numpy(observation, "observation")), self.cfg.k)
+        k = self.cfg.k
+        if index.method == "exact":
+            return index.query(qs, k)
+        n_cand = self.cfg.rerank_candidates
+        out = np.empty((len(qs), k), dtype=np.int64)
+        step = self.cfg.query_batch_size
+        for i in range(0, len(qs), step):
+            q = qs[i : i + step]
+            if n_cand:
+                cand = index.query(self._project(q), min(n_cand, len(self._train_std)))
+                out[i : i + step] = rerank_exact(self._train_std, q, cand, k)
+            else:
+                out[i : i + step] = index.query(self._project(q), k)
+        return out
+
+    def neighbours(self, observation: Tensor | np.ndarray) -> np.ndarray:
+        """``[N, k]`` indices of the k nearest (strided) training states of raw observations."""
+        self._require_fit()
+        return self._search(self._standardise(_as_numpy(observation, "observation")))
 
     def probs(self, td: TensorDictBase) -> Tensor:
         """``[N, A]`` float64 pi_b(.|s) for the rows of ``td`` (reads ``observation``)."""
         idx = torch.from_numpy(self.neighbours(td.get(schema.OBSERVATION)))
+        return self._probs_of(idx)
+
+    def _probs_of(self, idx: Tensor) -> Tensor:
         return smoothed_action_probs(self.train_actions[idx], self.n_actions, self.cfg.smoothing, self.cfg.min_prob)
 
     # -- checks ----------------------------------------------------------------------------
-    def recall(self, td: TensorDictBase, n_sample: int | None = None) -> dict[str, float]:
+    def recall(self, td: TensorDictBase, n_sample: int | None = None) -> dict[str, Any]:
         """recall@k of the index against exact search on a seeded sample of ``td``'s rows.
 
+        Exact search is over the same (strided) training states in the full standardised
+        space, whatever projection the index uses.
+
         Returns:
-            ``{"recall_at_k", "k", "n_sample", "method"}``; recall is the mean fraction of the
-            exact k nearest neighbours that the index returns.
+            ``{"recall_at_k", "k", "n_sample", "method", "pi_b_mean_abs_diff",
+            "index_seconds", "exact_seconds"}``; recall is the mean fraction of the exact k
+            nearest neighbours that the index returns; ``pi_b_mean_abs_diff`` is the mean
+            absolute difference of pi_b(a|s) between the two, over the sample and actions;
+            the two timings are of the sample's searches.
         """
-        index = self._require_fit()
+        self._require_fit()
         x = _as_numpy(td.get(schema.OBSERVATION), "observation")
         n = min(len(x), n_sample or self.cfg.recall_sample)
         rows = np.sort(np.random.default_rng(self.cfg.seed).choice(len(x), size=n, replace=False))
         q = self._standardise(x[rows])
-        got = index.query(q, self.cfg.k)
+        t0 = time.perf_counter()
+        got = self._search(q)
+        t1 = time.perf_counter()
         truth = exact_knn(self._train_std, q, self.cfg.k, block_elems=self.cfg.exact_batch_size * 8192)
+        t2 = time.perf_counter()
         hits = [len(np.intersect1d(g, t, assume_unique=True)) for g, t in zip(got, truth)]
+        dp = (self._probs_of(torch.from_numpy(got)) - self._probs_of(torch.from_numpy(truth))).abs().mean()
         return {
             "recall_at_k": float(np.mean(hits) / self.cfg.k),
             "k": int(self.cfg.k),
             "n_sample": int(n),
-            "method": index.method,
+            "method": self._require_fit().method,
+            "pi_b_mean_abs_diff": float(dp),
+            "index_seconds": t1 - t0,
+            "exact_seconds": t2 - t1,
         }
 
     def log_likelihood(self, td: TensorDictBase, probs: Tensor | None = None) -> dict[str, float]:

@@ -23,18 +23,43 @@ class BehaviourConfig:
         min_prob: floor applied after smoothing (then renormalised); a second guard.
         standardise: z-score features with the training fold's mean/std before indexing.
         std_floor: lower bound on a feature's std when standardising (constant features).
-        exact_threshold: below this many training states the index is exact brute-force
-            search (torch), behind the same interface; at or above it, pynndescent.
+        train_stride: temporal subsampling of the training fold: keep every ``train_stride``-th
+            row (rows are time-ordered within each episode; 1 = keep all). At 40 Hz
+            consecutive states are nearly identical, so the k neighbours of a query are mostly
+            consecutive frames of a few training passes; a stride s spreads them over s times
+            as long a stretch of those passes (pi_b then averages over about k * s frames'
+            worth of context). Changes pi_b itself, so it is part of the cache key and applies
+            to the exact backend too.
+        exact_threshold: below this many (strided) training states the index is exact
+            brute-force search (torch), behind the same interface; at or above it,
+            pynndescent.
+        projection_dims: pynndescent indexes the standardised states projected on their top
+            ``projection_dims`` principal components (fitted on the training fold); None, or
+            a value >= the number of features, indexes the full space. Neighbours are still
+            those of the full standardised space when ``rerank_candidates`` re-ranks them;
+            recall is always measured against exact search in the full space.
+        rerank_candidates: number of candidates the index returns per query, re-ranked by
+            their exact distance in the full standardised space, of which the k nearest are
+            kept; 0 = no re-ranking (the index's own k nearest). Must be 0 or >= k.
         n_neighbors: pynndescent graph degree (index build parameter).
         query_epsilon: pynndescent search epsilon (higher = better recall, slower).
         n_trees: pynndescent RP-trees for initialisation (None = its default).
+        n_iters: maximum NN-descent iterations (None = pynndescent's size-based default).
+        max_candidates: NN-descent candidates per point and iteration (None = its default).
+        diversify_prob: pynndescent's edge pruning of the search graph (0 keeps every edge,
+            1 prunes all it can).
         low_memory: pynndescent ``low_memory`` build mode.
-        n_jobs: pynndescent build threads (-1 = all cores).
-        seed: random state of the index build and of the recall sample.
+        n_jobs: pynndescent build threads (-1 = all of numba's threads).
+        parallel_batch_queries: run pynndescent's search in parallel over the queries of a
+            batch (numba threads); pynndescent's own default is a serial loop.
+        query_batch_size: query rows per search call (bounds the re-ranking buffers:
+            ``query_batch_size * rerank_candidates * n_features`` floats).
+        seed: random state of the index build, the projection's sign convention and the
+            recall sample.
         recall_sample: number of query states checked against exact search for recall@k.
         exact_batch_size: query rows per block in exact search (bounds memory).
-        cache_dir: where fitted indices are cached (keyed by a hash of the training states and
-            this config); None disables caching.
+        cache_dir: where fitted indices are cached (keyed by a hash of the training states,
+            their actions and every field that changes the index); None disables caching.
         calibration_bins: equal-width probability bins of the calibration table.
     """
 
@@ -43,12 +68,20 @@ class BehaviourConfig:
     min_prob: float = 1e-3
     standardise: bool = True
     std_floor: float = 1e-6
+    train_stride: int = 1
     exact_threshold: int = 50_000
+    projection_dims: Optional[int] = None
+    rerank_candidates: int = 0
     n_neighbors: int = 30
     query_epsilon: float = 0.25
     n_trees: Optional[int] = None
+    n_iters: Optional[int] = None
+    max_candidates: Optional[int] = None
+    diversify_prob: float = 1.0
     low_memory: bool = True
     n_jobs: int = -1
+    parallel_batch_queries: bool = True
+    query_batch_size: int = 8192
     seed: int = 0
     recall_sample: int = 1000
     exact_batch_size: int = 2048

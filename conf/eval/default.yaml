@@ -6,12 +6,20 @@ behaviour:                 # nearest-neighbour behaviour policy pi_b (paper Sec.
   min_prob: 0.001          # floor after smoothing, then renormalised (pi_b is never 0)
   standardise: true        # z-score with the training fold's mean/std before indexing
   std_floor: 1.0e-06
+  train_stride: 1          # keep every s-th training row (temporal subsampling; changes pi_b)
   exact_threshold: 50000   # fewer training states: exact torch search (no numba compile)
+  projection_dims: null    # pynndescent indexes the top-m PCA components (null: full space)
+  rerank_candidates: 0     # candidates re-ranked by exact full-space distance (0: none; else >= k)
   n_neighbors: 30          # pynndescent graph degree
   query_epsilon: 0.25      # pynndescent search epsilon
-  n_trees: null
+  n_trees: null            # pynndescent build parameters (null: its defaults)
+  n_iters: null
+  max_candidates: null
+  diversify_prob: 1.0
   low_memory: true
-  n_jobs: -1
+  n_jobs: -1               # build threads (-1: all numba threads)
+  parallel_batch_queries: true  # numba-parallel search over a batch of queries
+  query_batch_size: 8192   # query rows per search call (bounds the re-ranking buffers)
   seed: 0
   recall_sample: 1000      # queries checked against exact search for recall@k
   exact_batch_size: 2048
@@ -35,9 +43,11 @@ naturalness:               # backchannel durations (paper Table III)
   max_duration_s: 10.0     # last regular bin edge; longer segments go to one overflow bin
   smoothing: 0.5           # pseudo-count per bin before normalising (finite KL)
   symmetric: sum           # sum = KL(p||q) + KL(q||p); mean = half of it
-ground_truth:              # simulator rollouts (simulated corpora only)
-  n_windows: 64            # OPE windows rolled out (uniform sample; null = all)
-  n_rollouts: 8            # Monte-Carlo rollouts per window for the stochastic policy
+ground_truth:              # simulator rollouts (simulated corpora only); docs/evaluation.md
+  n_windows: 64            # OPE windows rolled out (uniform sample; null = all); estimators are compared on the same ones
+  n_rollouts: 4            # Monte-Carlo rollouts per window of the 0.9-greedy policy (>= 2 for an SE)
   seed: 0
   warmup_s: 1.5            # behaviour replay before a window rebuilds the streaming state
   tail_s: 2.0              # behaviour frames after a window before rewards are computed
+  max_relative_se: 0.02    # warn (and se_ok = 0) when the Monte-Carlo SE exceeds 2 % of |value|
+  replay_check_windows: 2  # first sampled windows also replayed with the behaviour policy (restore check); null = all

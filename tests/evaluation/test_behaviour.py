@@ -144,3 +144,143 @@ def test_pynndescent_backend_recall_and_cache(tmp_path):
     again = NearestNeighbourBehaviour(cfg).fit(_td(x, a), 2)
     assert again.from_cache and torch.equal(again.probs(_td(xt, at)), p)
     assert len(list(tmp_path.glob("*.pkl"))) == 1 and not list(tmp_path.glob("*.tmp"))
+
+
+# -- projection, re-ranking, temporal subsampling, cache key (fast: exact stand-in, no numba) --
+
+
+def _autocorrelated(n: int, seed: int, d: int = 12, n_latent: int = 3, window: int = 40):
+    """Realistic-shaped states: 1 s moving averages (40 frames) of a few latent factors mixed
+    into d features plus a little noise, so consecutive rows are nearly identical and the
+    intrinsic dimension is low, like dyad's 1 s summary statistics at 40 Hz."""
+    rng = np.random.default_rng(seed)
+    z = rng.standard_normal((n + window, n_latent))
+    c = np.cumsum(z, 0)
+    smooth = (c[window:] - c[:-window]) / np.sqrt(window)
+    x = smooth @ rng.standard_normal((n_latent, d)) + 0.05 * rng.standard_normal((n, d))
+    a = (rng.random(n) < 1 / (1 + np.exp(-2 * smooth[:, 0] + 2))).astype(np.int64)
+    return x.astype(np.float32), a
+
+
+def test_pca_projection_full_dims_is_a_rotation():
+    x, _ = _autocorrelated(3000, 0)
+    p = behaviour_mod.pca_projection(x, x.shape[1])
+    assert np.allclose(p.T @ p, np.eye(x.shape[1]), atol=1e-5)
+    q, _ = _autocorrelated(200, 1)
+    # same neighbours in the rotated space (ties aside: continuous data)
+    assert (exact_knn(x @ p, q @ p, 10) == exact_knn(x, q, 10)).mean() > 0.999
+    # deterministic, sign-fixed; the first component carries the most variance
+    assert np.array_equal(behaviour_mod.pca_projection(x, 3), behaviour_mod.pca_projection(x.copy(), 3))
+    var = (x @ behaviour_mod.pca_projection(x, 3)).var(0)
+    assert var[0] >= var[1] >= var[2]
+    with pytest.raises(ValueError, match="projection_dims"):
+        behaviour_mod.pca_projection(x, 13)
+
+
+def test_rerank_exact_keeps_the_nearest_candidates():
+    rng = np.random.default_rng(2)
+    x, q = rng.standard_normal((100, 4)).astype(np.float32), rng.standard_normal((5, 4)).astype(np.float32)
+    all_rows = np.tile(np.arange(100), (5, 1))[:, ::-1]  # every row, in the wrong order
+    assert (behaviour_mod.rerank_exact(x, q, all_rows, 6) == exact_knn(x, q, 6)).all()
+    cand = np.full((5, 8), -1)
+    cand[:, :6] = all_rows[:, :6]  # -1 (no candidate) ranks last
+    assert (behaviour_mod.rerank_exact(x, q, cand, 6) >= 0).all()
+    with pytest.raises(ValueError, match="candidates"):
+        behaviour_mod.rerank_exact(x, q, all_rows[:, :3], 6)
+
+
+def _stand_in(monkeypatch):
+    monkeypatch.setattr(behaviour_mod, "PyNNDescentIndex", _StandInIndex)
+
+
+def test_projection_full_dims_reproduces_unprojected_neighbours(monkeypatch):
+    _stand_in(monkeypatch)
+    x, a = _autocorrelated(4000, 3)
+    xq, aq = _autocorrelated(300, 4)
+    base = NearestNeighbourBehaviour(BehaviourConfig(k=10, exact_threshold=10**9)).fit(_td(x, a), 2)
+    want = base.neighbours(xq)
+    for dims in (12, 50, None):  # >= d or None: no projection at all
+        nn = NearestNeighbourBehaviour(BehaviourConfig(k=10, exact_threshold=100, projection_dims=dims)).fit(_td(x, a), 2)
+        assert nn.projection is None and nn.index.method == "pynndescent"
+        assert np.array_equal(nn.neighbours(xq), want)
+
+
+def test_low_projection_loses_neighbours_and_rerank_restores_them(monkeypatch):
+    _stand_in(monkeypatch)
+    x, a = _autocorrelated(4000, 5, d=12, n_latent=6)
+    xq, aq = _autocorrelated(300, 6, d=12, n_latent=6)
+    mk = lambda **kw: NearestNeighbourBehaviour(BehaviourConfig(k=10, exact_threshold=100, projection_dims=2, **kw))
+    plain = mk().fit(_td(x, a), 2)
+    assert plain.projection.shape == (12, 2)
+    r_plain = plain.recall(_td(xq, aq), 300)["recall_at_k"]
+    r_rerank = mk(rerank_candidates=60).fit(_td(x, a), 2).recall(_td(xq, aq), 300)["recall_at_k"]
+    # recall is measured in the full space: 2 of 6 latent directions miss neighbours, and
+    # exact re-ranking of a wider candidate list recovers many of them
+    assert r_plain < 0.8 and r_rerank > r_plain + 0.1
+    # candidates = every training row: re-ranking is exact search
+    full = mk(rerank_candidates=4000).fit(_td(x, a), 2)
+    assert full.recall(_td(xq, aq), 300)["recall_at_k"] == 1.0
+
+
+def test_query_batches_do_not_change_the_answer(monkeypatch):
+    _stand_in(monkeypatch)
+    x, a = _autocorrelated(2000, 7)
+    xq, _ = _autocorrelated(100, 8)
+    mk = lambda b: NearestNeighbourBehaviour(BehaviourConfig(k=5, exact_threshold=10, projection_dims=4,
+                                                             rerank_candidates=20, query_batch_size=b))
+    assert np.array_equal(mk(7).fit(_td(x, a), 2).neighbours(xq), mk(10_000).fit(_td(x, a), 2).neighbours(xq))
+
+
+def test_train_stride_keeps_every_sth_training_row():
+    x, a = _autocorrelated(3000, 9)
+    xq, _ = _autocorrelated(50, 10)
+    nn = NearestNeighbourBehaviour(BehaviourConfig(k=5, train_stride=3)).fit(_td(x, a), 2)
+    assert torch.equal(nn.train_actions, torch.from_numpy(a[::3]))
+    assert np.array_equal(nn.neighbours(xq), NearestNeighbourBehaviour(BehaviourConfig(k=5)).fit(_td(x[::3], a[::3]), 2).neighbours(xq))
+    with pytest.raises(ValueError, match="train_stride"):
+        NearestNeighbourBehaviour(BehaviourConfig(train_stride=0))
+    with pytest.raises(ValueError, match="exceeds"):
+        NearestNeighbourBehaviour(BehaviourConfig(k=20, train_stride=200)).fit(_td(x, a), 2)
+
+
+def test_config_rejects_bad_index_settings():
+    with pytest.raises(ValueError, match="rerank_candidates"):
+        NearestNeighbourBehaviour(BehaviourConfig(k=20, rerank_candidates=10))
+    with pytest.raises(ValueError, match="projection_dims"):
+        NearestNeighbourBehaviour(BehaviourConfig(projection_dims=0))
+    with pytest.raises(ValueError, match="query_batch_size"):
+        NearestNeighbourBehaviour(BehaviourConfig(query_batch_size=0))
+
+
+def test_cache_key_changes_with_every_index_parameter():
+    x, a = _autocorrelated(500, 11)
+    key = lambda **kw: NearestNeighbourBehaviour(BehaviourConfig(**kw))._index_key(x, a)
+    base = key()
+    changed = {
+        "standardise": False, "std_floor": 1e-3, "train_stride": 2, "projection_dims": 8, "n_neighbors": 12,
+        "n_trees": 4, "n_iters": 3, "max_candidates": 7, "diversify_prob": 0.5, "low_memory": False,
+        "parallel_batch_queries": False, "seed": 1,
+    }
+    assert set(changed) == set(NearestNeighbourBehaviour.INDEX_FIELDS)
+    keys = {f: key(**{f: v}) for f, v in changed.items()}
+    assert base not in keys.values() and len(set(keys.values())) == len(keys)
+    # search-time settings do not rebuild the index
+    for f, v in {"query_epsilon": 0.1, "rerank_candidates": 40, "query_batch_size": 99, "k": 7, "recall_sample": 5}.items():
+        assert key(**{f: v}) == base, f
+    # nor does the data stay out of it
+    assert NearestNeighbourBehaviour()._index_key(x[:-1], a[:-1]) != base
+    assert NearestNeighbourBehaviour()._index_key(x, 1 - a) != base
+
+
+def test_cached_projected_index_reloads_with_its_projection(tmp_path, monkeypatch):
+    _stand_in(monkeypatch)
+    x, a = _autocorrelated(2000, 12)
+    xq, aq = _autocorrelated(100, 13)
+    cfg = BehaviourConfig(k=5, exact_threshold=10, projection_dims=4, rerank_candidates=20, cache_dir=str(tmp_path))
+    first = NearestNeighbourBehaviour(cfg).fit(_td(x, a), 2)
+    again = NearestNeighbourBehaviour(cfg).fit(_td(x, a), 2)
+    assert again.from_cache and np.array_equal(again.projection, first.projection)
+    assert torch.equal(again.probs(_td(xq, aq)), first.probs(_td(xq, aq)))
+    other = NearestNeighbourBehaviour(BehaviourConfig(k=5, exact_threshold=10, projection_dims=6, cache_dir=str(tmp_path))).fit(_td(x, a), 2)
+    assert not other.from_cache and len(list(tmp_path.glob("*.pkl"))) == 2
+    assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
