@@ -160,24 +160,35 @@ class NaturalnessConfig:
 class GroundTruthConfig:
     """True value of the evaluation policy on the simulated partner (beyond the paper).
 
+    The truth is computed on a uniform sample of the OPE windows, and every estimator is also
+    computed on exactly that sample to measure its bias and RMSE (window sampling cancels).
+
     Attributes:
         n_windows: number of OPE window starts to roll out (sampled without replacement,
             uniformly over all OPE windows); None = every window.
-        n_rollouts: Monte-Carlo rollouts per window start (the evaluation policy is
-            stochastic; the simulator's exogenous noise is common-random-number keyed).
-        seed: seed of the window sample and of the evaluation policy's action draws.
+        n_rollouts: Monte-Carlo rollouts per window start of the 0.9-greedy evaluation policy
+            (the greedy policy needs one: the simulator's noise is common-random-number keyed).
+            At least 2 for the Monte-Carlo SE to be estimated.
+        seed: seed of the window sample and of the evaluation policy's action uniforms.
         warmup_s: behaviour replay before a window start that rebuilds the streaming
             feature state (must cover the extractor's history: 40 ms window + 1 s
             functionals by default).
         tail_s: behaviour frames simulated after a window before its rewards are computed
             (so turns and events that start inside the window are known).
+        max_relative_se: the Monte-Carlo SE of the true value must be at most this fraction
+            of |value|; otherwise a warning is emitted and ``ground_truth.se_ok`` is 0.
+        replay_check_windows: the first this many sampled windows are also replayed with the
+            behaviour policy and compared with the recorded rewards (the restore check,
+            ``behaviour_replay_max_abs_error``); None = every window.
     """
 
     n_windows: Optional[int] = 64
-    n_rollouts: int = 8
+    n_rollouts: int = 4
     seed: int = 0
     warmup_s: float = 1.5
     tail_s: float = 2.0
+    max_relative_se: float = 0.02
+    replay_check_windows: Optional[int] = 2
 
 
 @dataclass

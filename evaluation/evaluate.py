@@ -43,7 +43,10 @@ from evaluation.ope import (
     window_statistics,
 )
 
-__all__ = ["FoldContext", "prepare_fold", "evaluate_policy", "evaluate_fold", "flat_metrics", "save_results"]
+__all__ = [
+    "FoldContext", "prepare_fold", "evaluate_policy", "evaluate_fold", "flat_metrics", "save_results",
+    "truth_windows", "compare_with_truth", "ess_curve_metrics", "ESS_CURVE_FRACTIONS",
+]
 
 
 @dataclass
@@ -212,6 +215,92 @@ def evaluate_fold(
     return {"behaviour_model": ctx.behaviour_report, "behaviour": behaviour, "policies": policies}
 
 
+def truth_windows(windows: Windows, positions: Sequence[int]) -> Windows:
+    """The OPE windows at ``positions`` (into ``windows.starts``), same order, groups and G.
+
+    Dialog indices (``group``) stay those of the full window set, so bootstrap multiplicities
+    drawn for the fold (``FoldContext.counts``) apply unchanged.
+    """
+    pos = torch.as_tensor(list(positions), dtype=torch.long)
+    if pos.numel() == 0:
+        raise ValueError("truth_windows: no window positions")
+    return Windows(
+        order=windows.order, starts=windows.starts[pos], horizon=windows.horizon, group=windows.group[pos],
+        group_ids=windows.group_ids, n_segments=windows.n_segments, n_short_segments=windows.n_short_segments,
+    )
+
+
+def compare_with_truth(gt: Mapping[str, Any], eval_td: TensorDictBase, ctx: FoldContext, cfg: EvalConfig | None = None) -> dict[str, Any]:
+    """Every OPE estimator on exactly the ground truth's windows, and its error against the truth.
+
+    The truth (:func:`evaluation.ground_truth.ground_truth_value`) is the value on a sample of
+    the fold's windows; each estimator is recomputed here on that same sample (same logged
+    rewards, pi_e and pi_b of the taken actions), so the difference is the estimator's error
+    and not window-sampling error (the truth's own Monte-Carlo SE, ``value_se``, is reported
+    next to it).
+
+    * ``bias = V_hat(sample) - V_true(sample)``;
+    * ``rmse = sqrt(mean_b (V_hat_b - V_true_b)^2)`` over the fold's dialog-bootstrap
+      resamples (``ctx.counts``), where both sides are recomputed on the resampled dialogs'
+      sampled windows (``V_true_b`` = mean per-window truth with the same multiplicities):
+      bias and the estimator's spread together, paired. Resamples without a sampled window
+      are left out (``n_rmse_replicates`` counts the rest).
+
+    Args:
+        gt: from ``ground_truth_value`` (needs ``window_positions``, ``window_values``).
+        eval_td: the per-row outputs of :func:`evaluate_policy` for the same policy.
+        ctx: the fold's context (windows, pi_b, bootstrap multiplicities).
+        cfg: evaluation config (gamma, kernels).
+
+    Returns:
+        ``{"n_windows", "truth", "n_rmse_replicates", "estimates": {est: V_hat}, "errors":
+        {est: {"bias", "rmse"}}}``.
+    """
+    cfg = cfg or EvalConfig()
+    sub = truth_windows(ctx.windows, gt["window_positions"])
+    truth_w = torch.as_tensor(gt["window_values"], dtype=torch.float64)
+    if truth_w.numel() != sub.n_windows:
+        raise ValueError(f"ground truth has {truth_w.numel()} window values for {sub.n_windows} window positions")
+    stats = window_statistics(
+        _col(ctx.test_td, schema.REWARD), _col(eval_td, schema.EVAL_PI_E_TAKEN), ctx.pi_b_taken, sub, cfg.ope.gamma,
+        block_elems=cfg.ope.block_elems, num_threads=cfg.ope.num_threads,
+    )
+    point = estimates(stats)
+    truth = float(truth_w.mean())
+    G = sub.n_groups
+    t_sum = torch.zeros(G, dtype=torch.float64).index_add_(0, sub.group, truth_w)
+    counts = ctx.counts
+    reps = estimates(stats, counts)
+    n_b = counts @ stats.n
+    ok = n_b > 0
+    truth_b = (counts @ t_sum)[ok] / n_b[ok]
+    out: dict[str, Any] = {"n_windows": sub.n_windows, "truth": truth, "n_rmse_replicates": int(ok.sum()),
+                           "estimates": {}, "errors": {}}
+    for est in ESTIMATORS:
+        v = float(point[est])
+        r = reps[est][ok]
+        fin = torch.isfinite(r)
+        rmse = float(torch.sqrt(((r[fin] - truth_b[fin]) ** 2).mean())) if bool(fin.any()) else abs(v - truth)
+        out["estimates"][est] = v
+        out["errors"][est] = {"bias": v - truth, "rmse": rmse}
+    return out
+
+
+#: Steps (as fractions of the horizon) at which the per-step ESS curve is also filed as flat
+#: metrics ``ope.step_wis.ess.step_<t>`` (the whole curve is in ``diagnostics["ess"]``).
+ESS_CURVE_FRACTIONS: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+
+
+def ess_curve_metrics(ess: Sequence[float]) -> dict[str, float]:
+    """``{"ope.step_wis.ess.step_<t>": ESS_t}`` at :data:`ESS_CURVE_FRACTIONS` of the horizon
+    (``t`` is the 0-based step; the last is ``T - 1``)."""
+    T = len(ess)
+    if T == 0:
+        return {}
+    steps = sorted({min(T - 1, int(round(f * (T - 1)))) for f in ESS_CURVE_FRACTIONS})
+    return {f"ope.step_wis.ess.step_{t}": float(ess[t]) for t in steps}
+
+
 def flat_metrics(policy_result: Mapping[str, Any]) -> dict[str, float]:
     """Flatten one :func:`evaluate_policy` result into ``dyad.experiments.results`` metric names
     (``bellman_residual``, ``ope.<estimator>.<stat>``, ``naturalness.<type>.<stat>``)."""
@@ -222,6 +311,10 @@ def flat_metrics(policy_result: Mapping[str, Any]) -> dict[str, float]:
     d = policy_result["diagnostics"]
     m["ope.step_wis.ess"] = float(d["ess_final"])
     m["ope.step_wis.ess_min"] = float(d["ess_min"])
+    m["ope.step_wis.ess_fraction"] = float(d["ess_fraction_final"])
+    m["ope.step_wis.max_weight_share"] = float(d["max_weight_share"])
+    m["ope.step_wis.unsupported_steps"] = float(d["unsupported_steps"])
+    m.update(ess_curve_metrics(d["ess"]))
     m["ope.gain_over_behaviour.value"] = float(policy_result["ope_gain_over_behaviour"]["value"])
     m["ope.gain_over_behaviour.ci_low"] = float(policy_result["ope_gain_over_behaviour"]["ci_low"])
     m["ope.gain_over_behaviour.ci_high"] = float(policy_result["ope_gain_over_behaviour"]["ci_high"])

@@ -25,15 +25,23 @@ deterministic (greedy) policy needs one rollout per window; the 0.9-greedy evalu
 is stochastic and gets ``n_rollouts`` Monte-Carlo rollouts per window, each with its own
 seeded action draws.
 
-Standard errors: with every OPE window rolled out the only noise is Monte Carlo
-(``se_mc``); with a uniform sample of windows ``se`` = std of per-window means / sqrt(n),
-which covers both window sampling and Monte Carlo.
+The warm-up is done once per window (the extractor is then deep-copied and the simulator
+restored after frame f for each rollout), and the evaluation policy's action draws use
+uniforms keyed by (seed, window, rollout, step) only, so every policy evaluated on the window
+sample shares them (common random numbers).
+
+Standard errors: the truth is the value *on the sampled window set* (estimators are compared
+with it on exactly those windows), so its error is Monte Carlo only: ``value_se`` from the
+within-window spread of the ``n_rollouts`` rollouts. ``value_se_windows`` (between-window
+SE) says how far the sample's value may be from the value over all of the fold's windows.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import time
+import warnings
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -44,7 +52,10 @@ from dyad.mdp import schema
 from evaluation.config import GroundTruthConfig
 from evaluation.ope import Windows, _discounts, evaluation_policy_probs
 
-__all__ = ["sample_windows", "rollout_rewards", "ground_truth_value", "estimator_errors", "OwnActionState"]
+__all__ = [
+    "sample_windows", "rollout_rewards", "ground_truth_value", "estimator_errors", "OwnActionState",
+    "evaluation_policy_draws",
+]
 
 FOLLOW_BEHAVIOUR = -1
 _ID_KEYS = (schema.AGENT, schema.SPEAKER, schema.ROLE, schema.DIALOG, schema.SESSION, schema.EPISODE)
@@ -196,6 +207,77 @@ def _row_td(ids: Mapping[str, torch.Tensor], obs: np.ndarray, frame: int, transf
     return td
 
 
+class _WindowStart:
+    """The simulator and streaming-feature state at one window start, rebuilt once and reused.
+
+    The warm-up (restore at ``start - warmup`` and a behaviour replay through frame ``start``)
+    is the same for every rollout of a window, so it is done once: the extractor is then
+    deep-copied per rollout and the simulator is put back with ``partner.restore(start + 1)``
+    (the recording's state after frame ``start``, which is where the replay left it).
+    """
+
+    def __init__(self, partner: Any, agent: int, start: int, extractor: Any, warmup_frames: int) -> None:
+        self.partner, self.agent, self.start = partner, agent, start
+        other = 1 - agent
+        f0 = max(0, start - warmup_frames)
+        partner.restore(f0)
+        extractor.reset()
+        row = None
+        for _ in range(f0, start + 1):  # behaviour through frame `start`: gives s_start
+            out = extractor.push(np.asarray(partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR]).audio)[other])
+            row = out[-1] if len(out) else row
+        if row is None:
+            raise RuntimeError(f"no state row at frame {start}: the warm-up emitted nothing (warmup_s too short?)")
+        self.row = row
+        self.extractor = copy.deepcopy(extractor)
+
+    def rollout(self, horizon: int, choose: Callable[[np.ndarray, int], int], *, tail_frames: int,
+                reward_cfg: Any, hop_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(rewards (T,), actions (T,))`` of one policy rollout from this window start."""
+        from dyad.rewards import agent_rewards
+
+        partner, agent, start = self.partner, self.agent, self.start
+        other = 1 - agent
+        partner.restore(start + 1)
+        ex = copy.deepcopy(self.extractor)
+        row = self.row
+        actions = np.empty(horizon, dtype=np.int64)
+        step_acts = [FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR]
+        for k in range(horizon):
+            if row is None:
+                raise RuntimeError(f"no state row at frame {start + k}: the extractor emitted nothing")
+            a = int(choose(row, start + k))
+            actions[k] = a
+            step_acts[agent] = a
+            out = ex.push(np.asarray(partner.step(step_acts).audio)[other])
+            row = out[-1] if len(out) else None
+        for _ in range(tail_frames):
+            partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
+        r = np.asarray(agent_rewards(partner.dialog_so_far(include_open=True), reward_cfg, hop_s=hop_s), dtype=np.float64)[agent]
+        if r.shape[0] < start + horizon + 1:
+            raise RuntimeError(f"rewards cover {r.shape[0]} frames, the window needs {start + horizon + 1}")
+        return r[start + 1 : start + horizon + 1], actions
+
+
+def evaluation_policy_draws(uniforms: np.ndarray, greedy: int, n_actions: int, greedy_prob: float) -> int:
+    """The evaluation policy's action from two uniforms, the same whatever the Q-function.
+
+    ``uniforms[0] < greedy_prob`` keeps the greedy action, otherwise ``uniforms[1]`` picks one
+    of the other ``A - 1`` actions evenly: exactly the paper's 0.9 / (0.1 spread) policy. The
+    uniforms are drawn per (window, rollout, step) from the seed only, so two policies
+    evaluated on the same windows share their random numbers (common random numbers: their
+    paired difference has no action-draw noise where their greedy actions agree).
+
+    Examples:
+        >>> evaluation_policy_draws(np.array([0.5, 0.0]), 1, 2, 0.9), evaluation_policy_draws(np.array([0.95, 0.0]), 1, 2, 0.9)
+        (1, 0)
+    """
+    if uniforms[0] < greedy_prob:
+        return int(greedy)
+    k = min(int(uniforms[1] * (n_actions - 1)), n_actions - 2)
+    return k if k < greedy else k + 1
+
+
 def ground_truth_value(
     q_fn: Callable[[TensorDictBase], torch.Tensor],
     test_td: TensorDictBase,
@@ -212,7 +294,15 @@ def ground_truth_value(
     mdp_cfg: Any = None,
 ) -> dict[str, Any]:
     """True values, by simulator rollouts, of the evaluation policy, the greedy policy and the
-    behaviour policy on a sample of the OPE windows.
+    behaviour policy on a uniform sample of the OPE windows (the same sample for every policy).
+
+    The truth is defined on the sampled window set: ``value`` is the mean over those windows
+    of each window's expected discounted return under the evaluation policy, and ``value_se``
+    its Monte-Carlo standard error (from ``n_rollouts`` rollouts per window). Compare an
+    estimator with it on exactly the same windows (:func:`evaluation.evaluate.
+    compare_with_truth`): window sampling then cancels and what is left is the estimator's
+    error (plus ``value_se``). ``value_se_windows`` is the between-window SE, the extra
+    uncertainty when the sample stands for all of the fold's windows.
 
     Args:
         q_fn: the Q-function (per-frame; recurrent Q-functions are not supported here).
@@ -220,7 +310,7 @@ def ground_truth_value(
         windows: the OPE windows (:func:`evaluation.ope.make_windows`).
         make_partner: ``dialog index (the dataset's dialog id of test_td) -> InteractivePartner``
             with audio and the action space's ``action_names``.
-        cfg: sample size, rollouts, seed, warm-up and tail.
+        cfg: sample size, rollouts, seed, warm-up, tail, SE criterion.
         gamma: discount factor.
         greedy_prob: the evaluation policy's greedy probability.
         reward_cfg: ``RewardConfig`` the dataset was built with.
@@ -234,11 +324,19 @@ def ground_truth_value(
             (:class:`OwnActionState`) and appended to the streamed partner features.
 
     Returns:
-        ``value``/``se``/``se_mc`` (evaluation policy), ``greedy_value``/``greedy_se``,
-        ``behaviour_value`` (recorded returns of the same windows),
-        ``behaviour_replay_max_abs_error`` (replay vs dataset rewards, the restore check),
-        ``greedy_gain``/``greedy_gain_se`` (greedy minus behaviour, paired per window),
-        counts and wall time.
+        Scalars: ``value``, ``value_se`` (Monte-Carlo SE; ``se`` and ``se_mc`` are the same
+        number under their older names), ``value_se_windows``, ``relative_se``, ``se_ok``
+        (1.0 if ``value_se <= cfg.max_relative_se * |value|``), ``greedy_value``,
+        ``behaviour_value`` (recorded returns of the same windows), ``gain`` = greedy minus
+        behaviour, paired per window (``greedy_gain`` the same), its ``gain_se`` (between
+        windows; the greedy rollout is deterministic under common random numbers, so it has
+        no Monte-Carlo error), ``eval_gain`` = value minus behaviour and its ``eval_gain_se``
+        (Monte Carlo), ``behaviour_replay_max_abs_error``, counts and wall time. Lists:
+        ``window_positions`` (into ``windows.starts``), ``window_values`` (per-window mean over
+        rollouts), ``window_greedy``, ``window_behaviour``.
+
+    Warns:
+        RuntimeWarning: when the SE criterion is not met (or cannot be checked with one rollout).
     """
     from dyad.features import FeatureConfig, StreamingExtractor
     from dyad.rewards import RewardConfig
@@ -246,6 +344,8 @@ def ground_truth_value(
     cfg = cfg or GroundTruthConfig()
     if getattr(getattr(q_fn, "__self__", q_fn), "recurrent", False):
         raise ValueError("ground_truth_value: recurrent Q-functions need a sequence state; not supported")
+    if cfg.n_rollouts < 1:
+        raise ValueError(f"ground_truth.n_rollouts must be >= 1, got {cfg.n_rollouts}")
     reward_cfg = reward_cfg if reward_cfg is not None else RewardConfig()
     feature_cfg = feature_cfg if feature_cfg is not None else FeatureConfig()
     T = windows.horizon
@@ -257,15 +357,17 @@ def ground_truth_value(
     rew_sorted = torch.as_tensor(test_td.get(schema.REWARD)).reshape(-1).double()[order].numpy()
     ids_all = {k: torch.as_tensor(test_td.get(k)).reshape(-1) for k in _ID_KEYS if k in test_td.keys()}
     frames = torch.as_tensor(test_td.get(schema.FRAME)).reshape(-1)
-    rng = np.random.default_rng(cfg.seed + 1)
     partners: dict[int, Any] = {}
     extractor = StreamingExtractor(feature_cfg)
     own_cols = _own_action_columns(test_td, int(extractor.n_features), mdp_cfg)
     t0 = time.perf_counter()
-    ev = np.zeros((len(pick), cfg.n_rollouts))
-    greedy = np.zeros(len(pick))
-    behaviour_rec = np.zeros(len(pick))
+    n = len(pick)
+    ev = np.zeros((n, cfg.n_rollouts))
+    greedy = np.zeros(n)
+    behaviour_rec = np.zeros(n)
     replay_err = 0.0
+    n_checked = n if cfg.replay_check_windows is None else min(n, int(cfg.replay_check_windows))
+    rk = dict(tail_frames=tail, reward_cfg=reward_cfg, hop_s=hop_s)
     for j, w in enumerate(pick):
         pos = int(windows.starts[w])
         row = int(order[pos])
@@ -276,9 +378,10 @@ def ground_truth_value(
         partner = partners[dialog]
         recorded = rew_sorted[pos : pos + T]
         behaviour_rec[j] = float(disc @ recorded)
-        kw = dict(warmup_frames=warm, tail_frames=tail, reward_cfg=reward_cfg, hop_s=hop_s)
-        replay, _, _ = rollout_rewards(partner, agent, start, T, None, **kw)
-        replay_err = max(replay_err, float(np.abs(replay - recorded).max()))
+        if j < n_checked:  # restore + behaviour replay reproduces the recorded rewards (common random numbers)
+            replay, _, _ = rollout_rewards(partner, agent, start, T, None, warmup_frames=warm, **rk)
+            replay_err = max(replay_err, float(np.abs(replay - recorded).max()))
+        ws = _WindowStart(partner, agent, start, extractor, warm)
 
         def q_row(obs: np.ndarray, frame: int) -> torch.Tensor:
             return q_fn(_row_td(ids, obs, frame, observation_transform)).detach().reshape(1, -1)
@@ -288,40 +391,81 @@ def ground_truth_value(
                 return choose
             return _with_own_action(choose, OwnActionState(own_cols[row], hop_s=hop_s, max_run_s=mdp_cfg.own_action_max_run_s))
 
-        g_r, _, _ = rollout_rewards(
-            partner, agent, start, T, with_own(lambda o, f: int(q_row(o, f).argmax())), extractor=extractor, **kw
-        )
+        def greedy_choice(o: np.ndarray, f: int) -> int:
+            q = q_row(o, f)
+            if not bool(torch.isfinite(q).all()):
+                raise ValueError(f"non-finite Q-values at frame {f} of a ground-truth rollout (diverged network?)")
+            return int(q.argmax())
+
+        g_r, _ = ws.rollout(T, with_own(greedy_choice), **rk)
         greedy[j] = float(disc @ g_r)
         for m in range(cfg.n_rollouts):
-            draw = np.random.default_rng([cfg.seed, j, m])  # reproducible per (window, rollout)
+            # policy-independent uniforms per (window, rollout, step): common random numbers
+            u = np.random.default_rng([cfg.seed, j, m]).random((T, 2))
+            step = iter(range(T))
 
             def sample(o: np.ndarray, f: int) -> int:
-                p = evaluation_policy_probs(q_row(o, f), greedy_prob)[0].numpy()
-                return int(draw.choice(p.size, p=p / p.sum()))
+                q = q_row(o, f)
+                evaluation_policy_probs(q, greedy_prob)  # the checks of the OPE side (finite Q, valid prob)
+                return evaluation_policy_draws(u[next(step)], int(q.argmax()), q.shape[1], greedy_prob)
 
-            e_r, _, _ = rollout_rewards(partner, agent, start, T, with_own(sample), extractor=extractor, **kw)
+            e_r, _ = ws.rollout(T, with_own(sample), **rk)
             ev[j, m] = float(disc @ e_r)
-    del rng
-    n = len(pick)
+    seconds = time.perf_counter() - t0
     all_windows = n == windows.n_windows
     means = ev.mean(1)
-    se_mc = math.sqrt(float(ev.var(1, ddof=1).mean()) / (cfg.n_rollouts * n)) if cfg.n_rollouts > 1 else float("nan")
-    se_between = float(means.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+    value = float(means.mean())
+    R = cfg.n_rollouts
+    # Monte-Carlo SE of the mean over this window set: within-window variances, pooled
+    se_mc = math.sqrt(float(ev.var(1, ddof=1).mean()) / (R * n)) if R > 1 else float("nan")
+    eval_gain = means - behaviour_rec  # the recorded return is exact: only the rollouts carry MC noise
     gain = greedy - behaviour_rec
+
+    def between(x: np.ndarray) -> float:
+        if all_windows:
+            return 0.0
+        return float(x.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+
+    rel = se_mc / abs(value) if value != 0 and math.isfinite(se_mc) else float("nan")
+    se_ok = bool(math.isfinite(rel) and rel <= cfg.max_relative_se)
+    if not se_ok:
+        warnings.warn(
+            f"ground truth: Monte-Carlo SE {se_mc:.4g} of the value {value:.4g} is "
+            + (f"{rel:.1%} of it, above ground_truth.max_relative_se={cfg.max_relative_se:.1%}" if math.isfinite(rel)
+               else "unknown (n_rollouts must be >= 2 to estimate it)")
+            + f" ({n} windows x {R} rollouts): raise ground_truth.n_rollouts or n_windows",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     return {
-        "value": float(means.mean()),
-        "se": se_mc if all_windows else se_between,
+        "value": value,
+        "value_se": se_mc,
+        "se": se_mc,
         "se_mc": se_mc,
+        "value_se_windows": between(means),
+        "relative_se": rel,
+        "max_relative_se": float(cfg.max_relative_se),
+        "se_ok": float(se_ok),
         "greedy_value": float(greedy.mean()),
-        "greedy_se": 0.0 if all_windows else (float(greedy.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")),
+        "greedy_se": between(greedy),
         "behaviour_value": float(behaviour_rec.mean()),
         "behaviour_replay_max_abs_error": replay_err,
+        "behaviour_replay_windows": int(n_checked),
+        "gain": float(gain.mean()),
+        "gain_se": between(gain),
         "greedy_gain": float(gain.mean()),
-        "greedy_gain_se": 0.0 if all_windows else (float(gain.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")),
+        "greedy_gain_se": between(gain),
+        "eval_gain": float(eval_gain.mean()),
+        "eval_gain_se": se_mc,
         "n_windows": int(n),
         "n_windows_total": int(windows.n_windows),
-        "n_rollouts": int(cfg.n_rollouts),
-        "seconds": time.perf_counter() - t0,
+        "n_rollouts": int(R),
+        "seconds": seconds,
+        "seconds_per_window": seconds / max(n, 1),
+        "window_positions": pick.tolist(),
+        "window_values": means.tolist(),
+        "window_greedy": greedy.tolist(),
+        "window_behaviour": behaviour_rec.tolist(),
     }
 
 

@@ -39,18 +39,37 @@ def file_policy_result(fr: FoldResult, result: dict[str, Any]) -> None:
         fr.metrics["greedy.matches_logged"] = float(result["greedy_matches_logged"])
 
 
-def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any]) -> None:
-    """The simulator's truth for this policy, and every estimator's error against it."""
-    from evaluation.ground_truth import estimator_errors
+def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any], *, eval_td: TensorDictBase | None = None,
+                      ctx: Any = None, cfg: Any = None) -> None:
+    """The simulator's truth for this policy, and every estimator's error against it.
 
+    Scalars of ``gt`` go under ``ground_truth.<key>``. With ``eval_td`` and ``ctx`` (the
+    policy's per-row outputs and the fold context), every estimator is recomputed on exactly
+    the truth's windows (``evaluation.evaluate.compare_with_truth``): its value there is
+    ``ground_truth.ope.<estimator>.value`` and ``ope.<estimator>.bias`` / ``.rmse`` are its
+    errors against the truth on the same windows. Without them (older callers) the errors
+    compare the full-fold estimate with the sampled truth (window sampling included).
+    """
     for k, v in gt.items():
         if isinstance(v, (int, float)) and not isinstance(v, bool):
             fr.metrics[f"ground_truth.{k}"] = float(v)
     truth = float(gt.get("value", float("nan")))
-    if math.isfinite(truth):
-        for est, err in estimator_errors(result.get("ope", {}), truth).items():
-            for stat, v in err.items():
-                fr.metrics[f"ope.{est}.{stat}"] = float(v)
+    if not math.isfinite(truth):
+        return
+    if eval_td is not None and ctx is not None and "window_positions" in gt:
+        from evaluation.evaluate import compare_with_truth
+
+        cmp = compare_with_truth(gt, eval_td, ctx, cfg)
+        for est, v in cmp["estimates"].items():
+            fr.metrics[f"ground_truth.ope.{est}.value"] = float(v)
+        errors = cmp["errors"]
+    else:
+        from evaluation.ground_truth import estimator_errors
+
+        errors = estimator_errors(result.get("ope", {}), truth)
+    for est, err in errors.items():
+        for stat, v in err.items():
+            fr.metrics[f"ope.{est}.{stat}"] = float(v)
 
 
 def behaviour_metrics(policy_metrics: dict[str, float], behaviour_report: dict[str, Any] | None) -> dict[str, float]:
@@ -60,6 +79,15 @@ def behaviour_metrics(policy_metrics: dict[str, float], behaviour_report: dict[s
     for key in ("build_seconds",):
         if isinstance(rep.get(key), (int, float)):
             out[f"behaviour_model.{key}"] = float(rep[key])
+    cal = rep.get("calibration")
+    if isinstance(cal, dict):
+        # per action a: ECE of pi_b(a|s) on the test fold; the headline is their mean (with two
+        # actions both are the same number: pi_b(0|s) = 1 - pi_b(1|s))
+        eces = {a: float(b["ece"]) for a, b in cal.items() if isinstance(b, dict) and isinstance(b.get("ece"), (int, float))}
+        for a, e in eces.items():
+            out[f"behaviour_model.calibration.ece.{a}"] = e
+        if eces:
+            out["behaviour_model.calibration.ece"] = float(sum(eces.values()) / len(eces))
     for block in ("recall", "loglik"):
         sub = rep.get(block)
         if isinstance(sub, dict):
