@@ -267,7 +267,7 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
                 with stage(timings, f"ground truth {name}"):
                     gt = _ground_truth(rc, res.qnet, test, ctx, corpus, ds, norm, action_names, hop_s)
                     if gt:
-                        file_ground_truth(fr, gt, result)
+                        file_ground_truth(fr, gt, result, eval_td=eval_td, ctx=ctx, cfg=eval_cfg)
             if res.history and "train_bellman_residual" in res.history[-1]:
                 fr.metrics["bellman_residual_train"] = float(res.history[-1]["train_bellman_residual"])
             fr.seconds = time.perf_counter() - t0
