@@ -183,3 +183,165 @@ def test_ground_truth_appends_own_action_columns_from_rollout_actions(monkeypatc
     bad = td.exclude(schema.OWN_ACTION_STATE)
     with pytest.raises(ValueError, match="own_action_state"):
         ground_truth_value(q_fn, bad, w, lambda d: _FakePartner(), cfg, gamma=0.9, greedy_prob=1.0, hop_s=hop, mdp_cfg=mdp)
+
+
+# --- the policy drives the rollouts: exact values on a partner whose reward is the action ------
+class _ActionRewardPartner:
+    """Reward 1 at frame t iff the agent's action during frame t is 1 (behaviour: the recording)."""
+
+    def __init__(self, recorded: np.ndarray, agent: int = 0) -> None:
+        self.recorded, self.agent = recorded, agent
+        self.done = np.full(recorded.size + 1000, -1)
+
+    def restore(self, f: int) -> None:
+        self.t = f
+        self.done[f:] = -1
+
+    def step(self, acts):
+        a = int(acts[self.agent])
+        self.done[self.t] = self.recorded[self.t] if a < 0 else a
+        self.t += 1
+        return _FakeStep()
+
+    def dialog_so_far(self, include_open: bool = True):
+        return self
+
+
+def _action_reward_setup(monkeypatch, n=160, T=10):
+    import dyad.features
+    import dyad.rewards
+    from dyad.mdp import schema
+
+    monkeypatch.setattr(dyad.features, "StreamingExtractor", _FakeExtractor)
+
+    def rewards(p, cfg, hop_s):
+        out = np.zeros((2, p.t), dtype=np.float64)
+        acts = np.where(p.done[: p.t] >= 0, p.done[: p.t], p.recorded[: p.t])
+        out[0] = (acts == 1).astype(np.float64)
+        return out
+
+    monkeypatch.setattr(dyad.rewards, "agent_rewards", rewards)
+    recorded = (np.random.default_rng(5).random(n + 50) < 0.3).astype(np.int64)
+    td = TensorDict({
+        schema.OBSERVATION: torch.zeros(n, 2), schema.ACTION: torch.from_numpy(recorded[:n]),
+        schema.AGENT: torch.zeros(n, dtype=torch.long), schema.DIALOG: torch.arange(n) // 40,
+        schema.EPISODE: torch.arange(n) // 40, schema.FRAME: torch.arange(n) % 40 + 40 * 0,
+        schema.REWARD: torch.from_numpy((recorded[1 : n + 1] == 1).astype(np.float32))[:, None],
+    }, batch_size=[n])
+    # one recording per dialog: frames restart at 0 in every dialog of 40 frames
+    td.set(schema.REWARD, torch.from_numpy(np.concatenate(
+        [(recorded[d * 40 + 1 : d * 40 + 41] == 1) for d in range(n // 40)]).astype(np.float32))[:, None])
+    w = make_windows(td.get(schema.EPISODE), td.get(schema.FRAME), T, group=td.get(schema.DIALOG))
+    make = lambda d: _ActionRewardPartner(recorded[d * 40 : d * 40 + 40 + 50].copy())  # noqa: E731
+    return td, w, make, recorded
+
+
+def test_ground_truth_follows_the_policy_exact_values_and_crn(monkeypatch):
+    from evaluation.ground_truth import ground_truth_value
+
+    T, gamma = 10, 0.9
+    td, w, make, _ = _action_reward_setup(monkeypatch, T=T)
+    disc = sum(gamma**k for k in range(T))
+    always = lambda t: torch.tensor([[0.0, 1.0]]).expand(t.batch_size[0], 2)  # noqa: E731
+    never = lambda t: torch.tensor([[1.0, 0.0]]).expand(t.batch_size[0], 2)  # noqa: E731
+    cfg = GroundTruthConfig(n_windows=12, n_rollouts=6, seed=1, warmup_s=0.05, tail_s=0.0, replay_check_windows=None)
+    kw = dict(gamma=gamma, greedy_prob=0.9, hop_s=0.025)
+    with pytest.warns(RuntimeWarning, match="max_relative_se"):  # 12 x 6 rollouts of a Bernoulli(0.1) reward
+        g_never = ground_truth_value(never, td, w, make, cfg, **kw)
+    g_always = ground_truth_value(always, td, w, make, cfg, **kw)
+    assert g_always["behaviour_replay_max_abs_error"] == 0.0 and g_always["behaviour_replay_windows"] == 12
+    # the greedy policy is rolled out exactly: reward 1 at every step vs never
+    assert g_always["greedy_value"] == pytest.approx(disc) and g_never["greedy_value"] == 0.0
+    assert g_always["gain"] == pytest.approx(disc - g_always["behaviour_value"])
+    assert g_never["gain"] == pytest.approx(-g_never["behaviour_value"]) and g_never["gain"] < 0
+    # the evaluation policy laughs with prob 0.9 / 0.1: Monte-Carlo values within 4 SE
+    assert abs(g_always["value"] - 0.9 * disc) < 4 * g_always["value_se"] and g_always["value_se"] > 0
+    assert abs(g_never["value"] - 0.1 * disc) < 4 * g_never["value_se"]
+    # common random numbers: the same uniforms make the two policies' actions complementary,
+    # so their per-window values sum to the all-laugh return exactly
+    np.testing.assert_allclose(np.add(g_always["window_values"], g_never["window_values"]), disc, rtol=1e-12)
+    assert g_always["window_positions"] == g_never["window_positions"]
+    assert g_always["se"] == g_always["value_se"] == g_always["se_mc"]
+    assert g_always["relative_se"] == pytest.approx(g_always["value_se"] / g_always["value"])
+    assert g_always["eval_gain"] == pytest.approx(g_always["value"] - g_always["behaviour_value"])
+    # a policy laughing on even frames only lands between the two
+    half = lambda t: torch.stack([torch.zeros(t.batch_size[0]), (t.get("frame") % 2 == 0).float() - 0.5], 1)  # noqa: E731
+    g_half = ground_truth_value(half, td, w, make, cfg, **kw)
+    assert g_never["greedy_value"] < g_half["greedy_value"] < g_always["greedy_value"]
+
+
+def test_evaluation_policy_draws():
+    from evaluation.ground_truth import evaluation_policy_draws
+
+    u = np.random.default_rng(0).random((20000, 2))
+    for greedy in range(3):
+        a = np.array([evaluation_policy_draws(x, greedy, 3, 0.9) for x in u])
+        freq = np.bincount(a, minlength=3) / a.size
+        want = np.where(np.arange(3) == greedy, 0.9, 0.05)
+        np.testing.assert_allclose(freq, want, atol=0.01)
+
+
+def test_compare_with_truth_on_the_truth_windows():
+    """Estimators are recomputed on exactly the sampled windows: with pi_e = pi_b and the truth
+    equal to the recorded returns every error is 0; otherwise the bias is the pure estimator on
+    those windows minus the truth."""
+    from dyad.mdp import schema
+    from evaluation.bootstrap import dialog_resample_counts
+    from evaluation.evaluate import FoldContext, compare_with_truth
+    from evaluation.ope import gather_windows, step_wis
+
+    from .helpers import tiny_fold
+
+    td = tiny_fold(3, n_frames=60, seed=4)
+    n = td.batch_size[0]
+    T, gamma = 8, 0.95
+    w = make_windows(td.get("episode"), td.get("frame"), T, group=td.get("dialog"))
+    pi_b = torch.full((n,), 0.5, dtype=torch.float64)
+    ctx = FoldContext(td, None, torch.full((n, 2), 0.5), pi_b, w, dialog_resample_counts(w.n_groups, 50, 0), {})
+    from evaluation.config import EvalConfig, OPEConfig
+
+    cfg = EvalConfig(ope=OPEConfig(horizon=T, gamma=gamma))
+    pos = sample_windows(w, 17, 2)
+    r_sorted = td.get(schema.REWARD).reshape(-1).double()[w.order]
+    disc = gamma ** torch.arange(T, dtype=torch.float64)
+    rec = (gather_windows(r_sorted, w)[torch.as_tensor(pos)] * disc).sum(1)
+    gt = {"window_positions": pos.tolist(), "window_values": rec.tolist()}
+    same = TensorDict({schema.EVAL_PI_E_TAKEN: pi_b[:, None]}, batch_size=[n])
+    cmp = compare_with_truth(gt, same, ctx, cfg)
+    assert cmp["n_windows"] == 17 and cmp["truth"] == pytest.approx(float(rec.mean()))
+    for est, err in cmp["errors"].items():
+        assert err["bias"] == pytest.approx(0.0, abs=1e-10), est
+        assert err["rmse"] == pytest.approx(0.0, abs=1e-10), est
+    pe = torch.where(td.get("action") == 1, 0.9, 0.1).double()
+    other = TensorDict({schema.EVAL_PI_E_TAKEN: pe[:, None]}, batch_size=[n])
+    cmp = compare_with_truth(gt, other, ctx, cfg)
+    p = torch.as_tensor(pos)
+    ref = step_wis(gather_windows(r_sorted, w)[p], gather_windows(pe[w.order], w)[p], gather_windows(pi_b[w.order], w)[p], gamma)
+    assert cmp["estimates"]["step_wis"] == pytest.approx(float(ref), rel=1e-10)
+    assert cmp["errors"]["step_wis"]["bias"] == pytest.approx(float(ref) - float(rec.mean()), rel=1e-9)
+    assert cmp["errors"]["step_wis"]["rmse"] > 0
+
+
+@pytest.mark.slow
+def test_ground_truth_on_simulator_depends_on_the_greedy_actions():
+    """On the real simulated partner, policies whose greedy actions differ on the windows get
+    different true greedy values (the smoke run's identical *evaluation-policy* values across
+    algorithms are the 0.9-greedy policy's random laughs dominating, see docs/evaluation.md)."""
+    from dyad.mdp.builtin import BUILTIN_DIALOG_INDEX
+    from dyad.mdp.simulated import builtin_partner
+    from evaluation.ground_truth import ground_truth_value
+
+    b, td = _builtin_td()
+    w = make_windows(td.get("episode"), td.get("frame"), 100, group=td.get("dialog"))
+    make = lambda d: builtin_partner(BUILTIN_DIALOG_INDEX, action_names=b.action_names)  # noqa: E731
+    cfg = GroundTruthConfig(n_windows=3, n_rollouts=2, seed=0, replay_check_windows=1)
+    always = lambda t: torch.tensor([[0.0, 1.0]]).expand(t.batch_size[0], 2)  # noqa: E731
+    never = lambda t: torch.tensor([[1.0, 0.0]]).expand(t.batch_size[0], 2)  # noqa: E731
+    kw = dict(gamma=0.99, greedy_prob=0.9)
+    g_always = ground_truth_value(always, td, w, make, cfg, **kw)
+    g_never = ground_truth_value(never, td, w, make, cfg, **kw)
+    assert g_always["behaviour_replay_max_abs_error"] < 1e-6
+    assert g_always["window_positions"] == g_never["window_positions"]
+    assert g_always["behaviour_value"] == g_never["behaviour_value"]
+    assert not np.allclose(g_always["window_greedy"], g_never["window_greedy"])
+    assert g_always["greedy_value"] != g_never["greedy_value"]
