@@ -97,60 +97,17 @@ def render_markdown(results: RunResults, *, title: str = "dyad run report", figu
         ds = meta["dataset"]
         lines += [f"Dataset: {fmt(ds.get('n_tuples', float('nan')))} tuples, {ds.get('n_dialogs', '?')} dialogs, "
                   f"{ds.get('n_sessions', '?')} sessions, actions {ds.get('action_names', '?')}.", ""]
+    skipped = (meta.get("corpus") or {}).get("skipped")
+    if isinstance(skipped, dict):
+        n = int(skipped.get("count", 0))
+        if n:
+            lines += [f"Corpus: **{n} item(s) skipped** while reading (malformed or unusable input; "
+                      "`dyad inspect CORPUS` lists them all). First ones:", ""]
+            lines += [f"- `{x}`" for x in skipped.get("first", [])] + [""]
+        else:
+            lines += ["Corpus: nothing skipped while reading.", ""]
 
-    cols, rows = tables.bellman_table(results)
-    lines += ["## Table 1: Bellman residual on the test folds", "",
-              "Mean ± std over the leave-one-session-out folds (paper eq. 2, computed with each fold's final network).", ""]
-    lines.append(markdown_table(
-        ["Technique", "folds", "Bellman residual (this run)", "Bellman residual (paper)"],
-        [[r["technique"], str(r["folds"]), pm(r["bellman_residual_mean"], r["bellman_residual_std"]),
-          pm(r["paper_mean"], r["paper_std"])] for r in rows]))
-    lines.append("")
-
-    cols, rows = tables.ope_table(results)
-    t = meta.get("ope_horizon", "T")
-    lines += ["## Table 2: off-policy evaluation", "",
-              f"Step-wise WIS estimate of V over {t}-step windows (mean over folds ± std across folds; CI = mean of the "
-              "per-fold 95 % bootstrap bounds over test dialogs). Ground truth: the simulator's Monte Carlo value of the "
-              "same policy from the same windows (simulated corpora only). The behaviour row is the logged policy's "
-              "own mean discounted return.", ""]
-    lines.append(markdown_table(
-        ["Technique", "folds", "V (this run)", "95 % CI", "ground truth", "V (paper)"],
-        [[r["technique"], str(r["folds"]), pm(r["value"], r["value_std"]),
-          f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]" if math.isfinite(r["ci_low"]) else "–",
-          (f"{fmt(r['ground_truth'])} ± {fmt(r['ground_truth_se'])}" if math.isfinite(r["ground_truth_se"])
-           else fmt(r["ground_truth"])),
-          fmt(r["paper_value"])] for r in rows]))
-    dialogs = [f.metrics.get("ope.n_dialogs") for a in results.algorithms() for f in results.of(a)]
-    dialogs = [int(d) for d in dialogs if d is not None and math.isfinite(d)]
-    if dialogs and min(dialogs) < 5:
-        lines += ["", f"Note: the test folds hold {min(dialogs)}-{max(dialogs)} dialogs; a bootstrap over so few dialogs "
-                  "understates the uncertainty (the across-fold std is the better guide here)."]
-    lines.append("")
-    ecols, erows = tables.estimator_table(results, OPE_ESTIMATORS)
-    if erows:
-        lines += ["### All estimators", "", "V and CI over all folds; bias and RMSE over the folds that have a ground truth "
-                  "(`ground_truth_folds`). Per-decision and ordinary IS are unnormalised: over long windows their weights "
-                  "explode, which is why the paper uses step-wise WIS.", "", markdown_table(
-            ["Technique", "estimator", "V", "95 % CI", "bias vs truth", "RMSE vs truth"],
-            [[r["technique"], r["estimator"], pm(r["value"], r["value_std"]), f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]",
-              fmt(r["bias"]), fmt(r["rmse"])] for r in erows]), ""]
-
-    for action in meta.get("action_names", ["none", "laugh"])[1:]:
-        ncols, nrows = tables.naturalness_table(results, action)
-        if not nrows:
-            continue
-        label = "Table 3: " if action == "laugh" else ""
-        lines += [f"## {label}{action} naturalness", "",
-                  f"Durations (s) of contiguous {action} segments of the greedy policy on the test states, pooled over "
-                  "folds, against the human segments of the same folds; KL = symmetric KL divergence of the duration "
-                  "histograms (mean over folds).", ""]
-        lines.append(markdown_table(
-            ["", "segments", "mean", "max", "std", "IQR", "KL", "paper mean", "paper max", "paper std", "paper KL"],
-            [[r["technique"], str(r["segments"]), fmt(r["mean"]), fmt(r["max"]), fmt(r["std"]), fmt(r["iqr"]),
-              pm(r["kl"], r["kl_std"]) if math.isfinite(r["kl"]) else "–",
-              fmt(r["paper_mean"]), fmt(r["paper_max"]), fmt(r["paper_std"]), fmt(r["paper_kl"])] for r in nrows]))
-        lines.append("")
+    lines += render_tables(results)
 
     if figure_paths:
         lines += ["## Figures", ""]
@@ -170,6 +127,96 @@ def render_markdown(results: RunResults, *, title: str = "dyad run report", figu
     lines += ["Every number of this report is in `metrics.csv` / `results.json`; the resolved config is `config.yaml`, "
               "the code and package versions `versions.json`.", ""]
     return "\n".join(lines)
+
+
+
+
+def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -> list[str]:
+    """The paper's three tables (plus the estimator and diagnostics tables) as markdown lines.
+
+    Used by a job's ``report.md`` and, per group of swept keys, by ``dyad report`` on a sweep.
+
+    Args:
+        results: one job's results, or a group's merged results (folds renumbered per (seed, fold) unit).
+        level: markdown heading level of the tables.
+        unit: what the replicates are called in the text (``folds``, or ``(seed, fold) units``).
+    """
+    meta = results.meta
+    h = "#" * level
+    lines: list[str] = []
+    cols, rows = tables.bellman_table(results)
+    lines += [f"{h} Table 1: Bellman residual on the test folds", "",
+              f"Mean ± std over the leave-one-session-out {unit} (paper eq. 2, computed with each fold's final network).", ""]
+    lines.append(markdown_table(
+        ["Technique", unit, "Bellman residual (this run)", "Bellman residual (paper)"],
+        [[r["technique"], str(r["folds"]), pm(r["bellman_residual_mean"], r["bellman_residual_std"]),
+          pm(r["paper_mean"], r["paper_std"])] for r in rows]))
+    lines.append("")
+
+    cols, rows = tables.ope_table(results)
+    t = meta.get("ope_horizon", "T")
+    lines += [f"{h} Table 2: off-policy evaluation", "",
+              f"Step-wise WIS estimate of V over {t}-step windows (mean over {unit} ± std across them; CI = mean of the "
+              "per-fold 95 % bootstrap bounds over test dialogs). Ground truth: the simulator's Monte Carlo value of the "
+              "same policy from the same windows (simulated corpora only). The behaviour row is the logged policy's "
+              "own mean discounted return.", ""]
+    lines.append(markdown_table(
+        ["Technique", unit, "V (this run)", "95 % CI", "ground truth", "V (paper)"],
+        [[r["technique"], str(r["folds"]), pm(r["value"], r["value_std"]),
+          f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]" if math.isfinite(r["ci_low"]) else "–",
+          (f"{fmt(r['ground_truth'])} ± {fmt(r['ground_truth_se'])}" if math.isfinite(r["ground_truth_se"])
+           else fmt(r["ground_truth"])),
+          fmt(r["paper_value"])] for r in rows]))
+    dialogs = [f.metrics.get("ope.n_dialogs") for a in results.algorithms() for f in results.of(a)]
+    dialogs = [int(d) for d in dialogs if d is not None and math.isfinite(d)]
+    if dialogs and min(dialogs) < 5:
+        lines += ["", f"Note: the test folds hold {min(dialogs)}-{max(dialogs)} dialogs; a bootstrap over so few dialogs "
+                  "understates the uncertainty (the across-fold std is the better guide here)."]
+    lines.append("")
+    ecols, erows = tables.estimator_table(results, OPE_ESTIMATORS)
+    if erows:
+        lines += [f"{h}# All estimators", "", "V and CI over all folds; bias and RMSE over the folds that have a ground truth "
+                  "(`ground_truth_folds`). Per-decision and ordinary IS are unnormalised: over long windows their weights "
+                  "explode, which is why the paper uses step-wise WIS.", "", markdown_table(
+            ["Technique", "estimator", "V", "95 % CI", "bias vs truth", "RMSE vs truth"],
+            [[r["technique"], r["estimator"], pm(r["value"], r["value_std"]), f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]",
+              fmt(r["bias"]), fmt(r["rmse"])] for r in erows]), ""]
+
+    for action in meta.get("action_names", ["none", "laugh"])[1:]:
+        ncols, nrows = tables.naturalness_table(results, action)
+        if not nrows:
+            continue
+        label = "Table 3: " if action == "laugh" else ""
+        lines += [f"{h} {label}{action} naturalness", "",
+                  f"Durations (s) of contiguous {action} segments of the greedy policy on the test states, pooled over "
+                  "folds, against the human segments of the same folds; KL = symmetric KL divergence of the duration "
+                  "histograms (mean over folds).", ""]
+        lines.append(markdown_table(
+            ["", "segments", "mean", "max", "std", "IQR", "KL", "paper mean", "paper max", "paper std", "paper KL"],
+            [[r["technique"], str(r["segments"]), fmt(r["mean"]), fmt(r["max"]), fmt(r["std"]), fmt(r["iqr"]),
+              pm(r["kl"], r["kl_std"]) if math.isfinite(r["kl"]) else "–",
+              fmt(r["paper_mean"]), fmt(r["paper_max"]), fmt(r["paper_std"]), fmt(r["paper_kl"])] for r in nrows]))
+        lines.append("")
+    lines += render_diagnostics(results, level=level)
+    return lines
+
+
+def render_diagnostics(results: RunResults, *, level: int = 2) -> list[str]:
+    """Per-algorithm diagnostics of the estimates (mean over folds): what makes a V trustworthy.
+
+    The metrics shown are those of :data:`DIAGNOSTICS` present in the results.
+    """
+    cols, rows = tables.diagnostics_table(results)
+    shown = [c for c in cols if c not in ("technique", "algorithm") and any(math.isfinite(r.get(c, float("nan"))) for r in rows)]
+    if not rows or not shown:
+        return []
+    h = "#" * level
+    labels = {c: tables.DIAGNOSTIC_LABELS.get(c, c) for c in shown}
+    lines = [f"{h} Diagnostics", "", "Mean over folds. " + tables.DIAGNOSTICS_NOTE, ""]
+    lines.append(markdown_table(["Technique", *[labels[c] for c in shown]],
+                                [[r["technique"], *[fmt(r.get(c, float("nan"))) for c in shown]] for r in rows]))
+    lines.append("")
+    return lines
 
 
 def write_report(results: RunResults, run_dir: str | Path, *, config: Any = None, title: str = "dyad run report",
@@ -192,6 +239,7 @@ def write_report(results: RunResults, run_dir: str | Path, *, config: Any = None
     write_csv(tdir / "bellman_residual.csv", *tables.bellman_table(results))
     write_csv(tdir / "ope.csv", *tables.ope_table(results))
     write_csv(tdir / "ope_estimators.csv", *tables.estimator_table(results, OPE_ESTIMATORS))
+    write_csv(tdir / "diagnostics.csv", *tables.diagnostics_table(results))
     action_names = results.meta.get("action_names", ["none", "laugh"])
     for action in action_names[1:]:
         write_csv(tdir / f"naturalness_{action}.csv", *tables.naturalness_table(results, action))
@@ -214,16 +262,44 @@ def write_report(results: RunResults, run_dir: str | Path, *, config: Any = None
 
 
 def table_numbers(results: RunResults) -> dict[str, list[float]]:
-    """The numeric cells of the three tables (what tests check for finiteness)."""
+    """The numeric cells of the three tables that must be filled (what tests check for finiteness).
+
+    - ``bellman_residual``: mean and std of every trained algorithm;
+    - ``ope``: V of every row, the CI bounds of every trained algorithm;
+    - ``ground_truth``: when the results have ground-truth folds (simulated corpus,
+      ``meta["ground_truth_folds"]`` non-empty), the true value of every row, behaviour
+      included, and the SE of every trained algorithm;
+    - ``naturalness.<type>``, for **every** backchannel type of the action space: the human's
+      mean duration, and for every trained algorithm its KL against the human and, when it
+      produced segments of that type, its mean duration.
+
+    A table that exists but has no cell yields an empty list (tests assert non-empty).
+    """
     out: dict[str, list[float]] = {}
+    algos = results.algorithms()
     _, rows = tables.bellman_table(results)
     out["bellman_residual"] = [r["bellman_residual_mean"] for r in rows] + [r["bellman_residual_std"] for r in rows]
     _, rows = tables.ope_table(results)
     out["ope"] = [r["value"] for r in rows] + [r["ci_low"] for r in rows if r["algorithm"] != BEHAVIOUR] + \
                  [r["ci_high"] for r in rows if r["algorithm"] != BEHAVIOUR]
-    _, rows = tables.naturalness_table(results, "laugh")
-    out["naturalness"] = [r["mean"] for r in rows if r["segments"]] + [r["kl"] for r in rows if r["algorithm"] != "human" and r["segments"]]
+    if results.meta.get("ground_truth_folds"):
+        by = {r["algorithm"]: r for r in rows}
+        out["ground_truth"] = [by[a]["ground_truth"] if a in by else float("nan") for a in [BEHAVIOUR, *algos]] + \
+                              [by[a]["ground_truth_se"] if a in by else float("nan") for a in algos]
+    for action in results.meta.get("action_names", ["none", "laugh"])[1:]:
+        _, rows = tables.naturalness_table(results, action)
+        by = {r["algorithm"]: r for r in rows}
+        cells = [by["human"]["mean"] if "human" in by else float("nan")]
+        for a in algos:
+            r = by.get(a)
+            if r is None:
+                cells.append(float("nan"))
+                continue
+            cells.append(r["kl"])
+            if r["segments"]:
+                cells.append(r["mean"])
+        out[f"naturalness.{action}"] = cells
     return out
 
 
-__all__ = ["write_report", "render_markdown", "versions", "write_csv", "table_numbers", "PAPER_ESTIMATOR"]
+__all__ = ["write_report", "render_markdown", "render_tables", "render_diagnostics", "versions", "write_csv", "table_numbers", "PAPER_ESTIMATOR"]

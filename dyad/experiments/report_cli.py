@@ -23,7 +23,9 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import sys
 from collections import defaultdict
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -31,7 +33,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from dyad.experiments.cache import write_json_atomic, write_text_atomic
-from dyad.experiments.report import write_csv, write_report
+from dyad.experiments.report import render_tables, table_numbers, write_csv, write_report
+from dyad.experiments.rundir import DONE_FILE, job_overrides
 from dyad.experiments.results import (
     BEHAVIOUR, DISPLAY_ORDER, HUMAN, METRIC_BELLMAN, PAPER_ESTIMATOR, RunResults, naturalness_metric, ope_metric, truth_metric,
 )
@@ -66,14 +69,19 @@ class Row:
         return ", ".join(parts) if parts else "(all jobs)"
 
 
-def _read_overrides(job_dir: Path) -> dict[str, str]:
-    path = job_dir / ".hydra" / "overrides.yaml"
-    if not path.is_file():
-        return {}
-    from omegaconf import OmegaConf
+def _read_overrides(job_dir: Path, results: RunResults | None = None) -> dict[str, str]:
+    """The job's overrides: its own record (``DONE.json``, else ``results.json``), else ``.hydra``.
 
+    The job's own record comes first because Hydra rewrites ``.hydra/overrides.yaml`` before
+    a rerun into the directory is refused (see :mod:`dyad.experiments.rundir`).
+    """
+    items = None
+    if not (job_dir / DONE_FILE).is_file() and results is not None and isinstance(results.meta.get("overrides"), list):
+        items = results.meta["overrides"]
+    if items is None:
+        items = job_overrides(job_dir) or []
     out: dict[str, str] = {}
-    for item in OmegaConf.load(path) or []:
+    for item in items:
         key, _, value = str(item).partition("=")
         out[key.lstrip("+~")] = value
     return out
@@ -85,7 +93,7 @@ def find_jobs(root: Path) -> list[Job]:
     for res in sorted(root.rglob(RESULTS_FILE)):
         job_dir = res.parent
         results = RunResults.load(res)
-        ov = _read_overrides(job_dir)
+        ov = _read_overrides(job_dir, results)
         seed = int(results.meta.get("seed", ov.get("seed", 0)) or 0)
         jobs.append(Job(path=job_dir, overrides=ov, results=results, seed=seed))
     return jobs
@@ -249,11 +257,86 @@ def aggregate(root: Path) -> Path:
             [[c["factor"], str(c["a"]), str(c["b"]), c["fixed"] or "–", c["metric"], str(int(c["n_pairs"])),
               fmt(c["mean_diff"]), fmt(c["t_pvalue"]), fmt(c["wilcoxon_pvalue"])] for c in comps]))
         lines.append("")
+    lines += render_groups(jobs, factors, comps)
     lines += ["Jobs:", ""] + [f"- `{j.path.relative_to(root)}`: {' '.join(f'{k}={v}' for k, v in j.overrides.items())}"
                               for j in jobs] + [""]
     out = root / "aggregate.md"
     write_text_atomic(out, "\n".join(lines))
     return out
+
+
+def merge_results(jobs: Sequence[Job]) -> RunResults:
+    """One :class:`RunResults` of several jobs, each (seed, fold) unit renumbered as a fold.
+
+    The paper's tables average over folds; merged, they average over the (seed, fold) units
+    of a group of jobs, so a group's Table 1 is mean ± std over folds *and* seeds. The
+    behaviour and human rows are the same for every job with the same seed and fold (the
+    logged data does not depend on the algorithm trained), so they are kept once per unit;
+    a trained algorithm seen twice on one unit (two jobs that differ only in a non-grouping
+    key) keeps its first result.
+    """
+    units: dict[tuple[int, int], int] = {}
+    merged = RunResults()
+    seen: set[tuple[str, int]] = set()
+    gt_folds: list[int] = []
+    for j in jobs:
+        jmeta = j.results.meta
+        for key in ("action_names", "ope_horizon"):
+            merged.meta.setdefault(key, jmeta.get(key))
+        for name in jmeta.get("algorithms", []):
+            merged.meta.setdefault("algorithms", [])
+            if name not in merged.meta["algorithms"]:
+                merged.meta["algorithms"].append(name)
+        for f in j.results.folds:
+            unit = units.setdefault((j.seed, f.fold), len(units))
+            if (f.algorithm, unit) in seen:
+                continue
+            seen.add((f.algorithm, unit))
+            if f.fold in (jmeta.get("ground_truth_folds") or []) and unit not in gt_folds:
+                gt_folds.append(unit)
+            merged.add(dataclasses.replace(f, fold=unit, test_session=f"seed {j.seed}, fold {f.fold} ({f.test_session})"))
+    merged.meta["ground_truth_folds"] = gt_folds
+    merged.meta["units"] = [{"seed": s, "fold": k} for (s, k) in units]
+    return merged
+
+
+def job_groups(jobs: Sequence[Job], factors: Sequence[str]) -> list[tuple[dict[str, str], list[Job]]]:
+    """The jobs grouped by their values of the swept keys (``factors``), in first-seen order."""
+    groups: dict[tuple[str, ...], tuple[dict[str, str], list[Job]]] = {}
+    for j in jobs:
+        fvals = {k: j.overrides.get(k, "(default)") for k in factors}
+        groups.setdefault(tuple(fvals.values()), (fvals, []))[1].append(j)
+    return list(groups.values())
+
+
+def render_groups(jobs: Sequence[Job], factors: Sequence[str], comps: Sequence[dict[str, Any]]) -> list[str]:
+    """The paper's three tables for each group of swept keys, with that group's paired tests."""
+    lines: list[str] = []
+    for fvals, group in job_groups(jobs, factors):
+        label = ", ".join(f"{k}={v}" for k, v in fvals.items()) or "all jobs"
+        merged = merge_results(group)
+        n_units = len(merged.meta["units"])
+        lines += [f"## Group: {label}", "", f"{len(group)} job(s), {n_units} (seed, fold) unit(s).", ""]
+        lines += render_tables(merged, level=3, unit="units")
+        fixed = ", ".join(f"{k}={v}" for k, v in fvals.items())
+        mine = [c for c in comps if c["factor"] == "algorithm" and c["fixed"] == fixed]
+        if mine:
+            lines += ["### Paired tests between the algorithms of this group", "",
+                      "Paired on the (seed, fold) units both have; mean diff = a − b.", ""]
+            lines.append(markdown_table(
+                ["a", "b", "metric", "pairs", "mean diff", "t-test p", "Wilcoxon p"],
+                [[display(c["a"]), display(c["b"]), c["metric"], str(int(c["n_pairs"])), fmt(c["mean_diff"]),
+                  fmt(c["t_pvalue"]), fmt(c["wilcoxon_pvalue"])] for c in mine]))
+            lines.append("")
+    return lines
+
+
+def group_table_numbers(root: Path) -> dict[str, dict[str, list[float]]]:
+    """:func:`~dyad.experiments.report.table_numbers` of every group of a sweep (for tests)."""
+    jobs = find_jobs(root)
+    factors = [k for k in swept_keys(jobs) if k not in NON_GROUPING_KEYS]
+    return {", ".join(f"{k}={v}" for k, v in fvals.items()) or "all jobs": table_numbers(merge_results(group))
+            for fvals, group in job_groups(jobs, factors)}
 
 
 def rewrite_job_report(job_dir: Path) -> Path:
@@ -282,7 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             out = aggregate(path)
     except (FileNotFoundError, ValueError) as exc:
-        print(f"dyad report: {exc}")
+        print(f"dyad report: {exc}", file=sys.stderr)
         return 1
     print(f"wrote {out}")
     return 0

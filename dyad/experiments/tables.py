@@ -160,6 +160,57 @@ def naturalness_table(results: RunResults, action: str = "laugh") -> tuple[Colum
     return cols, rows
 
 
+#: Diagnostics shown beside the tables, by metric name (the first found of each tuple is used;
+#: names from ``evaluation.evaluate.flat_metrics`` / ``dyad.experiments.evaluate``).
+DIAGNOSTICS: dict[str, tuple[str, ...]] = {
+    "behaviour_ece": ("behaviour_model.calibration.ece", "behaviour_model.ece"),
+    "behaviour_recall": ("behaviour_model.recall.recall_at_k", "behaviour_model.recall.recall", "behaviour_model.recall"),
+    "behaviour_loglik": ("behaviour_model.loglik.mean", "behaviour_model.loglik.mean_loglik", "behaviour_model.loglik"),
+    "ess_final": ("ope.step_wis.ess",),
+    "ess_min": ("ope.step_wis.ess_min",),
+    "ess_fraction": ("ope.step_wis.ess_fraction",),
+    "gain": ("ope.gain_over_behaviour.value",),
+    "gain_ci_low": ("ope.gain_over_behaviour.ci_low",),
+    "gain_ci_high": ("ope.gain_over_behaviour.ci_high",),
+    "ground_truth_se": ("ground_truth.se",),
+    "ground_truth_gain": ("ground_truth.greedy_gain", "ground_truth.gain"),
+    "ground_truth_gain_se": ("ground_truth.greedy_gain_se", "ground_truth.gain_se"),
+}
+DIAGNOSTIC_LABELS: dict[str, str] = {
+    "behaviour_ece": "pi_b ECE", "behaviour_recall": "pi_b recall@k", "behaviour_loglik": "pi_b log-lik",
+    "ess_final": "ESS (final step)", "ess_min": "ESS (min)", "ess_fraction": "ESS / windows",
+    "gain": "V gain over pi_b", "gain_ci_low": "gain CI low", "gain_ci_high": "gain CI high",
+    "ground_truth_se": "ground truth SE", "ground_truth_gain": "true greedy gain", "ground_truth_gain_se": "true gain SE",
+}
+DIAGNOSTICS_NOTE = ("pi_b: the nearest-neighbour behaviour model on the test fold (ECE = expected calibration error "
+                    "of its action probabilities, lower is better). ESS: Kish effective sample size of the step-wise "
+                    "WIS weights over the windows (a small ESS means V rests on few windows). Gain: the policy's V minus "
+                    "the behaviour policy's, on the same windows, with its bootstrap CI. Ground truth SE / gain: the "
+                    "simulator rollouts' standard error and the greedy policy's true gain over the recorded behaviour.")
+
+
+def _diag(results: RunResults, algo: str, names: tuple[str, ...]) -> float:
+    for name in names:
+        vals = results.values(algo, name)
+        if vals:
+            return mean_std(vals)[0]
+    return float("nan")
+
+
+def diagnostics_table(results: RunResults) -> tuple[Columns, Rows]:
+    """The estimates' diagnostics per row (behaviour first), mean over folds; NaN where absent."""
+    cols = ["technique", "algorithm", *DIAGNOSTICS]
+    rows: Rows = []
+    for algo in [BEHAVIOUR, *results.algorithms()]:
+        if not results.of(algo):
+            continue
+        row: dict[str, Any] = {"technique": display(algo), "algorithm": algo}
+        for col, names in DIAGNOSTICS.items():
+            row[col] = _diag(results, algo, names)
+        rows.append(row)
+    return cols, rows
+
+
 def _pooled_se(ses: Sequence[float]) -> float:
     # SE of a mean of independent per-fold estimates: sqrt(sum se_k^2) / K.
     v = [x for x in ses if x is not None and math.isfinite(x)]

@@ -16,6 +16,7 @@ def make_results(seed: int = 0, shift: float = 0.0, algorithms=("nfq", "dqn", "b
     for k in range(n_folds):
         b = r.fold(BEHAVIOUR, k, test_session=f"s{k}", seed=seed)
         b.metrics[ope_metric("behaviour")] = 23.0 + rng.normal()
+        b.metrics[truth_metric()] = 23.5
         h = r.fold(HUMAN, k, test_session=f"s{k}", seed=seed)
         h.durations["laugh"] = list(rng.lognormal(-0.3, 0.7, size=20))
         for i, a in enumerate(algorithms):

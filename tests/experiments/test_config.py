@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -149,22 +148,18 @@ def test_bad_overrides_rejected_at_compose(hydra_ctx, override, needle):
     ("policy.kind=both", "kind"),
     ("corpus.minutes=long", "minutes"),           # the corpus node is checked by its reader's schema
     ("action_space.head_gestures=telepathy", "head_gestures"),
+    ("folds=[7]", "folds=[7]"),                   # fold indices: checked before the dataset is built
+    ("folds=[0,0]", "twice"),
+    ("ground_truth_folds=[5]", "ground_truth_folds"),
+    ("timeline_fold=9", "timeline_fold"),
+    ("torch_threads=0", "torch_threads"),
+    ("corpus.sessions=3", "corpus.sessions"),     # LOSO over 5 folds needs 5 sessions
 ])
 def test_invalid_values_rejected_before_any_work(hydra_ctx, override, needle):
     cfg = compose("run", overrides=[override])
     with pytest.raises(ConfigError) as exc:
         to_run_config(cfg)
     assert needle in str(exc.value)
-
-
-def test_bad_override_fails_fast_on_the_command_line(tmp_path):
-    t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "dyad.cli", "run", "algorithm.lrr=0.1", f"hydra.run.dir={tmp_path}"],
-                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    assert proc.returncode != 0
-    assert "lrr" in proc.stderr and "AlgorithmConfig" in proc.stderr
-    assert "Traceback" not in proc.stderr
-    assert time.perf_counter() - t0 < 60
 
 
 @pytest.mark.slow
@@ -176,8 +171,20 @@ def test_invalid_value_exits_2_with_message(tmp_path):
     assert not (tmp_path / "results.json").exists()
 
 
-def test_launcher_presets_compose(hydra_ctx):
-    slurm = compose("run", overrides=["hydra/launcher=slurm", "hydra.launcher.partition=cpu"], return_hydra_config=True)
-    assert slurm.hydra.launcher._target_.endswith("SlurmLauncher") and slurm.hydra.launcher.partition == "cpu"
-    local = compose("run", overrides=["hydra/launcher=local"], return_hydra_config=True)
-    assert local.hydra.launcher._target_.endswith("JoblibLauncher") and local.hydra.launcher.n_jobs == 2
+@pytest.mark.parametrize("launcher, target, fields", [
+    ("basic", "BasicLauncher", {}),
+    ("joblib", "JoblibLauncher", {}),                                  # Hydra's plugin preset
+    ("local", "JoblibLauncher", {"n_jobs": 2}),                        # dyad's preset (alias)
+    ("submitit", "SlurmLauncher", {"cpus_per_task": 4, "timeout_min": 240}),  # dyad's SLURM preset
+    ("slurm", "SlurmLauncher", {"cpus_per_task": 4, "timeout_min": 240}),     # old name of it
+    ("submitit_local", "LocalLauncher", {}),
+])
+def test_launcher_presets_compose(hydra_ctx, launcher, target, fields):
+    """The issue's names (basic, joblib, submitit) and the older aliases (local, slurm)."""
+    cfg = compose("run", overrides=[f"hydra/launcher={launcher}"], return_hydra_config=True)
+    assert cfg.hydra.launcher._target_.endswith(target), cfg.hydra.launcher._target_
+    for key, value in fields.items():
+        assert cfg.hydra.launcher[key] == value
+    if launcher in ("submitit", "slurm"):
+        over = compose("run", overrides=[f"hydra/launcher={launcher}", "hydra.launcher.partition=cpu"], return_hydra_config=True)
+        assert over.hydra.launcher.partition == "cpu"

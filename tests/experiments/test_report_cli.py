@@ -10,7 +10,7 @@ import pytest
 from dyad.cli import main as dyad_main
 from dyad.experiments.cache import write_json_atomic
 from dyad.experiments.report import write_report
-from dyad.experiments.report_cli import aggregate, paired_test
+from dyad.experiments.report_cli import aggregate, group_table_numbers, paired_test
 
 from .conftest import make_results
 
@@ -21,6 +21,7 @@ def _fake_sweep(root):
         job = root / f"{i}_policy={policy},seed={seed}"
         r = make_results(seed=seed, shift=0.01 if policy == "asymmetric" else 0.0, algorithms=("batch_dqn",))
         r.meta["seed"] = seed
+        r.meta["ground_truth_folds"] = list(range(5))
         write_json_atomic(job / "results.json", r.to_dict())  # all the aggregation reads
         (job / ".hydra").mkdir()
         (job / ".hydra" / "overrides.yaml").write_text(f"- policy={policy}\n- seed={seed}\n- experiment=smoke\n")
@@ -40,7 +41,41 @@ def test_aggregate_groups_by_swept_keys_and_pairs_folds_and_seeds(tmp_path):
     assert int(float(br["n_pairs"])) == 10
     assert float(br["mean_diff"]) == pytest.approx(-0.01, abs=0.002)  # symmetric - asymmetric
     assert float(br["t_pvalue"]) < 1e-6
-    assert "Paired comparisons" in out.read_text()
+    text = out.read_text()
+    assert "Paired comparisons" in text
+
+
+def test_aggregate_renders_the_three_tables_per_group(tmp_path):
+    _fake_sweep(tmp_path)
+    text = aggregate(tmp_path).read_text()
+    for policy in ("symmetric", "asymmetric"):
+        start = text.index(f"## Group: policy={policy}")
+        block = text[start:text.find("## Group:", start + 5) if text.find("## Group:", start + 5) > 0 else len(text)]
+        for needle in ("Table 1", "Table 2", "Table 3", "0.0371 ± 0.0130", "23.15", "ground truth", "Diagnostics"):
+            assert needle in block, (policy, needle)
+        assert "2 job(s), 10 (seed, fold) unit(s)" in block
+    nums = group_table_numbers(tmp_path)
+    assert set(nums) == {"policy=symmetric", "policy=asymmetric"}
+    for group, tables in nums.items():
+        assert {"bellman_residual", "ope", "ground_truth", "naturalness.laugh"} <= set(tables)
+        for name, values in tables.items():
+            assert values and all(math.isfinite(v) for v in values), (group, name, values)
+
+
+def test_table_numbers_see_a_missing_ground_truth_or_backchannel_type(fake_results):
+    from dyad.experiments.report import table_numbers
+    from dyad.experiments.results import truth_metric
+
+    fake_results.meta["ground_truth_folds"] = [0]
+    for f in fake_results.of("behaviour"):
+        f.metrics[truth_metric()] = 23.0
+    assert all(math.isfinite(v) for v in table_numbers(fake_results)["ground_truth"])
+    for f in fake_results.of("nfq"):
+        del f.metrics[truth_metric()]
+    assert not all(math.isfinite(v) for v in table_numbers(fake_results)["ground_truth"])
+    fake_results.meta["action_names"] = ["none", "laugh", "nod"]  # no nod durations or KL anywhere
+    nod = table_numbers(fake_results)["naturalness.nod"]
+    assert nod and not all(math.isfinite(v) for v in nod)
 
 
 def test_paired_test_known_values():
@@ -59,5 +94,7 @@ def test_cli_report_rewrites_job_and_rejects_empty_dir(tmp_path, capsys):
     assert dyad_main(["report", str(tmp_path / "job")]) == 0
     assert (tmp_path / "job" / "report.md").is_file()
     (tmp_path / "empty").mkdir()
+    capsys.readouterr()
     assert dyad_main(["report", str(tmp_path / "empty")]) == 1
-    assert "no results.json" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "no results.json" in captured.err and "no results.json" not in captured.out

@@ -153,3 +153,136 @@ def test_parallel_launchers_run_jobs_in_other_processes(tmp_path, launcher):
     results = [RunResults.load(p) for p in sorted(sweep.rglob("results.json"))]
     assert [r.meta["seed"] for r in results] == [0, 1]
     assert all(math.isfinite(r.values("batch_dqn", METRIC_BELLMAN)[0]) for r in results)
+
+
+def _fake_finished_job(run: Path, overrides: list[str]) -> None:
+    """A finished job's directory as `dyad run` leaves it (results, .hydra, DONE.json)."""
+    from tests.experiments.conftest import make_results
+
+    from dyad.experiments.cache import write_json_atomic
+    from dyad.experiments.rundir import done_record
+
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "overrides.yaml").write_text("".join(f"- {o}\n" for o in overrides))
+    (run / ".hydra" / "config.yaml").write_text("seed: 0\nname: finished\n")
+    r = make_results()
+    r.meta["overrides"] = overrides
+    write_json_atomic(run / "results.json", r.to_dict())
+    write_json_atomic(run / DONE_FILE, done_record(run, overrides=overrides, seconds=1.0))
+
+
+def test_refused_rerun_keeps_the_finished_jobs_config_and_labels(tmp_path):
+    """Hydra rewrites .hydra/*.yaml before the guard runs: the refusal puts them back, and
+    `dyad report` reads the job's own record of its overrides."""
+    from dyad.experiments.report_cli import find_jobs
+
+    run = tmp_path / "run"
+    _fake_finished_job(run, ["experiment=smoke", "policy=symmetric"])
+    before = {p.name: p.read_bytes() for p in (run / ".hydra").iterdir()}
+    results_before = (run / "results.json").read_bytes()
+    proc = dyad("run", "experiment=smoke", "policy=asymmetric", "seed=5", f"hydra.run.dir={run}",
+                f"cache_dir={tmp_path / 'cache'}", cwd=tmp_path, timeout=120)
+    assert proc.returncode == 3, proc.stderr[-3000:]
+    assert "finished job" in proc.stderr and "overwrite=true" in proc.stderr
+    after = {p.name: p.read_bytes() for p in (run / ".hydra").iterdir()}
+    assert after["overrides.yaml"] == before["overrides.yaml"] and after["config.yaml"] == before["config.yaml"]
+    assert (run / "results.json").read_bytes() == results_before
+    assert not (tmp_path / "cache").exists()  # refused before any work
+    # even if .hydra is clobbered (e.g. a job finished before this record existed), the report
+    # labels the job by its own DONE.json record
+    (run / ".hydra" / "overrides.yaml").write_text("- policy=asymmetric\n- seed=5\n")
+    (job,) = find_jobs(tmp_path)
+    assert job.overrides == {"experiment": "smoke", "policy": "symmetric"}
+
+
+def test_bad_override_fails_fast_without_importing_torch(tmp_path):
+    """A wrong key or value is reported before the pipeline (and torch) is imported."""
+    probe = ("import sys, atexit; atexit.register(lambda: print('TORCH_IMPORTED=%s' % ('torch' in sys.modules), "
+             "file=sys.stderr)); from dyad.cli import main; sys.exit(main(sys.argv[1:]))")
+    cases = [("algorithm.lrr=0.1", "lrr", 1), ("algorithm.gamma=1.5", "algorithm: AlgorithmConfig.gamma", 2),
+             ("folds=[7]", "folds=[7]", 2)]
+    for override, needle, code in cases:
+        proc = subprocess.run([sys.executable, "-c", probe, "run", override, f"hydra.run.dir={tmp_path / 'r'}",
+                               f"cache_dir={tmp_path / 'cache'}"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+        assert proc.returncode == code, (override, proc.stderr[-2000:])
+        assert needle in proc.stderr, (override, proc.stderr[-2000:])
+        assert "Traceback" not in proc.stderr
+        assert "TORCH_IMPORTED=False" in proc.stderr, (override, proc.stderr[-2000:])
+    assert not (tmp_path / "cache").exists() and not (tmp_path / "r" / "results.json").exists()
+
+
+@pytest.mark.slow
+def test_light_config_import_is_the_same_schema_as_the_package_import():
+    proc = subprocess.run([sys.executable, "-c", (
+        "import sys, dyad.config as c; assert 'torch' not in sys.modules, 'torch imported by dyad.config'; "
+        "import algorithms, dyad.features; from algorithms import AlgorithmConfig; from dyad.features import FeatureConfig; "
+        "c.bind_light_modules(); "
+        "assert c.AlgorithmConfig is AlgorithmConfig is algorithms.config.AlgorithmConfig; "
+        "assert c.FeatureConfig is FeatureConfig; print('ok')")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr[-2000:]
+
+
+def test_fold_file_of_another_config_is_recomputed(tmp_path):
+    from dyad.experiments.pipeline import fold_config_hash, load_fold_result
+    from dyad.experiments.results import FoldResult
+    from dyad.experiments.cache import write_json_atomic
+    from dyad.config import compose_run_config, to_run_config
+
+    rc = to_run_config(compose_run_config(["experiment=smoke"]))
+    key = fold_config_hash(rc, rc.algorithm, 0, dataset_hash="d", ground_truth=True)
+    rc2 = to_run_config(compose_run_config(["experiment=smoke", "algorithm.lr=0.01"]))
+    assert fold_config_hash(rc2, rc2.algorithm, 0, dataset_hash="d", ground_truth=True) != key
+    assert fold_config_hash(rc, rc.algorithm, 1, dataset_hash="d", ground_truth=True) != key
+    assert fold_config_hash(rc, rc.algorithm, 0, dataset_hash="e", ground_truth=True) != key
+    rc3 = to_run_config(compose_run_config(["experiment=smoke", "progress=false", "algorithm.progress=true"]))
+    assert fold_config_hash(rc3, rc3.algorithm, 0, dataset_hash="d", ground_truth=True) == key  # bookkeeping only
+
+    saved, ckpt = tmp_path / "folds" / "batch_dqn" / "fold_0.json", tmp_path / "ckpt"
+    fr = FoldResult(algorithm="batch_dqn", fold=0, metrics={"bellman_residual": 0.1}, config_hash=key)
+    write_json_atomic(saved, fr.to_dict())
+    ckpt.mkdir()
+    assert load_fold_result(saved, key, ckpt).metrics == {"bellman_residual": 0.1}
+    assert load_fold_result(saved, "other", ckpt) is None  # another config: removed, recomputed
+    assert not saved.exists() and not ckpt.exists()
+    write_json_atomic(saved, {k: v for k, v in fr.to_dict().items() if k != "config_hash"})  # an old file: no hash
+    assert load_fold_result(saved, key, ckpt) is None
+
+
+def test_behaviour_index_built_under_the_cache_lock(tmp_path, monkeypatch):
+    """Above exact_threshold the index is cached: its build holds the lock, so a parallel
+    job on the same fold waits for it and loads it instead of building it again."""
+    import dataclasses
+
+    import torch
+    from filelock import FileLock, Timeout
+    from tensordict import TensorDict
+
+    import evaluation.evaluate as ev
+    from dyad.experiments.cache import ArtifactCache
+    from dyad.experiments.pipeline import fit_behaviour
+    from dyad.config import compose_run_config, to_run_config
+
+    cache = ArtifactCache(tmp_path / "cache")
+    rc = to_run_config(compose_run_config(["experiment=smoke"]))
+    held = []
+
+    def fake_prepare(train, test, n_actions, cfg):
+        locks = list(cache.dir("behaviour_index").glob("*.lock"))
+        for p in locks:
+            try:
+                FileLock(str(p), timeout=0).acquire()
+                held.append(False)
+            except Timeout:
+                held.append(True)
+        return "ctx"
+
+    monkeypatch.setattr(ev, "prepare_fold", fake_prepare)
+    train = TensorDict({"observation": torch.zeros(100, 3)}, batch_size=[100])
+    cached = dataclasses.replace(rc.eval, behaviour=dataclasses.replace(
+        rc.eval.behaviour, exact_threshold=50, cache_dir=str(cache.dir("behaviour_index"))))
+    assert fit_behaviour(cache, train, train, 2, cached, dataset_hash="d", fold=0) == "ctx"
+    assert held == [True]
+    held.clear()
+    exact = dataclasses.replace(cached, behaviour=dataclasses.replace(cached.behaviour, exact_threshold=1000))
+    assert fit_behaviour(cache, train, train, 2, exact, dataset_hash="d", fold=1) == "ctx"
+    assert held == [False]  # exact search: nothing cached, no lock held
