@@ -36,18 +36,20 @@ ground_truth_folds: [0]
 
 # The main job's budget (about 15 minutes on 2 cores for the 1-hour simulated corpus).
 # experiment=... and the command line override it (e.g. algorithm.epochs=30).
+# NFQ keeps its own iteration_epochs (4): an NFQ epoch costs what a DQN epoch costs whatever
+# the split into iterations, so the budget does not force a lower value; with 5 epochs NFQ
+# runs 2 iterations (4 + 1 epochs). docs/quickstart.md, "The default's budget".
 algorithm:
   epochs: 5
 baselines:
   nfq:
     epochs: 5
-    iteration_epochs: 1
   dqn:
     epochs: 5
 eval:
   ground_truth:
-    n_windows: 8
-    n_rollouts: 1
+    n_windows: 8               # x 3 rollouts: Monte-Carlo SE about 1.5 % of the value (criterion 2 %), ~1 min per policy
+    n_rollouts: 3
 plugins: []
 
 hydra:

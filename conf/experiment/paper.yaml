@@ -7,7 +7,7 @@
 # steps x 3 algorithms x 5 folds), a 2.4 M-state pynndescent index per fold (~10 min each),
 # ~7 GB of RAM for a fold in memory. Expect several hours on a workstation; on a cluster run the
 # folds as parallel jobs (docs/recipes/slurm_sweep.md):
-#   dyad run -m experiment=paper folds=[0],[1],[2],[3],[4] hydra/launcher=slurm
+#   dyad run -m experiment=paper folds=[0],[1],[2],[3],[4] hydra/launcher=submitit
 # then `dyad report MULTIRUN_DIR`. With the real corpus: experiment=paper corpus=iemocap corpus.root=...
 defaults:
   - override /corpus: simulated_paper

@@ -10,8 +10,7 @@ algorithm:
   epochs: 5
 baselines:
   nfq:
-    epochs: 5
-    iteration_epochs: 1
+    epochs: 5                  # iteration_epochs: NFQ's default (4), as in the default run
   dqn:
     epochs: 5
 eval:

@@ -33,5 +33,5 @@ eval:
     recall_sample: 100
   ground_truth:
     n_windows: 2                 # two simulator rollout windows per policy, fold 0 only
-    n_rollouts: 1
+    n_rollouts: 2                # the least that gives a Monte-Carlo SE
 timeline_seconds: 30.0

@@ -53,14 +53,18 @@ def test_smoke_run_end_to_end(tmp_path):
     proc = dyad(*args, cwd=tmp_path)
     wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr[-4000:]
+    for bar in ("train+evaluate (algorithm x fold)", "behaviour policy (folds)", "ground truth (algorithm x fold)"):
+        assert bar in proc.stderr, bar  # a progress bar per stage
     report = (run / "report.md").read_text()
-    for needle in ("Table 1", "Table 2", "Table 3", "0.0571 ± 0.0097", "23.15", "198.45", "ground truth"):
-        assert needle in report
+    for needle in ("Table 1", "Table 2", "Table 3", "0.0571 ± 0.0097", "23.15", "198.45", "ground truth",
+                   "Corpus: nothing skipped", "Diagnostics", "ESS"):
+        assert needle in report, needle
     results = RunResults.load(run / "results.json")
     assert results.algorithms() == ["nfq", "dqn", "batch_dqn"]
     for algo in results.algorithms():
         assert len(results.values(algo, METRIC_BELLMAN)) == 5
     nums = table_numbers(results)
+    assert {"bellman_residual", "ope", "ground_truth", "naturalness.laugh"} <= set(nums)
     for table, values in nums.items():
         assert values, f"table {table} is empty"
         assert all(math.isfinite(v) for v in values), (table, values)
@@ -68,6 +72,9 @@ def test_smoke_run_end_to_end(tmp_path):
         assert (run / "figures" / f"{fig}.png").stat().st_size > 10_000
     assert json.loads((run / "versions.json").read_text())["packages"]["torchrl"]
     assert (run / "config.yaml").is_file() and (run / DONE_FILE).is_file()
+    assert json.loads((run / DONE_FILE).read_text())["overrides"] == list(args[1:-1])
+    fold_file = json.loads((run / "folds" / "batch_dqn" / "fold_0.json").read_text())
+    assert len(fold_file["config_hash"]) == 16
     print(f"smoke wall time {wall:.1f} s")
 
     # A rerun into the finished job's directory is refused and leaves the results alone.
@@ -113,7 +120,15 @@ def test_multirun_then_report(tmp_path):
     br = [c for c in comps if c["factor"] == "algorithm" and c["metric"] == "bellman_residual"]
     assert len(br) == 1 and int(float(br[0]["n_pairs"])) == 5
     assert math.isfinite(float(br[0]["t_pvalue"]))
-    assert "Paired comparisons" in (sweep / "aggregate.md").read_text()
+    text = (sweep / "aggregate.md").read_text()
+    assert "Paired comparisons" in text and "## Group: all jobs" in text  # algorithm is a row, not a group
+    for needle in ("Table 1", "Table 2", "Table 3", "Paired tests between the algorithms of this group"):
+        assert needle in text, needle
+    from dyad.experiments.report_cli import group_table_numbers
+
+    (group,) = group_table_numbers(sweep).values()
+    for name, values in group.items():
+        assert values and all(math.isfinite(v) for v in values), (name, values)
 
     # Rerunning the sweep into the same directory skips the finished jobs, never overwrites them.
     stamps = [(j / "results.json").stat().st_mtime_ns for j in jobs]
@@ -132,6 +147,9 @@ def test_smoke_with_multi_action_space_and_asymmetric_policy(tmp_path):
     assert proc.returncode == 0, proc.stderr[-4000:]
     results = RunResults.load(run / "results.json")
     assert results.meta["action_names"] == ["none", "laugh", "nod", "smile"]
+    nums = table_numbers(results)
+    for action in ("laugh", "nod", "smile"):  # every backchannel type's table is filled
+        assert nums[f"naturalness.{action}"] and all(math.isfinite(v) for v in nums[f"naturalness.{action}"]), action
     report = (run / "report.md").read_text()
     for action in ("laugh", "nod", "smile"):
         assert f"{action} naturalness" in report
@@ -142,11 +160,11 @@ def test_smoke_with_multi_action_space_and_asymmetric_policy(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("launcher", ["local", "submitit_local"])
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
 def test_parallel_launchers_run_jobs_in_other_processes(tmp_path, launcher):
     # Workers unpickle the config: the schemas must be importable (not defined in __main__).
     sweep = tmp_path / "multi"
-    proc = dyad("run", "-m", f"hydra/launcher={launcher}", "experiment=smoke", "folds=[0]", "train_baselines=false",
+    proc = dyad("run", "-m", f"hydra/launcher={launcher}", "hydra.launcher.n_jobs=2" if launcher == "joblib" else "hydra.launcher.timeout_min=10", "experiment=smoke", "folds=[0]", "train_baselines=false",
                 "ground_truth_folds=[]", "seed=0,1", f"cache_dir={tmp_path / 'cache'}", f"hydra.sweep.dir={sweep}",
                 cwd=tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stderr[-4000:]
