@@ -29,14 +29,13 @@ from typing import Any, Callable, Mapping
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import ReplayBuffer, SliceSampler, TensorStorage
-from torchrl.objectives import HardUpdate
 from tqdm.auto import tqdm
 
 from algorithms.bellman import residual_stats
 from algorithms.checkpoint import load_checkpoint, save_checkpoint
 from algorithms.config import AlgorithmConfig, PolicyConfig
-from algorithms.losses import (NFQ_TARGET, BCLoss, NFQLoss, PolicyFilteredReplay, RecurrentTDLoss,
-                               linear_epsilon, make_cql_loss, make_dqn_loss)
+from algorithms.losses import (NFQ_TARGET, BCLoss, NFQLoss, PeriodicHardUpdate, PolicyFilteredReplay,
+                               RecurrentTDLoss, linear_epsilon, make_cql_loss, make_dqn_loss)
 from algorithms.networks import (GroupedQNetwork, QFunction, RecurrentQNetwork, make_mlp,
                                  make_qvalue_actor)
 from algorithms.transitions import compact_transitions, validate_transitions
@@ -168,6 +167,40 @@ class _EpochSampler:
         self.perm, self.pos = state["perm"], int(state["pos"])
 
 
+class _Gather:
+    """``source[idx]`` written into a preallocated minibatch, one ``index_select`` per key.
+
+    Indexing a tensordict builds a new one (nested ``"next"`` included) every step, which on
+    the paper's network costs about as much as the copies themselves; the minibatch here is
+    allocated once per batch length and refilled in place. It is only read by the loss of the
+    same step; entries a loss wrote into it (``td_error``, CQL's ``pred_val``, which may carry
+    the previous step's graph) are dropped before it is refilled.
+    """
+
+    def __init__(self, source: TensorDictBase) -> None:
+        self.source = source
+        self.keys = list(source.keys(True, True))
+        self.top_keys = frozenset(source.keys())
+        self.batches: dict[int, tuple[TensorDictBase, list[tuple[torch.Tensor, torch.Tensor]]]] = {}
+
+    def __call__(self, idx: torch.Tensor) -> TensorDictBase:
+        size = idx.numel()
+        if size not in self.batches:
+            batch = self.source[idx].clone()
+            self.batches[size] = batch, [(self.source.get(k), batch.get(k)) for k in self.keys]
+        batch, pairs = self.batches[size]
+        _drop_loss_outputs(batch, self.top_keys)
+        for src, dst in pairs:
+            torch.index_select(src, 0, idx, out=dst)
+        return batch
+
+
+def _drop_loss_outputs(batch: TensorDictBase, top_keys: frozenset) -> None:
+    """Remove what a loss wrote into a reused minibatch (keys outside ``top_keys``)."""
+    for key in [k for k in batch.keys() if k not in top_keys]:
+        del batch[key]
+
+
 def _sorted_by_episode(data: TensorDictBase) -> TensorDictBase:
     """``data`` with each episode contiguous and in frame order (SliceSampler needs it)."""
     ep, fr = data.get(schema.EPISODE), data.get(schema.FRAME)
@@ -286,9 +319,9 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
     updater = None
     loss_module = build_loss_module(cfg, qnet, group_key)
     if cfg.target == "network":
-        updater = HardUpdate(loss_module, value_network_update_interval=cfg.target_update_interval)
+        updater = PeriodicHardUpdate(loss_module, value_network_update_interval=cfg.target_update_interval)
     elif cfg.target == "iteration":
-        updater = HardUpdate(loss_module, value_network_update_interval=1)   # used as "freeze Q_k"
+        updater = PeriodicHardUpdate(loss_module, value_network_update_interval=1)  # "freeze Q_k"
     params = list(loss_module.parameters())
     if cfg.optimizer == "adam":
         optimizer = torch.optim.Adam(params, lr=cfg.lr)
@@ -323,6 +356,8 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
     fit_data = data
     if cfg.target == "iteration" or cfg.objective == "bc":
         fit_data = data.select(schema.OBSERVATION, schema.ACTION, *id_keys)
+    gather = _Gather(fit_data)
+    replay_batch = None                                       # batch-DQN's preallocated minibatch
 
     # fixed, seeded subset for the train residual (independent of the training draws)
     residual_td = train_td
@@ -399,10 +434,10 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
             pass                                              # the whole set, in chunks (below)
         elif cfg.sampling == "uniform":
             idx = torch.randint(n, (cfg.batch_size,), generator=rng)
-            batch = fit_data[idx]
+            batch = gather(idx)
         elif cfg.sampling == "epoch":
             idx = epoch_sampler.next()
-            batch = fit_data[idx]
+            batch = gather(idx)
         elif cfg.sampling == "slices":
             batch = slices.sample().reshape(num_slices, slice_len)
         else:                                                 # batch-DQN
@@ -413,7 +448,10 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
             epsilon = linear_epsilon(step, start=cfg.eps_start, end=cfg.eps_end, decay_steps=eps_decay_steps)
             info.update(replay.offer_indices(data, idx, greedy, epsilon), epsilon=epsilon)
             if len(replay) >= learning_starts:
-                batch = replay.sample(cfg.batch_size)
+                if replay_batch is None:
+                    replay_batch = replay.empty_batch(cfg.batch_size)
+                _drop_loss_outputs(replay_batch, gather.top_keys)
+                batch = replay.sample(cfg.batch_size, out=replay_batch)
         if batch is not None and cfg.target == "iteration":
             batch.set(NFQ_TARGET, nfq_targets[idx])
 

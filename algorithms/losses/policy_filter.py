@@ -10,7 +10,10 @@ sampled uniformly from the buffer.
 
 The buffer is a preallocated tensordict ring (allocated on the first push, shaped like the
 tuples) with index sampling: at batch 256 torchrl's ``ReplayBuffer.extend``/``sample`` machinery
-cost ~30 ms per step against ~4 ms for plain indexing, which is the whole of the update.
+cost ~30 ms per step against ~4 ms for plain indexing, which is the whole of the update. Pushes
+and samples work on the ring's leaf tensors directly (one ``index_select`` per key, written into
+the ring's slots or into a caller's preallocated minibatch), not through tensordict indexing,
+which costs more than the copies themselves at this size.
 """
 
 from __future__ import annotations
@@ -60,6 +63,7 @@ class PolicyFilteredReplay:
         self.size = 0
         self.offered = 0
         self.admitted = 0
+        self._leaves: list[tuple[Any, torch.Tensor]] = []   # (key, ring tensor) of storage
 
     def __len__(self) -> int:
         return self.size
@@ -70,20 +74,25 @@ class PolicyFilteredReplay:
             raise RuntimeError("PolicyFilteredReplay: the buffer is empty")
         return self.storage[:self.size]
 
-    def _write(self, tuples: TensorDictBase) -> None:
-        k = tuples.batch_size[0]
+    def _allocate(self, like: TensorDictBase) -> None:
+        self.storage = like[:1].expand(self.capacity).clone()
+        self._leaves = [(key, self.storage.get(key)) for key in self.storage.keys(True, True)]
+
+    def _write_rows(self, data: TensorDictBase, rows: torch.Tensor) -> None:
+        """Copy ``data[rows]`` into the ring, key by key, straight into the slots."""
+        k = rows.numel()
         if k > self.capacity:                          # only the newest capacity tuples survive
             self.cursor = (self.cursor + k - self.capacity) % self.capacity
-            tuples, k = tuples[k - self.capacity:], self.capacity
+            rows, k = rows[k - self.capacity:], self.capacity
         if self.storage is None:
-            self.storage = tuples[:1].expand(self.capacity).clone()
+            self._allocate(data[rows[:1]])
         end = self.cursor + k
-        if end <= self.capacity:
-            self.storage[self.cursor:end] = tuples
-        else:                                          # wrap around
-            first = self.capacity - self.cursor
-            self.storage[self.cursor:] = tuples[:first]
-            self.storage[:k - first] = tuples[first:]
+        first = min(k, self.capacity - self.cursor)
+        for key, ring in self._leaves:
+            src = data.get(key)
+            torch.index_select(src, 0, rows[:first], out=ring[self.cursor:self.cursor + first])
+            if first < k:                              # wrap around
+                torch.index_select(src, 0, rows[first:], out=ring[:k - first])
         self.cursor = end % self.capacity
         self.size = min(self.size + k, self.capacity)
 
@@ -110,7 +119,7 @@ class PolicyFilteredReplay:
         """
         logged = candidates.get(schema.ACTION)
         mask = self.admit_mask(logged, greedy_action, epsilon)
-        return self._push(lambda: candidates[mask], logged, greedy_action, mask)
+        return self._push(candidates, torch.nonzero(mask).reshape(-1), logged, greedy_action, mask)
 
     @torch.no_grad()
     def offer_indices(self, data: TensorDictBase, idx: torch.Tensor, greedy_action: torch.Tensor,
@@ -119,26 +128,42 @@ class PolicyFilteredReplay:
         (the same draws and result as ``offer(data[idx], ...)``, cheaper)."""
         logged = data.get(schema.ACTION)[idx]
         mask = self.admit_mask(logged, greedy_action, epsilon)
-        return self._push(lambda: data[idx[mask]], logged, greedy_action, mask)
+        return self._push(data, idx[mask], logged, greedy_action, mask)
 
-    def _push(self, admitted, logged, greedy_action, mask) -> dict[str, float]:
-        n_admit = int(mask.sum())
+    def _push(self, data, rows, logged, greedy_action, mask) -> dict[str, float]:
+        n_admit = rows.numel()
         if n_admit:
-            self._write(admitted())
+            self._write_rows(data, rows)
         self.offered += logged.numel()
         self.admitted += n_admit
         return {
             "agreement": n_admit / max(logged.numel(), 1),
-            "greedy_agreement": float((greedy_action == logged).float().mean()),
+            "greedy_agreement": float((greedy_action == logged).sum()) / max(logged.numel(), 1),
             "buffer_size": float(self.size),
         }
 
-    def sample(self, batch_size: int) -> TensorDictBase:
-        """A minibatch drawn uniformly (with replacement) from the buffer."""
+    def sample(self, batch_size: int, *, out: TensorDictBase | None = None) -> TensorDictBase:
+        """A minibatch drawn uniformly (with replacement) from the buffer.
+
+        Args:
+            batch_size: tuples to draw.
+            out: a preallocated ``[batch_size]`` tensordict with the buffer's keys (e.g. from
+                :meth:`empty_batch`) to write the minibatch into; ``None`` = a new one.
+        """
         if self.size == 0:
             raise RuntimeError("PolicyFilteredReplay: cannot sample from an empty buffer")
         idx = torch.randint(self.size, (batch_size,), generator=self.generator)
-        return self.storage[idx]
+        if out is None:
+            return self.storage[idx]
+        for key, ring in self._leaves:
+            torch.index_select(ring, 0, idx, out=out.get(key))
+        return out
+
+    def empty_batch(self, batch_size: int) -> TensorDictBase:
+        """A ``[batch_size]`` tensordict shaped like the stored tuples, for ``sample(out=...)``."""
+        if self.storage is None:
+            raise RuntimeError("PolicyFilteredReplay: the buffer is empty")
+        return self.storage[:1].expand(batch_size).clone()
 
     def state_dict(self) -> dict[str, Any]:
         return {"storage": self.stored().clone() if self.size else None, "cursor": self.cursor,
@@ -146,10 +171,10 @@ class PolicyFilteredReplay:
                 "generator": self.generator.get_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.storage, self.cursor, self.size = None, 0, 0
+        self.storage, self.cursor, self.size, self._leaves = None, 0, 0, []
         if state["storage"] is not None:
             stored = state["storage"]
-            self.storage = stored[:1].expand(self.capacity).clone()
+            self._allocate(stored)
             self.storage[:stored.batch_size[0]] = stored
             self.size = int(state["size"])
         self.cursor = int(state["cursor"])

@@ -231,3 +231,115 @@ def test_batch_dqn_ring_keeps_the_newest_capacity_tuples(chunk):
     rb.offer(td[:7], td[:7]["action"], epsilon=0.0)
     rb2.offer(td[:7], td[:7]["action"], epsilon=0.0)           # same slots overwritten
     assert torch.equal(rb.stored()["action"], rb2.stored()["action"])
+
+
+# ---- DirectDQNLoss: torchrl's DQNLoss with a direct call path (the speed fix) ----------------
+
+def _dqn_pair_input(n=40, seed=5, n_groups=1, terminated_rate=0.3):
+    g = torch.Generator().manual_seed(seed)
+    td = _batch(n, seed=seed)
+    term = torch.rand(n, 1, generator=g) < terminated_rate
+    td["next", "terminated"] = term
+    td["next", "done"] = term
+    if n_groups > 1:
+        role = torch.randint(0, n_groups, (n,), generator=g)
+        td["role"] = role
+        td["next", "role"] = role
+    return td
+
+
+def _direct_loss(double, n_groups=1, seed=0):
+    from algorithms.losses import DirectDQNLoss
+    net, actor = _actor(seed, n_groups=n_groups, group_key="role" if n_groups > 1 else None)
+    loss = make_dqn_loss(actor, gamma=0.9, double_dqn=double)
+    assert isinstance(loss, DirectDQNLoss)
+    with torch.no_grad():                       # a target that differs from the online network
+        for p in loss.target_value_network_params.values(True, True):
+            if p.is_floating_point():
+                p.add_(0.3 * torch.randn(p.shape, generator=torch.Generator().manual_seed(1)))
+    return loss
+
+
+def _both_paths(loss, td):
+    """(loss, grads, td_error) of the direct path and of torchrl's own DQNLoss.forward."""
+    from torchrl.objectives import DQNLoss
+    out = []
+    for forward in (loss.forward, lambda t: DQNLoss.forward(loss, t)):
+        loss.zero_grad(set_to_none=True)
+        t = td.clone()
+        value = forward(t)["loss"]
+        value.backward()
+        out.append((value.detach(), [p.grad.clone() for p in loss.parameters()], t["td_error"]))
+    return out
+
+
+@pytest.mark.parametrize("double", [False, True])
+@pytest.mark.parametrize("n_groups", [1, 2])
+def test_direct_dqn_loss_is_bit_identical_to_torchrl_dqn_loss(double, n_groups):
+    loss = _direct_loss(double, n_groups)
+    td = _dqn_pair_input(n_groups=n_groups)
+    (l1, g1, e1), (l2, g2, e2) = _both_paths(loss, td)
+    assert torch.equal(l1, l2) and torch.equal(e1, e2)
+    assert all(torch.equal(a, b) for a, b in zip(g1, g2))
+    # and the target network really is used (a refreshed target changes the loss)
+    HardUpdate(loss, value_network_update_interval=1).step()
+    (l3, _, _), (l4, _, _) = _both_paths(loss, td)
+    assert torch.equal(l3, l4) and not torch.equal(l1, l3)
+
+
+def test_direct_dqn_loss_follows_a_loaded_state_and_renamed_keys():
+    loss = _direct_loss(False)
+    other = _direct_loss(False, seed=3)
+    loss.load_state_dict(other.state_dict())    # new online and target weights
+    td = _dqn_pair_input()
+    (l1, g1, _), (l2, g2, _) = _both_paths(loss, td)
+    assert torch.equal(l1, l2) and all(torch.equal(a, b) for a, b in zip(g1, g2))
+    assert torch.equal(l1, other(td.clone())["loss"].detach())
+    # the accepted-keys table of DQNLoss still applies on the direct path
+    loss.set_keys(reward="engagement", terminated="ended")
+    renamed = td.clone()
+    renamed["next", "engagement"] = renamed["next"].pop("reward")
+    renamed["next", "ended"] = renamed["next"].pop("terminated")
+    (l5, _, _), (l6, _, _) = _both_paths(loss, renamed)
+    assert torch.equal(l5, l6) and torch.equal(l5, l1)
+
+
+def test_direct_dqn_loss_falls_back_to_torchrl_for_priority_weights():
+    loss = _direct_loss(False)
+    td = _dqn_pair_input()
+    plain = loss(td.clone())["loss"]
+    weighted = td.clone()
+    weighted["priority_weight"] = torch.linspace(0.0, 2.0, td.batch_size[0])
+    (l1, _, _), (l2, _, _) = _both_paths(loss, weighted)
+    assert torch.equal(l1, l2) and not torch.equal(l1, plain.detach())
+
+
+def test_periodic_hard_update_copies_exactly_when_hard_update_does():
+    from algorithms.losses import PeriodicHardUpdate
+    a, b = _direct_loss(False), _direct_loss(False)
+    ua = HardUpdate(a, value_network_update_interval=3)
+    ub = PeriodicHardUpdate(b, value_network_update_interval=3)
+    for step in range(8):
+        for loss in (a, b):
+            with torch.no_grad():
+                for p in loss.value_network_params.values(True, True):
+                    if p.is_floating_point():
+                        p.add_(1.0)
+        ua.step()
+        ub.step()
+        assert ua.counter == ub.counter
+        assert (a.target_value_network_params == b.target_value_network_params).all(), step
+
+
+def test_replay_sample_into_a_preallocated_batch_equals_a_fresh_sample():
+    td = compact_transitions(_batch(300, seed=4))
+    a = PolicyFilteredReplay(100, generator=torch.Generator().manual_seed(2))
+    b = PolicyFilteredReplay(100, generator=torch.Generator().manual_seed(2))
+    for rb in (a, b):
+        rb.offer(td, td["action"], epsilon=0.0)
+    out = b.empty_batch(32)
+    for _ in range(3):
+        fresh, reused = a.sample(32), b.sample(32, out=out)
+        assert reused is out
+        for key in fresh.keys(True, True):
+            assert torch.equal(fresh.get(key), reused.get(key)), key

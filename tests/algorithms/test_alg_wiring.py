@@ -121,3 +121,36 @@ def test_gamma_reaches_the_td_target(name, gamma):
     td = _one_tuple(gamma)
     value = loss.value_estimator.value_estimate(td.clone(), target_params=loss.target_value_network_params)
     assert value.item() == pytest.approx(0.5 + gamma * 5.0)
+
+
+# ---- 4. the fast call path computes torchrl's own DQN updates --------------------------------
+
+@pytest.mark.parametrize("double", [False, True])
+def test_train_dqn_equals_a_loop_over_torchrl_dqn_loss(data, double):
+    """train()'s offline DQN (preallocated minibatches, DirectDQNLoss, PeriodicHardUpdate) ends
+    with exactly the weights of a plain loop over torchrl's own DQNLoss and HardUpdate on
+    freshly indexed minibatches, drawn from the same seeded generator."""
+    from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
+    from algorithms.networks import make_qvalue_actor
+    cfg = algorithm_preset("dqn", **{**BASE, "double_dqn": double})
+    res = train(data, cfg, n_actions=2, seed=3)
+    batches = compact_transitions(data)
+    n = batches.batch_size[0]
+    torch.manual_seed(3)
+    qnet = build_qnetwork(cfg, 5, 2, 1)
+    loss = DQNLoss(make_qvalue_actor(qnet.nets[0], None), loss_function="smooth_l1", delay_value=True,
+                   double_dqn=double, action_space="categorical")
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=cfg.gamma)
+    updater = HardUpdate(loss, value_network_update_interval=cfg.target_update_interval)
+    opt = torch.optim.Adam(loss.parameters(), lr=cfg.lr)
+    rng = torch.Generator().manual_seed(3)
+    for _ in range(res.steps):
+        batch = batches[torch.randint(n, (cfg.batch_size,), generator=rng)]
+        value = loss(batch)["loss"]
+        opt.zero_grad(set_to_none=True)
+        value.backward()
+        opt.step()
+        updater.step()
+    assert res.steps > 2 * cfg.target_update_interval
+    for ours, theirs in zip(res.qnet.net.parameters(), qnet.parameters()):
+        assert torch.equal(ours, theirs)
