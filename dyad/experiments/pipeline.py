@@ -255,6 +255,11 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
                                       ckpt_dir=ckpt, seed=rc.seed)
                 if norm is not None:  # the model is only usable with its training-fold standardisation
                     write_json_atomic(ckpt / "normalizer.json", norm.state_dict())
+                from algorithms.checkpoint import MODEL_NAME, save_qfunction
+
+                # the deployable model: weights + this fold's standardisation + feature config + actions
+                save_qfunction(ckpt / MODEL_NAME, res, normalizer=norm, feature_config=rc.features,
+                               action_names=action_names, feature_names=ds.feature_names, mdp_config=rc.mdp)
             with stage(timings, f"evaluate {name}"):
                 from evaluation.evaluate import evaluate_policy
 
