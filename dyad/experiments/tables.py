@@ -165,7 +165,8 @@ def naturalness_table(results: RunResults, action: str = "laugh") -> tuple[Colum
 DIAGNOSTICS: dict[str, tuple[str, ...]] = {
     "behaviour_ece": ("behaviour_model.calibration.ece", "behaviour_model.ece"),
     "behaviour_recall": ("behaviour_model.recall.recall_at_k", "behaviour_model.recall.recall", "behaviour_model.recall"),
-    "behaviour_loglik": ("behaviour_model.loglik.mean", "behaviour_model.loglik.mean_loglik", "behaviour_model.loglik"),
+    "behaviour_loglik": ("behaviour_model.loglik.loglik_model", "behaviour_model.loglik.mean", "behaviour_model.loglik"),
+    "behaviour_loglik_gain": ("behaviour_model.loglik.loglik_gain",),
     "ess_final": ("ope.step_wis.ess",),
     "ess_min": ("ope.step_wis.ess_min",),
     "ess_fraction": ("ope.step_wis.ess_fraction",),
@@ -177,7 +178,7 @@ DIAGNOSTICS: dict[str, tuple[str, ...]] = {
     "ground_truth_gain_se": ("ground_truth.greedy_gain_se", "ground_truth.gain_se"),
 }
 DIAGNOSTIC_LABELS: dict[str, str] = {
-    "behaviour_ece": "pi_b ECE", "behaviour_recall": "pi_b recall@k", "behaviour_loglik": "pi_b log-lik",
+    "behaviour_ece": "pi_b ECE", "behaviour_recall": "pi_b recall@k", "behaviour_loglik": "pi_b log-lik", "behaviour_loglik_gain": "log-lik gain over marginal",
     "ess_final": "ESS (final step)", "ess_min": "ESS (min)", "ess_fraction": "ESS / windows",
     "gain": "V gain over pi_b", "gain_ci_low": "gain CI low", "gain_ci_high": "gain CI high",
     "ground_truth_se": "ground truth SE", "ground_truth_gain": "true greedy gain", "ground_truth_gain_se": "true gain SE",
