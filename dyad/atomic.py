@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterator
 
-__all__ = ["atomic_path", "atomic_write", "write_text_atomic", "write_json_atomic"]
+__all__ = ["atomic_path", "atomic_dir", "atomic_write", "write_text_atomic", "write_json_atomic"]
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -77,6 +78,39 @@ def atomic_path(path: str | os.PathLike[str], *, suffix: str = ".tmp", durable: 
             _fsync_dir(dest.parent)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+@contextmanager
+def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield an empty temporary folder next to ``path``; on a clean exit it becomes ``path``.
+
+    An existing ``path`` is moved aside first and deleted only after the new folder is in
+    place, so readers see the old tree or the new one; on an exception the temporary folder
+    is removed and ``path`` is untouched. For trees such as a written corpus.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> out = pathlib.Path(tempfile.mkdtemp()) / "corpus"
+        >>> with atomic_dir(out) as tmp:
+        ...     _ = (tmp / "a.txt").write_text("1")
+        >>> sorted(x.name for x in out.iterdir())
+        ['a.txt']
+    """
+    dest = Path(path)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
+    try:
+        yield tmp
+        if dest.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".old", dir=dest.parent))
+            os.replace(dest, old / dest.name)
+            os.replace(tmp, dest)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, dest)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], object], *,

@@ -40,3 +40,20 @@ def test_json_roundtrip(tmp_path):
 
     p = write_json_atomic(tmp_path / "x.json", {"a": [1, 2]}, indent=1)
     assert json.loads(p.read_text()) == {"a": [1, 2]}
+
+
+def test_atomic_dir_replaces_tree_or_leaves_it(tmp_path):
+    from dyad.atomic import atomic_dir
+
+    out = tmp_path / "tree"
+    with atomic_dir(out) as tmp:
+        (tmp / "a").write_text("1")
+    with pytest.raises(ValueError):
+        with atomic_dir(out) as tmp:
+            (tmp / "b").write_text("2")
+            raise ValueError("half-written")
+    assert sorted(x.name for x in out.iterdir()) == ["a"]
+    with atomic_dir(out) as tmp:
+        (tmp / "c").write_text("3")
+    assert sorted(x.name for x in out.iterdir()) == ["c"]
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["tree"]

@@ -15,14 +15,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 
+from dyad.atomic import atomic_dir
 from dyad.corpus.audio import write_wav
 from dyad.corpus.errors import CorpusError
 from dyad.corpus.model import SAMPLE_RATE, Corpus, Dialog
@@ -93,8 +91,7 @@ def write_generic(
     provenance = dict(corpus.provenance) if isinstance(corpus, Corpus) else {}
     sep = "\t" if fmt == "tsv" else ","
     dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
-    try:
+    with atomic_dir(dest) as tmp:
         spk = [["dialog", "session", "speaker", "role", "audio"] + (["channel"] if stereo else [])]
         turns = [["dialog", "speaker", "start", "end", "utterance", "text"]]
         events = [["dialog", "speaker", "type", "start", "end", "source", "precision"]]
@@ -134,14 +131,4 @@ def write_generic(
             (tmp / f"{stem}.{fmt}").write_text("\n".join(sep.join(r) for r in rows) + "\n", encoding="utf-8")
         (tmp / "corpus.json").write_text(json.dumps(
             {"name": corpus_name, "provenance": _jsonable(provenance), "dialogs": meta}, indent=1), encoding="utf-8")
-        if dest.exists():
-            old = dest.with_name(f".{dest.name}.old.{os.getpid()}")
-            os.replace(dest, old)
-            os.replace(tmp, dest)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, dest)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return dest
