@@ -175,8 +175,8 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
     lines.append("")
     ecols, erows = tables.estimator_table(results, OPE_ESTIMATORS)
     if erows:
-        lines += [f"{h}# All estimators", "", "V and CI over all folds; bias and RMSE over the folds that have a ground truth "
-                  "(`ground_truth_folds`). Per-decision and ordinary IS are unnormalised: over long windows their weights "
+        lines += [f"{h}# All estimators", "", "V and CI over all folds; bias and RMSE against the ground truth on the ground "
+                  "truth's own sampled windows, mean over the folds that have one (`ground_truth_folds`). Per-decision and ordinary IS are unnormalised: over long windows their weights "
                   "explode, which is why the paper uses step-wise WIS.", "", markdown_table(
             ["Technique", "estimator", "V", "95 % CI", "bias vs truth", "RMSE vs truth"],
             [[r["technique"], r["estimator"], pm(r["value"], r["value_std"]), f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]",

@@ -120,10 +120,18 @@ def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Col
             m, s, _ = mean_std(vals)
             lo, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_low")))
             hi, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_high")))
-            err = [f.metrics[ope_metric(est)] - truth[f.fold] for f in results.of(algo)
-                   if ope_metric(est) in f.metrics and math.isfinite(truth.get(f.fold, float("nan")))]
-            bias = float(np.mean(err)) if err else float("nan")
-            rmse = float(np.sqrt(np.mean(np.square(err)))) if err else float("nan")
+            # per-fold errors on the ground truth's own windows (evaluation files ope.<est>.bias/rmse);
+            # older results without them: full-fold estimate minus the truth
+            fold_bias = [v for v in results.values(algo, ope_metric(est, "bias")) if math.isfinite(v)]
+            fold_rmse = [v for v in results.values(algo, ope_metric(est, "rmse")) if math.isfinite(v)]
+            if fold_bias:
+                bias = float(np.mean(fold_bias))
+                rmse = float(np.mean(fold_rmse)) if fold_rmse else float(np.sqrt(np.mean(np.square(fold_bias))))
+            else:
+                err = [f.metrics[ope_metric(est)] - truth[f.fold] for f in results.of(algo)
+                       if ope_metric(est) in f.metrics and math.isfinite(truth.get(f.fold, float("nan")))]
+                bias = float(np.mean(err)) if err else float("nan")
+                rmse = float(np.sqrt(np.mean(np.square(err)))) if err else float("nan")
             rows.append({"technique": display(algo), "algorithm": algo, "estimator": est, "value": m, "value_std": s,
                          "ci_low": lo, "ci_high": hi, "bias": bias, "rmse": rmse})
     return cols, rows
@@ -170,24 +178,28 @@ DIAGNOSTICS: dict[str, tuple[str, ...]] = {
     "ess_final": ("ope.step_wis.ess",),
     "ess_min": ("ope.step_wis.ess_min",),
     "ess_fraction": ("ope.step_wis.ess_fraction",),
+    "max_weight_share": ("ope.step_wis.max_weight_share",),
     "gain": ("ope.gain_over_behaviour.value",),
     "gain_ci_low": ("ope.gain_over_behaviour.ci_low",),
     "gain_ci_high": ("ope.gain_over_behaviour.ci_high",),
-    "ground_truth_se": ("ground_truth.se",),
-    "ground_truth_gain": ("ground_truth.greedy_gain", "ground_truth.gain"),
-    "ground_truth_gain_se": ("ground_truth.greedy_gain_se", "ground_truth.gain_se"),
+    "ground_truth_se": ("ground_truth.value_se", "ground_truth.se"),
+    "ground_truth_relative_se": ("ground_truth.relative_se",),
+    "ground_truth_gain": ("ground_truth.gain", "ground_truth.greedy_gain"),
+    "ground_truth_gain_se": ("ground_truth.gain_se", "ground_truth.greedy_gain_se"),
 }
 DIAGNOSTIC_LABELS: dict[str, str] = {
     "behaviour_ece": "pi_b ECE", "behaviour_recall": "pi_b recall@k", "behaviour_loglik": "pi_b log-lik", "behaviour_loglik_gain": "log-lik gain over marginal",
-    "ess_final": "ESS (final step)", "ess_min": "ESS (min)", "ess_fraction": "ESS / windows",
+    "ess_final": "ESS (final step)", "ess_min": "ESS (min)", "ess_fraction": "ESS / windows", "max_weight_share": "max weight share",
     "gain": "V gain over pi_b", "gain_ci_low": "gain CI low", "gain_ci_high": "gain CI high",
-    "ground_truth_se": "ground truth SE", "ground_truth_gain": "true greedy gain", "ground_truth_gain_se": "true gain SE",
+    "ground_truth_se": "ground truth MC SE", "ground_truth_relative_se": "truth relative SE", "ground_truth_gain": "true greedy gain over pi_b", "ground_truth_gain_se": "true gain SE",
 }
 DIAGNOSTICS_NOTE = ("pi_b: the nearest-neighbour behaviour model on the test fold (ECE = expected calibration error "
                     "of its action probabilities, lower is better). ESS: Kish effective sample size of the step-wise "
-                    "WIS weights over the windows (a small ESS means V rests on few windows). Gain: the policy's V minus "
-                    "the behaviour policy's, on the same windows, with its bootstrap CI. Ground truth SE / gain: the "
-                    "simulator rollouts' standard error and the greedy policy's true gain over the recorded behaviour.")
+                    "WIS weights over the windows (a small ESS means V rests on few windows); max weight share: the largest "
+                    "window's share of the final weights. Gain: the policy's V minus the behaviour policy's, on the same "
+                    "windows, with its bootstrap CI. Ground truth MC SE: the Monte-Carlo standard error of the simulator's "
+                    "value on its sampled windows (relative SE = SE / |value|); true greedy gain: the greedy policy's true "
+                    "value minus the recorded behaviour's on the same windows, with its SE.")
 
 
 def _diag(results: RunResults, algo: str, names: tuple[str, ...]) -> float:
