@@ -1,19 +1,23 @@
 """Gradient steps per second of ``algorithms.train`` vs a hand-written plain PyTorch loop.
 
-The paper's network (209-100-25-2, ReLU), batch 256, 2 threads, for batch-DQN, offline DQN and
-NFQ. Each plain loop does the identical update on the same data (same initial weights, same
+The paper's network (209-100-25-2, ReLU), batch 256, 1 or 2 threads, for batch-DQN, offline
+DQN and NFQ. Each plain loop does the identical update on the same data (same initial weights, same
 loss, same optimizer; for offline DQN and NFQ even the same minibatches, so the final weights
 are compared too). Timings are end-to-end wall clock of ``train()`` (setup, sampling, loss,
 optimizer, target refresh, one final evaluation on 1024 tuples) against the plain loop's wall
-clock; the two alternate, and the median over repeats is reported.
+clock; the two alternate, and the median over repeats is reported, with the ratio of the
+medians and the median of the per-repeat ratios (each ``train()`` timing against the plain timing
+right after it, which is what a shared, drifting machine load disturbs least). The load average
+is printed before and after each table.
 
-Run: ``/work/venv/bin/python benchmarks/training.py [--steps 600] [--repeats 5]``
+Run: ``/work/venv/bin/python benchmarks/training.py [--steps 588] [--repeats 5] [--threads 1,2]``
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import sys
 import time
@@ -168,39 +172,50 @@ def max_weight_diff(ours, plain_net) -> float:
     return max(float((x - y).abs().max()) for x, y in zip(a, b))
 
 
+def _load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=588, help="gradient-loop steps per timing (whole epochs)")
     ap.add_argument("--n", type=int, default=256 * 98, help="training tuples")
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", default="2", help="intra-op threads, e.g. 2 or 1,2 (one table each)")
+    ap.add_argument("--algorithms", default="batch_dqn,dqn,nfq")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
     warnings.filterwarnings("ignore")
     import logging
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     td = make_data(args.n)
-    print(f"paper net {F}-100-25-{A}, batch {BATCH}, N={args.n}, {args.steps} steps per timing, "
-          f"{args.threads} threads, median of {args.repeats}", flush=True)
-    print(f"{'algorithm':<10} {'train() steps/s':>16} {'plain steps/s':>14} {'ratio':>7} {'max |dw|':>10}")
-    for name in ("batch_dqn", "dqn", "nfq"):
-        cfg = config(name, args.steps, args.n)
-        ours, plain, diff = [], [], float("nan")
-        # the plain loop gets the preset's NFQ iteration length (the same update)
-        extra = {"iteration_epochs": cfg.iteration_epochs} if name == "nfq" else {}
-        train(td, cfg, n_actions=A)                           # warm-up (allocator, lazy inits)
-        PLAIN[name](td, args.steps // 4, 0, **extra)
-        for _ in range(args.repeats):
-            t = time.perf_counter()
-            res = train(td, cfg, n_actions=A, seed=0)
-            ours.append(args.steps / (time.perf_counter() - t))
-            t = time.perf_counter()
-            net = PLAIN[name](td, args.steps, 0, **extra)
-            plain.append(args.steps / (time.perf_counter() - t))
-        if name in ("dqn", "nfq"):                           # same minibatches: same weights
-            diff = max_weight_diff(res.qnet.net.nets[0], net)
-        mo, mp = statistics.median(ours), statistics.median(plain)
-        print(flush=True); print(f"{name:<10} {mo:>16.1f} {mp:>14.1f} {mo / mp:>7.2f} {diff:>10.2e}")
+    for threads in (int(t) for t in args.threads.split(",")):
+        torch.set_num_threads(threads)
+        print(f"paper net {F}-100-25-{A}, batch {BATCH}, N={args.n}, {args.steps} steps per timing, "
+              f"{threads} threads, median of {args.repeats} ({_load()})", flush=True)
+        print(f"{'algorithm':<10} {'train() steps/s':>16} {'plain steps/s':>14} {'ratio':>7} "
+              f"{'paired':>7} {'max |dw|':>10}")
+        for name in args.algorithms.split(","):
+            cfg = config(name, args.steps, args.n)
+            ours, plain, diff = [], [], float("nan")
+            # the plain loop gets the preset's NFQ iteration length (the same update)
+            extra = {"iteration_epochs": cfg.iteration_epochs} if name == "nfq" else {}
+            train(td, cfg, n_actions=A)                           # warm-up (allocator, lazy inits)
+            PLAIN[name](td, args.steps // 4, 0, **extra)
+            for _ in range(args.repeats):
+                t = time.perf_counter()
+                res = train(td, cfg, n_actions=A, seed=0)
+                ours.append(args.steps / (time.perf_counter() - t))
+                t = time.perf_counter()
+                net = PLAIN[name](td, args.steps, 0, **extra)
+                plain.append(args.steps / (time.perf_counter() - t))
+            if name in ("dqn", "nfq"):                           # same minibatches: same weights
+                diff = max_weight_diff(res.qnet.net.nets[0], net)
+            mo, mp = statistics.median(ours), statistics.median(plain)
+            # each train() timing next to the plain one right after it: robust to load drifts
+            paired = statistics.median(o / p for o, p in zip(ours, plain))
+            print(f"{name:<10} {mo:>16.1f} {mp:>14.1f} {mo / mp:>7.2f} {paired:>7.2f} {diff:>10.2e}",
+                  flush=True)
+        print(f"({_load()})", flush=True)
 
 
 if __name__ == "__main__":
