@@ -22,7 +22,8 @@ from algorithms import PolicyConfig, algorithm_preset, train
 
 GAMMA = 0.8
 N_STATES = 5
-#: |Q - Q*| tolerance for NFQ and offline DQN (Q* ranges over [1.74, 5.0]: about 1-3%)
+#: max |Q - Q*| over all (state, action) pairs for NFQ and offline DQN (Q* ranges over
+#: [1.74, 5.0] on the chain, [2.24, 5.0] on the two-goal line: 1-3% of the values)
 Q_TOL = 0.05
 
 COMMON = dict(gamma=GAMMA, hidden=[32], progress=False, batch_size=128, lr=1e-2, logger="none")
@@ -112,14 +113,28 @@ def test_recovers_optimal_greedy_policy(kind, name):
     assert q.argmax(-1).tolist() == q_star.argmax(-1).tolist(), (name, q)
 
 
-# offline DQN at this budget is within 0.27 of Q* on the two-goal line (greedy policy right),
-# NFQ within Q_TOL: the Q* tolerance is asserted where the budget reaches it
-@pytest.mark.parametrize("name, kind", [("nfq", "chain"), ("dqn", "chain"), ("nfq", "two_goal")])
+#: budget overrides for the Q* tests: on the two-goal line, values propagate over the whole
+#: line from both ends, and offline DQN needs 120 epochs (60 target refreshes) to be within
+#: Q_TOL everywhere (at 60 epochs its greedy policy is right but max |Q - Q*| is ~0.27: see
+#: test_short_dqn_budget_misses_q_star_on_the_two_goal_line)
+Q_STAR_BUDGET = {("dqn", "two_goal"): dict(epochs=120)}
+
+
+@pytest.mark.parametrize("name, kind", [("nfq", "chain"), ("dqn", "chain"), ("nfq", "two_goal"),
+                                        ("dqn", "two_goal")])
 def test_recovers_q_star(name, kind):
     td, q_star, q_star_data = _mdp(kind)
-    _, q = _run(name, td)
+    _, q = _run(name, td, **Q_STAR_BUDGET.get((name, kind), {}))
     err = (q - torch.from_numpy(q_star_data)).abs().max().item()
     assert err < Q_TOL, (name, err, q)
+    assert q.argmax(-1).tolist() == q_star.argmax(-1).tolist()
+
+
+def test_short_dqn_budget_misses_q_star_on_the_two_goal_line():
+    """The Q* tolerance can fail: with half the budget offline DQN is still > Q_TOL off."""
+    td, _, q_star_data = _mdp("two_goal")
+    _, q = _run("dqn", td)
+    assert (q - torch.from_numpy(q_star_data)).abs().max().item() > 2 * Q_TOL
 
 
 @pytest.mark.slow
