@@ -288,3 +288,57 @@ def test_the_robot_recipe_runs(mlp_file, audio):
     exec(compile(block, "robot_listener.md", "exec"), ns)
     ref_a, _ = _batch_reference(mlp_file, clip)
     assert robot.done == [ACTIONS[a] for a in ref_a]
+
+
+@pytest.mark.slow
+def test_pipeline_fold_model_decides_on_the_partners_audio_as_on_the_dataset(tmp_path):
+    """End to end: ``dyad run`` saves checkpoints/<algo>/fold_0/model.pt; on raw dataset rows it
+    gives the trained network's Q-values on standardised rows (from the training checkpoint), and
+    the Listener fed the partner's recorded audio makes the same decision at every frame."""
+    from hydra import compose, initialize_config_module
+
+    from algorithms.checkpoint import load_checkpoint
+    from algorithms.config import AlgorithmConfig
+    from dyad.config import to_run_config
+    from dyad.experiments.cache import ArtifactCache
+    from dyad.experiments.pipeline import build_tuples, load_corpus, run_experiment
+    from dyad.features.cache import channel_samples
+    from dyad.mdp import loso_fold, schema
+
+    overrides = ["experiment=smoke", f"cache_dir={tmp_path / 'cache'}", "folds=[0]", "train_baselines=false",
+                 "ground_truth_folds=[]", "progress=false"]
+    with initialize_config_module("dyad.conf", version_base=None):
+        cfg = compose("run", overrides=overrides)
+    run = tmp_path / "run"
+    run_experiment(cfg, run)
+    ckpt = run / "checkpoints" / "batch_dqn" / "fold_0"
+    qf = load_qfunction(ckpt / "model.pt")
+    rc = to_run_config(cfg)
+    cache = ArtifactCache(rc.cache_dir)
+    corpus, _ = load_corpus(rc, cache, progress=False)
+    ds = build_tuples(rc, corpus, cache)
+    fold = loso_fold(ds, 0, n_folds=rc.mdp.n_folds, normalize=True, eps=rc.mdp.normalize_eps)
+    assert qf.normalizer.state_dict() == fold.normalizer.state_dict()
+    assert qf.action_names == list(ds.action_names) and qf.observation_names == list(ds.feature_names)
+
+    state = load_checkpoint(ckpt)                          # the network as training left it
+    net = build_qnetwork(AlgorithmConfig(**state["identity"]["config"]), qf.in_features, qf.n_actions, 1)
+    net.load_state_dict(state["qnet"])
+    test = fold.test.to_tensordict()
+    std = test.clone()
+    std.set(schema.OBSERVATION, fold.normalizer.transform(test.get(schema.OBSERVATION)))
+    q = qf.q_values(test)
+    assert torch.equal(q, QFunction(net, None, qf.n_actions).q_values(std))
+
+    episode = test.get(schema.EPISODE).reshape(-1)
+    rows = torch.nonzero(episode == episode[0]).reshape(-1)
+    rows = rows[torch.argsort(test.get(schema.FRAME)[rows])]
+    dialog = {d.id: d for d in corpus.dialogs}[ds.tables["dialog"][int(test.get(schema.DIALOG)[rows[0]])]]
+    agent = int(test.get(schema.AGENT)[rows[0]])
+    audio = channel_samples(dialog, 1 - agent, qf.feature_config)     # what the robot would hear
+    listener = Listener(ckpt / "model.pt")
+    acts = np.concatenate([listener.push(audio[i : i + 400]) for i in range(0, len(audio), 400)])
+    frames = test.get(schema.FRAME)[rows].numpy()
+    want = q[rows].argmax(-1).numpy()
+    assert len(frames) > 1000 and 0 < want.mean() < 1
+    np.testing.assert_array_equal(acts[frames], want)
