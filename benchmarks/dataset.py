@@ -14,7 +14,13 @@
    simulated mode with the simulator's InteractivePartner, streaming features and pace
    rewards, if ``dyad.simulate`` is available.
 
-4. **From a simulated corpus** (``--simulated-corpus``): a real corpus written by
+4. **Fold preparation** (``--fold-hours``, default 2 h): a fold's learner data the old way
+   (``loso_fold``, then a copy of the rows and standardised observations, as the pipeline did)
+   versus ``dyad.mdp.collect_fold`` (the collector streams memmap slices into a torchrl
+   storage and standardises in place), alternating in one child process, medians and ratio,
+   on the first and a middle fold; the two are checked bitwise equal.
+
+5. **From a simulated corpus** (``--simulated-corpus``): a real corpus written by
    ``dyad.simulate`` (default 0.5 h: 5 sessions x 2 dialogs), its feature cache warmed by
    ``dyad.features.cached_features`` (not timed), then ``dyad.mdp.build_dataset`` timed in a
    child process: the real path, reading the cached features and computing rewards and labels
@@ -24,8 +30,8 @@
 
 Every target is checked; the script exits with status 1 if any is missed.
 
-Run: ``python benchmarks/dataset.py [--hours 10] [--out /tmp/dyad-bench-mdp] [--simulated-corpus
-[--sim-hours 0.5]]``.
+Run: ``python benchmarks/dataset.py [--hours 10] [--out /tmp/dyad-bench-mdp] [--fold-hours 2]
+[--simulated-corpus [--sim-hours 0.5]]``.
 """
 
 from __future__ import annotations
@@ -117,6 +123,84 @@ def build_child(cache_root: Path, out: Path) -> dict:
             "observation_bytes": obs_bytes, "tuples": len(ds), "path": str(ds.path),
             "fold_load_s": load_s, "fold_load_and_normalise_s": norm_s, "next_fold_normalised_s": norm2_s, "fold_n_train": len(fold.train_index),
             "peak_rss_after_fold": _vm_hwm_bytes()}
+
+
+def _standardised_copy(td, norm):
+    """The pipeline's fold preparation before ``collect_fold`` (kept verbatim as the baseline):
+    a copy of the rows in memory, then both observations standardised (new tensors)."""
+    import torch
+
+    from dyad.mdp import schema
+    from dyad.mdp.folds import normalize_td
+
+    out = td.to_tensordict() if hasattr(td, "to_tensordict") else td.clone()
+    if norm is not None:
+        out = normalize_td(norm, out)
+        for key in (schema.OBSERVATION, schema.NEXT_OBSERVATION):
+            out.set(key, torch.as_tensor(out.get(key), dtype=torch.float32))
+    return out
+
+
+def fold_prep_child(cache_root: Path, out: Path, repeats: int) -> dict:
+    """Child process: a fold's learner data, the old way (loso_fold + copy + standardise) and
+    through ``collect_fold`` (collector -> torchrl storage, in-place standardisation), side by
+    side, alternating, on a first and a middle fold. Checks the two are bitwise equal."""
+    import gc
+
+    import torch
+
+    from dyad.mdp import collect_fold, schema
+    from dyad.mdp.dataset import DialogHeader, build_dataset_from_arrays
+    from dyad.mdp.folds import loso_fold, session_stats
+    from dyad.mdp.tuples import DialogArrays
+
+    index = json.loads((cache_root / "index.json").read_text())
+    headers = [DialogHeader(e["dialog"], e["session"], (f"{e['dialog']}_A", f"{e['dialog']}_B"), ("F", "M"), e["n_frames"]) for e in index]
+
+    def load(i: int) -> DialogArrays:
+        e = index[i]
+        d = Path(e["path"])
+        return DialogArrays(dialog=e["dialog"], session=e["session"], speakers=headers[i].speakers, roles=headers[i].roles,
+                            features=(np.load(d / "features_0.npy", mmap_mode="r"), np.load(d / "features_1.npy", mmap_mode="r")),
+                            actions=np.load(d / "actions.npy"), rewards=np.load(d / "rewards.npy"), hop_s=HOP_S)
+
+    ds = build_dataset_from_arrays(headers=headers, load=load, feature_names=[f"f{i}" for i in range(N_FEATURES)],
+                                   action_names=ACTIONS, cache_dir=out, config={"bench": "folds"})
+    session_stats(ds)  # the per-session statistics cache both paths use (one pass, not timed)
+
+    def old(k: int):
+        fold = loso_fold(ds, k, n_folds=5, normalize=True)
+        return _standardised_copy(fold.train, fold.normalizer), _standardised_copy(fold.test, fold.normalizer)
+
+    def new(k: int):
+        data = collect_fold(ds, k, n_folds=5, normalize=True)
+        return data.train, data.test
+
+    res: dict = {"tuples": len(ds)}
+    for k in (0, 2):
+        a, b = old(k), new(k)  # warm the page cache for both; and check they agree
+        for key in (schema.OBSERVATION, schema.NEXT_OBSERVATION, schema.ACTION, schema.REWARD, schema.EPISODE):
+            assert torch.equal(a[0].get(key), b[0].get(key)) and torch.equal(a[1].get(key), b[1].get(key)), key
+        res[f"fold{k}_n_train"] = len(a[0])
+        del a, b
+        times: dict[str, list[float]] = {"old": [], "new": []}
+        for _ in range(repeats):
+            for name, fn in (("old", old), ("new", new)):
+                gc.collect()
+                t0 = time.perf_counter()
+                got = fn(k)
+                times[name].append(time.perf_counter() - t0)
+                del got
+        res[f"fold{k}"] = {name: statistics.median(v) for name, v in times.items()}
+        res[f"fold{k}_all"] = times
+    return res
+
+
+def bench_fold_prep(out: Path, hours: float, repeats: int) -> dict:
+    synthesise_caches(out / "caches", hours, 5.0, 5, seed=1)
+    proc = subprocess.run([sys.executable, __file__, "--child", "folds", "--out", str(out), "--fold-repeats", str(repeats)],
+                          capture_output=True, text=True, check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def simulated_corpus_child(root: Path, out: Path) -> dict:
@@ -269,11 +353,17 @@ def main() -> None:
     p.add_argument("--simulated-corpus", action="store_true",
                    help="also build from a simulated corpus's real feature cache via build_dataset")
     p.add_argument("--sim-hours", type=float, default=0.5, help="size of that simulated corpus")
-    p.add_argument("--child", choices=["build", "simcorpus"], help=argparse.SUPPRESS)
+    p.add_argument("--fold-hours", type=float, default=2.0,
+                   help="corpus size of the fold-preparation comparison (0: skip); the old path holds ~3 copies of a middle fold's training rows")
+    p.add_argument("--fold-repeats", type=int, default=3)
+    p.add_argument("--child", choices=["build", "simcorpus", "folds"], help=argparse.SUPPRESS)
     args = p.parse_args()
 
     if args.child == "build":
         print(json.dumps(build_child(args.out / "caches", args.out / "datasets")))
+        return
+    if args.child == "folds":
+        print(json.dumps(fold_prep_child(args.out / "caches", args.out / "datasets", args.fold_repeats)))
         return
     if args.child == "simcorpus":
         print(json.dumps(simulated_corpus_child(args.out / "corpus", args.out)))
@@ -316,6 +406,17 @@ def main() -> None:
               f"peak RSS after: {build['peak_rss_after_fold'] / gb:.2f} GB")
         if not args.keep:
             shutil.rmtree(args.out, ignore_errors=True)
+    if args.fold_hours > 0:
+        fp = bench_fold_prep(args.out / "folds", args.fold_hours, args.fold_repeats)
+        results["fold_prep"] = fp
+        for k, what in ((0, "first fold (train = one slice)"), (2, "middle fold (train = two slices)")):
+            t = fp[f"fold{k}"]
+            print(f"fold preparation, {what}, {fp[f'fold{k}_n_train']:,} training rows of {fp['tuples']:,} "
+                  f"({args.fold_hours} h corpus), median of {args.fold_repeats}: loso_fold + copy + standardise "
+                  f"{t['old']:.2f} s, collect_fold (collector -> torchrl storage) {t['new']:.2f} s; "
+                  f"ratio old/new {t['old'] / t['new']:.2f}x (bitwise equal: checked)")
+        if not args.keep:
+            shutil.rmtree(args.out / "folds", ignore_errors=True)
     env = bench_env()
     results["env"] = env
     print(f"env steps/s (median of 3): raw PettingZoo {env['raw_steps_per_s']:.0f}, "

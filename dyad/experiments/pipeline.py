@@ -218,11 +218,14 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     timeline_fold = rc.timeline_fold if rc.timeline_fold in folds else folds[0]
     for k in folds:
         with stage(timings, "folds"):
-            from dyad.mdp import loso_fold
+            from dyad.mdp import collect_fold
 
-            fold = loso_fold(ds, k, n_folds=n_folds, normalize=rc.mdp.normalize, eps=rc.mdp.normalize_eps)
+            # the fold's tuples reach the learners through the MDP's collector, into torchrl
+            # storages, standardised with the train-only fit (train collected on first use);
+            # mdp.view / mdp.view_key select the groups, checked against the policy's
+            fold = collect_fold(ds, k, mdp=rc.mdp, n_folds=n_folds, policy=rc.policy)
             norm = fold.normalizer
-            test = standardised(fold.test, norm)
+            test = fold.test
             hum = FoldResult(algorithm=HUMAN, fold=k, test_session=fold.test_session, seed=rc.seed)
             hum.durations, hum.metrics = human_durations(test, action_names, eval_cfg, hop_s=hop_s, action_space=action_space)
             results.add(hum)
@@ -240,7 +243,7 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
                 continue
             t0 = time.perf_counter()
             if train is None:
-                train = standardised(fold.train, norm)
+                train = fold.train
             if ctx is None:
                 with stage(timings, "behaviour policy"):
                     ctx = fit_behaviour(cache, train, test, n_actions, eval_cfg, dataset_hash=dataset_hash, fold=k)

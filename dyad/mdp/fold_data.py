@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import torch
 from tensordict import TensorDict
@@ -61,7 +61,10 @@ def check_policy_view(view: str, view_key: Any, policy: Any) -> None:
     column = schema.VIEW_GROUP_KEYS[view]
     if column is None or policy is None:
         return
-    kind, key = getattr(policy, "kind", None), getattr(policy, "group_key", None)
+    if isinstance(policy, Mapping):
+        kind, key = policy.get("kind"), policy.get("group_key")
+    else:
+        kind, key = getattr(policy, "kind", None), getattr(policy, "group_key", None)
     if kind == "asymmetric" and key == column:
         return
     if kind == "symmetric" and view_key is not None:

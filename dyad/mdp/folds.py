@@ -384,7 +384,7 @@ def view_mask(td: TensorDict, kind: str = "pooled", key: int | str | None = None
         return None
     if key is None:
         raise ValueError(f"a {kind!r} view needs key= (a {kind} name or index)")
-    column = schema.ROLE if kind == "role" else schema.SPEAKER
+    column = schema.VIEW_GROUP_KEYS[kind]  # the same column an asymmetric policy routes on
     if isinstance(key, str):
         if tables is None:
             raise ValueError(f"key {key!r} is a name: pass tables= (dataset.tables) to resolve it")
