@@ -131,13 +131,14 @@ def save_qfunction(path: str | os.PathLike, result, *, normalizer: Any = None, f
         if len(action_names) != qf.n_actions:
             raise ValueError(f"{where}: {len(action_names)} action names {action_names} for a network with "
                              f"{qf.n_actions} actions")
-    own_state = bool(getattr(mdp_config, "own_action_state", False) if not isinstance(mdp_config, Mapping)
-                     else mdp_config.get("own_action_state", False))
     own = None
     if mdp_config is not None:
-        max_run = (mdp_config.get("own_action_max_run_s", 10.0) if isinstance(mdp_config, Mapping)
-                   else getattr(mdp_config, "own_action_max_run_s", 10.0))
-        own = {"enabled": own_state, "max_run_s": float(max_run)}
+        from dyad.mdp.config import MdpConfig
+
+        get = mdp_config.get if isinstance(mdp_config, Mapping) else (lambda k, d: getattr(mdp_config, k, d))
+        own = {"enabled": bool(get("own_action_state", MdpConfig.own_action_state)),
+               "max_run_s": float(get("own_action_max_run_s", MdpConfig.own_action_max_run_s))}
+    own_state = bool(own and own["enabled"])
     features = None
     observation_names = None
     if feature_config is not None:
@@ -366,11 +367,20 @@ class TrainedQFunction(nn.Module):
         return f"{n_feat} features"
 
     def standardised_td(self, td: TensorDictBase) -> TensorDictBase:
-        """A shallow copy of ``td`` whose observations (and next observations) are standardised."""
-        out = td.copy()
-        out.set(schema.OBSERVATION, self.standardise(td.get(schema.OBSERVATION)))
-        if schema.NEXT_OBSERVATION in td.keys(True):
+        """A new tensordict with what the network reads: the standardised observations (and next
+        observations), the group id and, for a recurrent network, ``episode``/``frame``.
+
+        A new one rather than a modified copy, so that nothing can be written back into ``td``
+        (which may be a memmapped dataset)."""
+        from tensordict import TensorDict
+
+        keys = set(td.keys(True))
+        out = TensorDict({schema.OBSERVATION: self.standardise(td.get(schema.OBSERVATION))}, batch_size=td.batch_size)
+        if schema.NEXT_OBSERVATION in keys:
             out.set(schema.NEXT_OBSERVATION, self.standardise(td.get(schema.NEXT_OBSERVATION)))
+        for key in (self.group_key, schema.EPISODE, schema.FRAME):
+            if key is not None and key in keys:
+                out.set(key, td.get(key))
         return out
 
     def q_values(self, td: TensorDictBase, *, next_state: bool = False) -> torch.Tensor:

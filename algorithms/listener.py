@@ -22,7 +22,6 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 import numpy as np

@@ -342,3 +342,16 @@ def test_pipeline_fold_model_decides_on_the_partners_audio_as_on_the_dataset(tmp
     want = q[rows].argmax(-1).numpy()
     assert len(frames) > 1000 and 0 < want.mean() < 1
     np.testing.assert_array_equal(acts[frames], want)
+
+    # and as the pipeline's own evaluation decided: the timeline figure's greedy actions of the
+    # first test episode (computed on the pipeline's standardised test fold)
+    import json
+
+    timeline = json.loads((run / "folds" / "timeline_fold_0.json").read_text())
+    first = torch.nonzero(episode == episode[0]).reshape(-1)
+    times = test.get(schema.TIME).reshape(-1)
+    first = first[times[first] <= times[first[0]] + rc.timeline_seconds]
+    assert timeline["time"] == test.get(schema.TIME)[first].double().tolist()
+    pipeline_actions = np.asarray(timeline["policy_action"]["batch_dqn"])
+    assert len(pipeline_actions) > 100
+    np.testing.assert_array_equal(acts[test.get(schema.FRAME)[first].numpy()], pipeline_actions)
