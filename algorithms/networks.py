@@ -249,6 +249,23 @@ class QFunction(nn.Module):
             return self.q_values(td), self.q_values(td, next_state=True)
         return _recurrent_q_and_next(self, td)
 
+    def actor(self) -> QValueActor:
+        """The trained network as a torchrl ``QValueActor`` (greedy policy), e.g. for torchrl
+        environments and collectors: it reads ``observation`` (and the group id key of an
+        asymmetric policy) and writes ``action_value``, ``chosen_action_value`` and ``action``.
+        It shares this Q-function's weights (no copy) and, unlike :meth:`q_values`, does not
+        check that the group was trained.
+
+        Examples:
+            >>> td = result.qnet.actor()(test_td.select("observation").clone())  # doctest: +SKIP
+            >>> td["action"]                                                        # doctest: +SKIP
+        """
+        if self.recurrent:
+            raise TypeError("QFunction.actor(): a recurrent Q-function needs its episode history; "
+                            "use q_values(td) with episode and frame keys")
+        net = self.net.nets[0] if self.group_key is None else self.net
+        return make_qvalue_actor(net, self.group_key)
+
     def forward(self, td: TensorDictBase) -> torch.Tensor:
         return self.q_values(td)
 

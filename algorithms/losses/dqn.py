@@ -131,9 +131,9 @@ class DirectDQNLoss(DQNLoss):
             q_next = target.module(*next_in)
             if self.double_dqn:
                 next_action = online.module(*next_in).argmax(-1, keepdim=True)
-            else:
-                next_action = q_next.argmax(-1, keepdim=True)
-            next_value = torch.gather(q_next, -1, next_action)
+                next_value = torch.gather(q_next, -1, next_action)
+            else:                                      # = gather at the argmax, in one kernel
+                next_value = q_next.max(-1, keepdim=True).values
             reward = tensordict.get(("next", keys.reward))
             done = tensordict.get(("next", keys.done), None)
             terminated = tensordict.get(("next", keys.terminated), done)
@@ -142,8 +142,17 @@ class DirectDQNLoss(DQNLoss):
             value_target = value_target.squeeze(-1)
             priority = (pred - value_target).pow(2).unsqueeze(-1)
         tensordict.set(keys.priority, priority, inplace=True)
-        loss = distance_loss(pred, value_target, self.loss_function).mean()
+        # the fused mean-reduced loss: the same value and gradient as distance_loss(...).mean()
+        fused = _MEAN_LOSSES.get(self.loss_function)
+        if fused is not None:
+            loss = fused(pred, value_target)
+        else:
+            loss = distance_loss(pred, value_target, self.loss_function).mean()
         return TensorDict(loss=loss)
+
+
+_MEAN_LOSSES = {"smooth_l1": torch.nn.functional.smooth_l1_loss, "l2": torch.nn.functional.mse_loss,
+                "l1": torch.nn.functional.l1_loss}
 
 
 class PeriodicHardUpdate(HardUpdate):

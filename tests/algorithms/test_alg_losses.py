@@ -248,10 +248,10 @@ def _dqn_pair_input(n=40, seed=5, n_groups=1, terminated_rate=0.3):
     return td
 
 
-def _direct_loss(double, n_groups=1, seed=0):
+def _direct_loss(double, n_groups=1, seed=0, loss_function="smooth_l1"):
     from algorithms.losses import DirectDQNLoss
     net, actor = _actor(seed, n_groups=n_groups, group_key="role" if n_groups > 1 else None)
-    loss = make_dqn_loss(actor, gamma=0.9, double_dqn=double)
+    loss = make_dqn_loss(actor, gamma=0.9, double_dqn=double, loss_function=loss_function)
     assert isinstance(loss, DirectDQNLoss)
     with torch.no_grad():                       # a target that differs from the online network
         for p in loss.target_value_network_params.values(True, True):
@@ -273,10 +273,11 @@ def _both_paths(loss, td):
     return out
 
 
-@pytest.mark.parametrize("double", [False, True])
-@pytest.mark.parametrize("n_groups", [1, 2])
-def test_direct_dqn_loss_is_bit_identical_to_torchrl_dqn_loss(double, n_groups):
-    loss = _direct_loss(double, n_groups)
+@pytest.mark.parametrize("double, n_groups, loss_function", [
+    (False, 1, "smooth_l1"), (True, 1, "smooth_l1"), (False, 2, "smooth_l1"), (True, 2, "smooth_l1"),
+    (False, 1, "l2"), (True, 1, "l1")])
+def test_direct_dqn_loss_is_bit_identical_to_torchrl_dqn_loss(double, n_groups, loss_function):
+    loss = _direct_loss(double, n_groups, loss_function=loss_function)
     td = _dqn_pair_input(n_groups=n_groups)
     (l1, g1, e1), (l2, g2, e2) = _both_paths(loss, td)
     assert torch.equal(l1, l2) and torch.equal(e1, e2)

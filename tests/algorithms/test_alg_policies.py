@@ -139,3 +139,17 @@ def test_routing_equals_torchrl_multiagent_mlp(share_params):
     agent = torch.randint(0, n_agents, (b,))
     expected = ma(x[:, None].expand(b, n_agents, f))[torch.arange(b), agent]
     torch.testing.assert_close(grouped(x, agent), expected)
+
+
+@pytest.mark.parametrize("kind", ["symmetric", "asymmetric"])
+def test_trained_qfunction_as_a_torchrl_qvalue_actor(two_role, kind):
+    from torchrl.modules import QValueActor
+    cfg = algorithm_preset("dqn", **{**CFG, "epochs": 2})
+    res = train(two_role, cfg, PolicyConfig(kind=kind, group_key="role"), n_actions=2)
+    actor = res.qnet.actor()
+    assert isinstance(actor, QValueActor)
+    keys = ["observation"] if kind == "symmetric" else ["observation", "role"]
+    out = actor(two_role.select(*keys).clone())
+    q = res.qnet.q_values(two_role)
+    torch.testing.assert_close(out["action_value"], q)
+    assert torch.equal(out["action"], q.argmax(-1))
