@@ -251,8 +251,9 @@ class QFunction(nn.Module):
 
     def actor(self) -> QValueActor:
         """The trained network as a torchrl ``QValueActor`` (greedy policy), e.g. for torchrl
-        environments and collectors: it reads ``observation`` (and the group id key of an
-        asymmetric policy) and writes ``action_value``, ``chosen_action_value`` and ``action``.
+        environments and collectors: it reads ``observation`` (as the network was trained on
+        it, i.e. standardised when the training data were) and the group id key of an
+        asymmetric policy, and writes ``action_value``, ``chosen_action_value`` and ``action``.
         It shares this Q-function's weights (no copy) and, unlike :meth:`q_values`, does not
         check that the group was trained.
 
