@@ -178,8 +178,10 @@ class PaceReward:
     events; turns and looks (``gaze_event_type``, ``directed_gaze_event_type``: states whose
     connection events count at their onset) that have started, the ongoing ones closed at
     ``now``; ongoing backchannels are left out (they count when they end). So the online
-    reward of a rollout equals ``agent_rewards`` of the finished rollout on every frame (with
-    the two-sided gaze rule; the one-sided rule may differ within the first window).
+    reward of a rollout equals ``agent_rewards`` of the finished rollout (with the two-sided
+    gaze rule) on every frame but one kind: at frame ``t`` it lacks the connection events
+    completed exactly at ``t``'s end stamp, which only the next frame reveals (offline they
+    count from ``t``, online from ``t + 1``; docs/schema.md, tested exactly).
     Only a causal (``"past"``) pace window can be computed online.
     """
 

@@ -110,33 +110,41 @@ def test_simulated_reward_needs_a_causal_window():
 
 @pytest.mark.parametrize("dialog_index", [0, 2, 3])
 def test_online_reward_equals_offline_reward_of_the_recording(dialog_index):
-    """Following the recorded (behaviour) actions, the simulated env's reward at each frame is
-    ``agent_rewards`` of the recorded dialog, except a connection event whose time is exactly
-    a frame's end stamp: offline it counts at that frame, online one frame later, when the
-    next frame shows the onset or that the backchannel stopped. Frames after the first 15 s
-    (a full window) are compared."""
+    """Following the recorded (behaviour) actions, the simulated env's reward is exactly
+    ``agent_rewards`` of the recorded dialog minus, at frame ``t`` only, the connection events
+    completed exactly at frame ``t``'s end stamp ``(t + 1) * hop``: offline they count from
+    frame ``t``, online from ``t + 1`` (only the next frame shows the onset, or that the
+    backchannel stopped); both drop them at the same frame when they leave the window. Every
+    frame is compared; the difference is bounded (<= 5 % of frames, never a gain)."""
     from dyad.mdp.simulated import FOLLOW_BEHAVIOUR, PaceReward, builtin_partner
     from dyad.rewards import RewardConfig, agent_rewards, connection_events
+    from dyad.rewards.pace import counted_events
 
     hop = 0.025
     cfg = RewardConfig()
     reward = PaceReward(cfg, hop)
     partner = builtin_partner(dialog_index, audio=False)
-    online = np.zeros((2, partner.n_frames), dtype=np.float32)
-    for t in range(partner.n_frames):
+    T = partner.n_frames
+    online = np.zeros((2, T), dtype=np.float32)
+    for t in range(T):
         partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
         online[:, t] = reward(partner, t)
     recorded = partner.recording.to_dialog()
-    offline = agent_rewards(recorded, reward.cfg, hop_s=hop)
-    first = int(round(cfg.window_s / hop))
-    on_stamp = {int(round(ce.time / hop)) - 1 for ce in connection_events(recorded, reward.cfg)
-                if abs(ce.time / hop - round(ce.time / hop)) < 1e-6}
+    ces = connection_events(recorded, reward.cfg)
+    offline = agent_rewards(recorded, reward.cfg, hop_s=hop, ces=ces)
+    # the CEs on each frame's own end stamp, in pace units, per agent (agent i = pace of 1 - i)
+    on_stamp = np.zeros((2, T))
+    for i in (0, 1):
+        times, weights = counted_events(ces, 1 - i, reward.cfg)
+        u = times / hop
+        exact = np.abs(u - np.round(u)) < 1e-6
+        for t, w in zip(np.round(u[exact]).astype(np.int64) - 1, weights[exact]):
+            if 0 <= t < T:
+                on_stamp[i, t] += w / cfg.window_s
+    assert on_stamp.max() > 0  # the dialog has such CEs: the characterisation is not vacuous
+    np.testing.assert_allclose(offline - online, on_stamp, atol=1e-5, rtol=0)
     differ = np.flatnonzero(np.abs(online - offline).max(0) > 1e-6)
-    differ = differ[differ >= first]
-    assert set(differ.tolist()) <= on_stamp
-    assert (online[:, differ] <= offline[:, differ] + 1e-6).all()  # only ever a CE not yet seen
-    compared = partner.n_frames - first
-    assert len(differ) <= 0.05 * compared and offline[:, first:].max() > 0
+    assert 0 < len(differ) <= 0.05 * T and (online <= offline + 1e-6).all()
 
 
 @pytest.mark.slow
