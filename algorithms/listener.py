@@ -104,7 +104,10 @@ class Listener:
             if model.library_versions and model.library_versions != libs_now:
                 warnings.warn(f"{where}: the features were computed with {model.library_versions} for training, "
                               f"now with {libs_now}; the numbers may differ slightly", UserWarning, stacklevel=2)
-        self.extractor = StreamingExtractor(cfg)
+        try:
+            self.extractor = StreamingExtractor(cfg)
+        except ValueError as err:  # e.g. a non-causal pitch backend, which cannot stream
+            raise ValueError(f"{where}: the model's features cannot be computed on a stream: {err}") from err
         self.feature_config = cfg
         n_feat = self.extractor.n_features
         # ---- the observation: features (+ own-action columns) -----------------------------------

@@ -248,6 +248,18 @@ def test_feature_names_or_definition_that_changed_are_refused(tmp_path, mlp_file
         Listener(_tampered(own_path, tmp_path, no_own_record))
 
 
+def test_features_that_cannot_stream_are_refused(tmp_path, mlp_file):
+    from dyad.features import config_hash
+
+    def pyin(state):
+        cfg = {**state["features"]["config"], "pitch_backend": "pyin", "allow_noncausal": True}
+        state["features"]["config"] = cfg
+        state["features"]["config_hash"] = config_hash(FeatureConfig(**cfg))
+
+    with pytest.raises(ValueError, match="tampered.pt: the model's features cannot be computed on a stream.*pyin"):
+        Listener(_tampered(mlp_file, tmp_path, pyin))
+
+
 def test_files_the_listener_cannot_run_faithfully_are_refused(tmp_path, mlp_file):
     def no_features(state):
         state["features"] = None
