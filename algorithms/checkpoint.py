@@ -71,7 +71,6 @@ def load_checkpoint(ckpt_dir: str | os.PathLike) -> dict[str, Any] | None:
         raise RuntimeError(f"{path}: unreadable checkpoint ({err}); delete it to start over") from err
 
 
-
 def save_qfunction(path: str | os.PathLike, result, *, normalizer: Any = None, feature_config: Any = None,
                    action_names: Sequence[str] | None = None, feature_names: Sequence[str] | None = None,
                    mdp_config: Any = None) -> Path:
