@@ -53,7 +53,7 @@ _LAZY = {
     "DatasetCollector": "dyad.mdp.collector",
     "FoldData": "dyad.mdp.fold_data",
     "collect_fold": "dyad.mdp.fold_data",
-    "check_policy_view": "dyad.mdp.fold_data",
+    "check_policy_view": "dyad.mdp.config",
 }
 
 

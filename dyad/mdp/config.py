@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Mapping
 
 from dyad.mdp.schema import VIEW_GROUP_KEYS
 
@@ -107,3 +108,46 @@ ENV_MODES = ("replay", "simulated")
 #: Fields that change the tuples themselves (and so the dataset hash). The others (cache
 #: location, fold count, env and collector settings) do not change a stored dataset.
 DATASET_FIELDS = ("own_action_state", "own_action_max_run_s", "allow_agents_without_events")
+
+
+def check_policy_view(view: str, view_key: Any, policy: Any) -> None:
+    """Check that a policy's groups are the view's groups (one definition of role / speaker).
+
+    With ``view`` = ``"role"`` or ``"speaker"`` the learner must route each row on that
+    view's column (``schema.VIEW_GROUP_KEYS[view]``): ``policy.kind="asymmetric"`` and
+    ``policy.group_key=view``. With ``view_key`` set (a single group) a symmetric policy is
+    also accepted: one group needs one network either way. The pooled view accepts any
+    policy (an asymmetric one on pooled data routes on its own ``group_key``, whose ids are
+    the same columns). ``policy`` is duck-typed (``kind``, ``group_key``), e.g.
+    ``algorithms.PolicyConfig``.
+
+    Light (no torch import), so a config can be checked before any work.
+
+    Raises:
+        ValueError: naming both settings and the fix.
+
+    Examples:
+        >>> from types import SimpleNamespace as P
+        >>> check_policy_view("role", None, P(kind="asymmetric", group_key="role"))
+        >>> check_policy_view("role", None, P(kind="symmetric", group_key="role"))
+        Traceback (most recent call last):
+        ...
+        ValueError: mdp.view='role' learns one policy per role: set policy.kind=asymmetric and policy.group_key=role (got policy.kind='symmetric', policy.group_key='role'), or mdp.view=pooled
+    """
+    if view not in VIEW_GROUP_KEYS:
+        raise ValueError(f"mdp.view must be one of {tuple(VIEW_GROUP_KEYS)}, got {view!r}")
+    column = VIEW_GROUP_KEYS[view]
+    if column is None or policy is None:
+        return
+    if isinstance(policy, Mapping):
+        kind, key = policy.get("kind"), policy.get("group_key")
+    else:
+        kind, key = getattr(policy, "kind", None), getattr(policy, "group_key", None)
+    if kind == "asymmetric" and key == column:
+        return
+    if kind == "symmetric" and view_key is not None:
+        return
+    raise ValueError(
+        f"mdp.view={view!r} learns one policy per {view}: set policy.kind=asymmetric and policy.group_key={column} "
+        f"(got policy.kind={kind!r}, policy.group_key={key!r}), or mdp.view=pooled"
+    )

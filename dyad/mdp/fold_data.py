@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
 import torch
 from tensordict import TensorDict
@@ -28,51 +28,10 @@ from tensordict import TensorDict
 from dyad.features import Standardizer
 from dyad.mdp import schema
 from dyad.mdp.collector import DatasetCollector
-from dyad.mdp.config import MdpConfig
+from dyad.mdp.config import MdpConfig, check_policy_view
 from dyad.mdp.dataset import DyadDataset
 from dyad.mdp.folds import Fold, fit_normalizer, loso_fold
 from dyad.mdp.tuples import MdpError
-
-
-def check_policy_view(view: str, view_key: Any, policy: Any) -> None:
-    """Check that a policy's groups are the view's groups (one definition of role / speaker).
-
-    With ``view`` = ``"role"`` or ``"speaker"`` the learner must route each row on that
-    view's column (``schema.VIEW_GROUP_KEYS[view]``): ``policy.kind="asymmetric"`` and
-    ``policy.group_key=view``. With ``view_key`` set (a single group) a symmetric policy is
-    also accepted: one group needs one network either way. The pooled view accepts any
-    policy (an asymmetric one on pooled data routes on its own ``group_key``, whose ids are
-    the same columns). ``policy`` is duck-typed (``kind``, ``group_key``), e.g.
-    ``algorithms.PolicyConfig``.
-
-    Raises:
-        MdpError: naming both settings and the fix.
-
-    Examples:
-        >>> from types import SimpleNamespace as P
-        >>> check_policy_view("role", None, P(kind="asymmetric", group_key="role"))
-        >>> check_policy_view("role", None, P(kind="symmetric", group_key="role"))
-        Traceback (most recent call last):
-        ...
-        dyad.mdp.tuples.MdpError: mdp.view='role' learns one policy per role: set policy.kind=asymmetric and policy.group_key=role (got policy.kind='symmetric', policy.group_key='role'), or mdp.view=pooled
-    """
-    if view not in schema.VIEW_GROUP_KEYS:
-        raise MdpError(f"mdp.view must be one of {tuple(schema.VIEW_GROUP_KEYS)}, got {view!r}")
-    column = schema.VIEW_GROUP_KEYS[view]
-    if column is None or policy is None:
-        return
-    if isinstance(policy, Mapping):
-        kind, key = policy.get("kind"), policy.get("group_key")
-    else:
-        kind, key = getattr(policy, "kind", None), getattr(policy, "group_key", None)
-    if kind == "asymmetric" and key == column:
-        return
-    if kind == "symmetric" and view_key is not None:
-        return
-    raise MdpError(
-        f"mdp.view={view!r} learns one policy per {view}: set policy.kind=asymmetric and policy.group_key={column} "
-        f"(got policy.kind={kind!r}, policy.group_key={key!r}), or mdp.view=pooled"
-    )
 
 
 @dataclass

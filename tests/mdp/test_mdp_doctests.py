@@ -9,7 +9,7 @@ import pytest
 
 
 @pytest.mark.parametrize("module", ["dyad.mdp.tuples", "dyad.mdp.folds", "dyad.mdp.synthetic", "dyad.mdp.dataset",
-                                    "dyad.mdp.schema", "dyad.mdp.wiring", "dyad.mdp.fold_data"])
+                                    "dyad.mdp.schema", "dyad.mdp.wiring", "dyad.mdp.fold_data", "dyad.mdp.config"])
 def test_docstring_examples(module):
     mod = importlib.import_module(module)
     result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)

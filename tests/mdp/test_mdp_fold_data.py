@@ -11,7 +11,8 @@ from dyad.mdp import schema
 from dyad.mdp.collector import DatasetCollector
 from dyad.mdp.config import MdpConfig
 from dyad.mdp.dataset import build_dataset_from_arrays
-from dyad.mdp.fold_data import check_policy_view, collect_fold
+from dyad.mdp.config import check_policy_view
+from dyad.mdp.fold_data import collect_fold
 from dyad.mdp.folds import fit_normalizer, loso_fold, normalize_td, view
 from dyad.mdp.synthetic import synthetic_corpus_arrays
 from dyad.mdp.tuples import MdpError
@@ -166,9 +167,9 @@ def test_policy_groups_must_be_the_views_groups(dataset):
     check_policy_view("role", None, asym_role)
     check_policy_view("pooled", None, SimpleNamespace(kind="symmetric", group_key="role"))
     check_policy_view("role", "F", SimpleNamespace(kind="symmetric", group_key="role"))  # one group
-    with pytest.raises(MdpError, match="policy.group_key=speaker"):
+    with pytest.raises(ValueError, match="policy.group_key=speaker"):
         check_policy_view("speaker", None, asym_role)
-    with pytest.raises(MdpError, match="policy.kind=asymmetric"):
+    with pytest.raises(ValueError, match="policy.kind=asymmetric"):
         collect_fold(dataset, 0, view="role", policy=SimpleNamespace(kind="symmetric", group_key="role"))
     assert collect_fold(dataset, 0, view="role", policy=asym_role).group_key == schema.ROLE
 
