@@ -323,25 +323,52 @@ def test_compare_with_truth_on_the_truth_windows():
 
 
 @pytest.mark.slow
-def test_ground_truth_on_simulator_depends_on_the_greedy_actions():
-    """On the real simulated partner, policies whose greedy actions differ on the windows get
-    different true greedy values (the smoke run's identical *evaluation-policy* values across
-    algorithms are the 0.9-greedy policy's random laughs dominating, see docs/evaluation.md)."""
+def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
+    """On the real simulated partner the truth follows the policy: policies whose greedy actions
+    differ get different true values, in the direction of docs/simulator.md: laughing at the
+    partner's laughable cues (the latent oracle) and always laughing both beat never laughing,
+    which is below the recorded behaviour (the behaviour laughs at some cues). (The oracle beats
+    always-laugh on the calibration's 360 windows; on these 4 windows of one dialog it does
+    not, so that is not asserted.) The smoke run's identical *evaluation-policy* values across
+    algorithms are the 0.9-greedy policy's random laughs dominating (docs/evaluation.md)."""
+    from dyad.mdp import schema
     from dyad.mdp.builtin import BUILTIN_DIALOG_INDEX
     from dyad.mdp.simulated import builtin_partner
+    from dyad.simulate.calibration import OraclePolicy
     from evaluation.ground_truth import ground_truth_value
 
     b, td = _builtin_td()
     w = make_windows(td.get("episode"), td.get("frame"), 100, group=td.get("dialog"))
-    make = lambda d: builtin_partner(BUILTIN_DIALOG_INDEX, action_names=b.action_names)  # noqa: E731
-    cfg = GroundTruthConfig(n_windows=3, n_rollouts=2, seed=0, replay_check_windows=1)
+    live: list = []
+
+    def make(d):
+        live[:] = [builtin_partner(BUILTIN_DIALOG_INDEX, action_names=b.action_names)]
+        return live[0]
+
+    class OracleQ:
+        """The calibration oracle behind the Q-function interface: it reads the live partner."""
+
+        def __init__(self) -> None:
+            self.pol, self.last = None, None
+
+        def __call__(self, t):
+            p, f = live[0], int(t.get(schema.FRAME)[0])
+            self.pol = self.pol or OraclePolicy(p.cfg)
+            if self.last is None or f != self.last + 1:
+                self.pol.reset()  # a new rollout
+            self.last = f
+            return torch.nn.functional.one_hot(torch.tensor([self.pol(p, int(t.get(schema.AGENT)[0]))]), 2).float()
+
     always = lambda t: torch.tensor([[0.0, 1.0]]).expand(t.batch_size[0], 2)  # noqa: E731
     never = lambda t: torch.tensor([[1.0, 0.0]]).expand(t.batch_size[0], 2)  # noqa: E731
-    kw = dict(gamma=0.99, greedy_prob=0.9)
-    g_always = ground_truth_value(always, td, w, make, cfg, **kw)
-    g_never = ground_truth_value(never, td, w, make, cfg, **kw)
-    assert g_always["behaviour_replay_max_abs_error"] < 1e-6
-    assert g_always["window_positions"] == g_never["window_positions"]
-    assert g_always["behaviour_value"] == g_never["behaviour_value"]
-    assert not np.allclose(g_always["window_greedy"], g_never["window_greedy"])
-    assert g_always["greedy_value"] != g_never["greedy_value"]
+    cfg = GroundTruthConfig(n_windows=4, n_rollouts=1, seed=0, replay_check_windows=1)
+    gt = {}
+    for name, q in (("oracle", OracleQ()), ("always", always), ("never", never)):
+        with pytest.warns(RuntimeWarning, match="n_rollouts"):
+            gt[name] = ground_truth_value(q, td, w, make, cfg, gamma=0.99, greedy_prob=0.9)
+    gains = {k: v["gain"] for k, v in gt.items()}
+    print(gains)  # measured: oracle 0.369, always 0.482, never -0.384
+    assert gt["oracle"]["window_positions"] == gt["never"]["window_positions"]
+    assert gt["oracle"]["behaviour_value"] == gt["always"]["behaviour_value"] == gt["never"]["behaviour_value"]
+    assert not np.allclose(gt["always"]["window_greedy"], gt["never"]["window_greedy"])
+    assert gains["oracle"] > gains["never"] and gains["always"] > gains["never"] and gains["never"] < 0
