@@ -63,6 +63,21 @@ def test_ground_truth_on_builtin_simulated_dialog():
                                         tail_frames=80, reward_cfg=RewardConfig(), hop_s=0.025)
         np.testing.assert_array_equal(rows, b.arrays.features[1 - agent][start : start + 30])
         np.testing.assert_allclose(r, b.arrays.rewards[agent][start + 1 : start + 31], rtol=0, atol=1e-6)
+    # (1b) the warm-up-once path (_WindowStart: extractor snapshot + restore(start + 1)) gives
+    # exactly the rollout of the warm-up-every-time path, for a policy that laughs
+    from evaluation.ground_truth import _WindowStart
+
+    med0 = float(np.median(b.arrays.features[1][:, 0]))
+    choose = lambda o, f: int((f // 7) % 2 == 0 or o[0] > med0)  # noqa: E731  laughs in runs, reads the state
+    for agent, start in ((0, 300), (1, 20)):
+        r_old, a_old, _ = rollout_rewards(partner, agent, start, 30, choose, extractor=ex, warmup_frames=60,
+                                          tail_frames=80, reward_cfg=RewardConfig(), hop_s=0.025)
+        ws = _WindowStart(partner, agent, start, ex, 60)
+        for _ in range(2):  # twice: the snapshot is not consumed
+            r_new, a_new = ws.rollout(30, choose, tail_frames=80, reward_cfg=RewardConfig(), hop_s=0.025)
+            np.testing.assert_array_equal(a_new, a_old)
+            np.testing.assert_array_equal(r_new, r_old)
+        assert a_old.min() == 0 and a_old.max() == 1
     # (2) true values on 2 sampled windows, 2 rollouts each
     med = float(td.get("observation")[:, 0].median())
     q_fn = lambda t: torch.stack([torch.zeros(t.batch_size[0]), t.get("observation")[:, 0] - med], 1)  # noqa: E731
