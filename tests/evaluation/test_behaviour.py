@@ -284,3 +284,37 @@ def test_cached_projected_index_reloads_with_its_projection(tmp_path, monkeypatc
     other = NearestNeighbourBehaviour(BehaviourConfig(k=5, exact_threshold=10, projection_dims=6, cache_dir=str(tmp_path))).fit(_td(x, a), 2)
     assert not other.from_cache and len(list(tmp_path.glob("*.pkl"))) == 2
     assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
+
+
+def _smoke_corpus_fold(cache_dir):
+    """Fold 0 of the smoke-scale simulated corpus: real dyad states (dyad.simulate +
+    dyad.features through the pipeline's cached stages), ~14 k train + ~3.6 k test rows."""
+    from hydra import compose, initialize_config_module
+
+    from dyad.config import to_run_config
+    from dyad.experiments.pipeline import ArtifactCache, build_tuples, load_corpus
+    from dyad.mdp import loso_fold
+
+    with initialize_config_module(config_module="dyad.conf", version_base="1.3"):
+        rc = to_run_config(compose("run", overrides=["experiment=smoke", f"cache_dir={cache_dir}"]))
+    cache = ArtifactCache(str(cache_dir))
+    corpus, _ = load_corpus(rc, cache, progress=False)
+    fold = loso_fold(build_tuples(rc, corpus, cache), 0, n_folds=int(rc.mdp.n_folds), normalize=False)
+    pick = lambda td: _td(np.asarray(td["observation"]), np.asarray(td["action"]).reshape(-1))
+    return pick(fold.train), pick(fold.test)
+
+
+@pytest.mark.slow
+def test_configured_pynndescent_index_recall_on_real_states(tmp_path):
+    # The shipped defaults (projection, re-ranking, graph parameters), only exact_threshold
+    # lowered so that pynndescent serves; recall is against exact search in the full space.
+    train, test = _smoke_corpus_fold(tmp_path / "cache")
+    cfg = BehaviourConfig(exact_threshold=1000, cache_dir=str(tmp_path / "index"))
+    nn = NearestNeighbourBehaviour(cfg).fit(train, 2)
+    assert nn.index.method == "pynndescent"
+    rec = nn.recall(test, 500)
+    assert rec["recall_at_k"] >= 0.9, rec
+    assert rec["pi_b_mean_abs_diff"] < 0.02, rec
+    # m = full dims: no projection, the plain index finds the same neighbours as well
+    full = NearestNeighbourBehaviour(BehaviourConfig(exact_threshold=1000, projection_dims=209, rerank_candidates=0)).fit(train, 2)
+    assert full.projection is None and full.recall(test, 500)["recall_at_k"] >= 0.9
