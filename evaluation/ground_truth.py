@@ -50,7 +50,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from dyad.mdp import schema
 from evaluation.config import GroundTruthConfig
-from evaluation.ope import Windows, _discounts, evaluation_policy_probs
+from evaluation.ope import Windows, _discounts
 
 __all__ = [
     "sample_windows", "rollout_rewards", "ground_truth_value", "estimator_errors", "OwnActionState",
@@ -368,6 +368,8 @@ def ground_truth_value(
     replay_err = 0.0
     n_checked = n if cfg.replay_check_windows is None else min(n, int(cfg.replay_check_windows))
     rk = dict(tail_frames=tail, reward_cfg=reward_cfg, hop_s=hop_s)
+    if not 0.0 <= greedy_prob <= 1.0:
+        raise ValueError(f"greedy_prob must be in [0, 1], got {greedy_prob}")
     for j, w in enumerate(pick):
         pos = int(windows.starts[w])
         row = int(order[pos])
@@ -391,11 +393,16 @@ def ground_truth_value(
                 return choose
             return _with_own_action(choose, OwnActionState(own_cols[row], hop_s=hop_s, max_run_s=mdp_cfg.own_action_max_run_s))
 
-        def greedy_choice(o: np.ndarray, f: int) -> int:
+        def greedy_and_width(o: np.ndarray, f: int) -> tuple[int, int]:
             q = q_row(o, f)
+            if q.shape[1] < 2:
+                raise ValueError(f"q_fn returns {q.shape[1]} action values; the evaluation policy needs >= 2")
             if not bool(torch.isfinite(q).all()):
                 raise ValueError(f"non-finite Q-values at frame {f} of a ground-truth rollout (diverged network?)")
-            return int(q.argmax())
+            return int(q.argmax()), int(q.shape[1])
+
+        def greedy_choice(o: np.ndarray, f: int) -> int:
+            return greedy_and_width(o, f)[0]
 
         g_r, _ = ws.rollout(T, with_own(greedy_choice), **rk)
         greedy[j] = float(disc @ g_r)
@@ -405,9 +412,8 @@ def ground_truth_value(
             step = iter(range(T))
 
             def sample(o: np.ndarray, f: int) -> int:
-                q = q_row(o, f)
-                evaluation_policy_probs(q, greedy_prob)  # the checks of the OPE side (finite Q, valid prob)
-                return evaluation_policy_draws(u[next(step)], int(q.argmax()), q.shape[1], greedy_prob)
+                g, width = greedy_and_width(o, f)
+                return evaluation_policy_draws(u[next(step)], g, width, greedy_prob)
 
             e_r, _ = ws.rollout(T, with_own(sample), **rk)
             ev[j, m] = float(disc @ e_r)

@@ -283,6 +283,9 @@ def test_ground_truth_follows_the_policy_exact_values_and_crn(monkeypatch):
     half = lambda t: torch.stack([torch.zeros(t.batch_size[0]), (t.get("frame") % 2 == 0).float() - 0.5], 1)  # noqa: E731
     g_half = ground_truth_value(half, td, w, make, cfg, **kw)
     assert g_never["greedy_value"] < g_half["greedy_value"] < g_always["greedy_value"]
+    nan_q = lambda t: torch.full((t.batch_size[0], 2), float("nan"))  # noqa: E731
+    with pytest.raises(ValueError, match="non-finite"):
+        ground_truth_value(nan_q, td, w, make, cfg, **kw)
 
 
 def test_evaluation_policy_draws():
