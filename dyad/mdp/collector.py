@@ -345,14 +345,12 @@ class DatasetCollector:
             else:
                 yield batch
 
-    def extend(self, buffer: Any, *, inplace_transform: Callable[[TensorDict], None] | None = None) -> int:
+    def extend(self, buffer: Any) -> int:
         """Write every remaining row into ``buffer``; returns the count.
 
         A bare torchrl storage (e.g. ``LazyTensorStorage(n_rows)``) is written with one slice
         assignment per batch, after its current length (no index tensors); a replay buffer
-        through its ``extend``. ``inplace_transform(rows)`` is then called on the storage's
-        rows just written (a view of the storage), e.g. to standardise observations in place
-        while they are in cache; it is not supported for replay buffers.
+        through its ``extend``.
         """
         rb, self.replay_buffer = self.replay_buffer, None
         n = 0
@@ -360,14 +358,10 @@ class DatasetCollector:
             for batch in self.iterator():
                 k = batch.shape[0]
                 if hasattr(buffer, "extend"):
-                    if inplace_transform is not None:
-                        raise ValueError("inplace_transform needs a bare storage, not a replay buffer")
                     buffer.extend(batch)
                 else:
                     start = len(buffer)
                     buffer.set(slice(start, start + k), batch)
-                    if inplace_transform is not None:
-                        inplace_transform(buffer._storage[start : start + k])
                 n += k
         finally:
             self.replay_buffer = rb

@@ -4,8 +4,8 @@
 dataset leave-one-session-out (:func:`~dyad.mdp.folds.loso_fold`: zero-copy slices of the
 memmap, train-only normalisation), then a :class:`~dyad.mdp.collector.DatasetCollector`
 streams the training rows (and, separately, the test rows) batch by batch from the memmap
-into a torchrl ``LazyTensorStorage`` sized exactly, standardising each batch's observations
-in place in the storage. So each split is copied once, from the memmap into the storage;
+into a torchrl ``TensorStorage`` allocated once at exactly the split's size, standardising
+the observations on the way in. So each split is copied once, from the memmap into the storage;
 no intermediate concatenation or second copy (what slicing the memmap, concatenating and
 normalising used to cost).
 
@@ -18,7 +18,6 @@ column (``schema.VIEW_GROUP_KEYS``), checked against the policy by :func:`check_
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -86,7 +85,7 @@ class FoldData:
 
     # -- torchrl ------------------------------------------------------------------------------
     def storage(self, split: str = "train") -> Any:
-        """The filled ``LazyTensorStorage`` of a split (collected on first call)."""
+        """The filled torchrl ``TensorStorage`` of a split (collected on first call)."""
         if split not in self._storages:
             self._storages[split] = self._collect(self._collector(split))
         return self._storages[split]
@@ -107,36 +106,48 @@ class FoldData:
         return self.train_collector if split == "train" else self.test_collector
 
     def _collect(self, collector: DatasetCollector) -> Any:
-        from torchrl.data import LazyTensorStorage
+        """Stream the collector's batches into a storage allocated once, of exactly its size.
+
+        Each batch is copied once, key by key, into its rows of the storage; the observations
+        are standardised on the way (``torch.sub(src, mean, out=rows)`` then ``div_`` in
+        place: the float32 operations of ``Standardizer.transform``, so bitwise the same
+        values, without a raw copy first)."""
+        from torchrl.data import TensorStorage
 
         n = collector.n_rows
-        storage = LazyTensorStorage(max(n, 1))
         collector.reset()
+        rows = _empty_like_rows(self.fold.dataset.td, n)
+        keys = list(rows.keys(True, True))
         norm = self.normalizer
-        quiet = logging.getLogger("torchrl")  # its storage logs every allocation at INFO
-        level = quiet.level
-        quiet.setLevel(max(level, logging.WARNING))
-        try:
-            written = collector.extend(storage, inplace_transform=None if norm is None else _standardise_inplace(norm))
-        finally:
-            quiet.setLevel(level)
-        if written != n:  # pragma: no cover - a changed dataset under a running fold
-            raise MdpError(f"fold {self.fold.fold}: collected {written} rows, expected {n}")
-        return storage
+        obs_keys = {schema.OBSERVATION, schema.NEXT_OBSERVATION} if norm is not None else set()
+        if norm is not None:
+            mean = torch.as_tensor(norm.mean, dtype=torch.float32)
+            scale = torch.as_tensor(norm.scale, dtype=torch.float32)
+        cursor = 0
+        for batch in collector:
+            k = batch.shape[0]
+            if cursor + k > n:  # pragma: no cover - a changed dataset under a running fold
+                raise MdpError(f"fold {self.fold.fold}: the collector yields more than its {n} rows")
+            for key in keys:
+                dst = rows.get(key)[cursor : cursor + k]
+                if key in obs_keys:
+                    torch.sub(batch.get(key), mean, out=dst)
+                    dst.div_(scale)
+                else:
+                    dst.copy_(batch.get(key))
+            cursor += k
+        if cursor != n:  # pragma: no cover
+            raise MdpError(f"fold {self.fold.fold}: collected {cursor} rows, expected {n}")
+        return TensorStorage(rows)
 
 
-def _standardise_inplace(norm: Standardizer):
-    """``(x - mean) / scale`` on both observations, in place: the same float32 operations as
-    ``Standardizer.transform`` / ``normalize_td``, so the values are bitwise the same."""
-    mean = torch.as_tensor(norm.mean, dtype=torch.float32)
-    scale = torch.as_tensor(norm.scale, dtype=torch.float32)
-
-    def apply(rows: TensorDict) -> None:
-        for key in (schema.OBSERVATION, schema.NEXT_OBSERVATION):
-            x = rows.get(key)
-            x.sub_(mean).div_(scale)
-
-    return apply
+def _empty_like_rows(td: TensorDict, n: int) -> TensorDict:
+    """An uninitialised in-memory TensorDict [n] with ``td``'s keys, per-row shapes and dtypes."""
+    out = TensorDict({}, batch_size=[n])
+    for key in td.keys(True, True):
+        x = td.get(key)
+        out.set(key, torch.empty((n, *x.shape[1:]), dtype=x.dtype))
+    return out
 
 
 def collect_fold(

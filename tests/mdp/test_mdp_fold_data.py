@@ -78,11 +78,11 @@ def test_no_test_session_row_reaches_the_learner(dataset, k):
 
 
 def test_the_learner_reads_the_torchrl_storage(dataset):
-    from torchrl.data import LazyTensorStorage
+    from torchrl.data import TensorStorage
 
     data = collect_fold(dataset, 2)
     storage = data.storage("train")
-    assert isinstance(storage, LazyTensorStorage) and len(storage) == len(data.fold.train_index)
+    assert isinstance(storage, TensorStorage) and len(storage) == len(data.fold.train_index)
     # data.train is the storage's memory (no copy after collection) ...
     assert _ptr(data.train.get(schema.OBSERVATION)) == _ptr(storage._storage.get(schema.OBSERVATION))
     # ... and not the memmap's: standardising in the storage leaves the dataset raw
@@ -119,6 +119,16 @@ def test_dataset_collector_batches_are_memmap_views(dataset):
     col2 = DatasetCollector(dataset, rows, frames_per_batch=128)
     col2.load_state_dict(state)
     assert [b.shape[0] for b in col2] == [b.shape[0] for b in rest]
+
+
+def test_dataset_collector_extends_a_bare_storage(dataset):
+    from torchrl.data import LazyTensorStorage
+
+    storage = LazyTensorStorage(700)
+    rows = [slice(0, 300), slice(600, 1000)]
+    assert DatasetCollector(dataset, rows, frames_per_batch=128).extend(storage) == 700
+    assert len(storage) == 700
+    _assert_identical(storage.get(slice(None)), torch.cat([dataset.td[r].to_tensordict() for r in rows]))
 
 
 def test_dataset_collector_feeds_a_replay_buffer(dataset):
