@@ -49,16 +49,22 @@ bind_light_modules()
 _ALGO_BOOKKEEPING = ("progress", "log_dir", "logger", "resume", "checkpoint_every_steps")
 
 
+#: CPU seconds per stage of the current job (beside the wall times; on a shared machine the
+#: CPU time is what the stage costs, the wall time also counts the other processes).
+_CPU: dict[str, float] = {}
+
+
 @contextmanager
 def stage(timings: dict[str, float], name: str) -> Iterator[None]:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     log.info("stage %s ...", name)
     try:
         yield
     finally:
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         timings[name] = timings.get(name, 0.0) + dt
-        log.info("stage %s done in %.1f s", name, dt)
+        _CPU[name] = _CPU.get(name, 0.0) + dc
+        log.info("stage %s done in %.1f s (%.1f s CPU)", name, dt, dc)
 
 
 def _bar(iterable: Any = None, **kw: Any) -> Any:
@@ -172,7 +178,8 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     np.random.seed(rc.seed % (2**32))
     cache = ArtifactCache(os.path.expanduser(rc.cache_dir))
     timings: dict[str, float] = {}
-    t_start = time.perf_counter()
+    _CPU.clear()
+    t_start, c_start = time.perf_counter(), time.process_time()
 
     with stage(timings, "corpus"):
         corpus, corpus_info = load_corpus(rc, cache, progress=rc.progress)
@@ -309,6 +316,7 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
 
         timings_total = time.perf_counter() - t_start
         results.meta["timings"] = {**timings, "total": timings_total}
+        results.meta["cpu_timings"] = {**_CPU, "total": time.process_time() - c_start}
         results.meta["summary"] = {
             "experiment": rc.name, "corpus": corpus_info.get("reader"), "action_space": getattr(rc.action_space, "name", "?"),
             "algorithms": ", ".join(algos), "policy": getattr(rc.policy, "kind", "?"), "folds": len(folds), "seed": rc.seed,

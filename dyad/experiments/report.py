@@ -122,8 +122,13 @@ def render_markdown(results: RunResults, *, title: str = "dyad run report", figu
 
     timings = meta.get("timings")
     if timings:
-        lines += ["## Wall time per stage", "", "| stage | seconds |", "|---|---|"]
-        lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()] + [""]
+        cpu = meta.get("cpu_timings") or {}
+        lines += ["## Wall time per stage", "", "CPU: this process's CPU time in the stage (on a shared machine the wall "
+                  "time also counts the other processes; `total` CPU is the job's, from config to report; the process start-up before it, mostly imports, is not "
+                  "counted).", "",
+                  "| stage | seconds | CPU seconds |", "|---|---|---|"]
+        lines += [f"| {k} | {v:.1f} | {fmt(float(cpu[k]), 3) if k in cpu and cpu[k] is not None else '–'} |"
+                  for k, v in timings.items()] + [""]
     lines += ["Every number of this report is in `metrics.csv` / `results.json`; the resolved config is `config.yaml`, "
               "the code and package versions `versions.json`.", ""]
     return "\n".join(lines)
