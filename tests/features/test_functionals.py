@@ -49,6 +49,18 @@ def test_matches_reference_with_gaps(history):
     assert np.isfinite(got).all()
 
 
+@pytest.mark.parametrize("history", [0, 39, 80])
+def test_matches_reference_without_gaps(history):
+    """Columns with no missing frame take the complete-window path (MFCC, intensity, confidence
+    after the first second): it must agree with the reference on its own, not only with the
+    gap path."""
+    rng = np.random.default_rng(1)
+    rows = rng.standard_normal((history + 60, 3)) * [1, 10, 0.1] + [0, -50, 1]
+    rows[:, 2] = rng.gamma(2.0, size=len(rows))  # skewed: skewness and quartiles asymmetric
+    got = causal_functionals(rows, 60, 40, min_valid=3, empty_value=0.0)
+    np.testing.assert_allclose(got, reference(rows, 60, 40, 3, 0.0), rtol=1e-7, atol=1e-7)
+
+
 def test_start_of_dialog_uses_only_existing_frames():
     rows = np.arange(5.0)[:, None]
     got = causal_functionals(rows, 5, 40, min_valid=1, empty_value=-1.0).reshape(5, 11)
