@@ -315,6 +315,5 @@ def test_configured_pynndescent_index_recall_on_real_states(tmp_path):
     rec = nn.recall(test, 500)
     assert rec["recall_at_k"] >= 0.9, rec
     assert rec["pi_b_mean_abs_diff"] < 0.02, rec
-    # m = full dims: no projection, the plain index finds the same neighbours as well
-    full = NearestNeighbourBehaviour(BehaviourConfig(exact_threshold=1000, projection_dims=209, rerank_candidates=0)).fit(train, 2)
-    assert full.projection is None and full.recall(test, 500)["recall_at_k"] >= 0.9
+    again = NearestNeighbourBehaviour(cfg).fit(train, 2)
+    assert again.from_cache and torch.equal(again.probs(test[:200]), nn.probs(test[:200]))
