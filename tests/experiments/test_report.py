@@ -56,3 +56,15 @@ def test_undefined_numbers_show_as_dash_not_nan(tmp_path, fake_results):
     assert "nan" not in text.lower().replace("financ", "")
     back = RunResults.load(tmp_path / "results.json")
     assert all(math.isnan(v) for v in back.values("nfq", METRIC_BELLMAN))
+
+
+def test_report_lists_the_corpus_skips(tmp_path, fake_results):
+    from dyad.experiments.pipeline import report_skips
+    from dyad.corpus.model import Corpus, Skip
+
+    corpus = Corpus("c", [], skipped=[Skip("turns.tsv", 12, "end before start"), Skip("b.wav", None, "unreadable")])
+    fake_results.meta["corpus"] = {"reader": "generic", "skipped": report_skips(corpus)}
+    text = write_report(fake_results, tmp_path).read_text()
+    assert "**2 item(s) skipped**" in text and "`turns.tsv:12: end before start`" in text
+    fake_results.meta["corpus"]["skipped"] = report_skips(Corpus("c", []))
+    assert "nothing skipped" in write_report(fake_results, tmp_path).read_text()
