@@ -20,8 +20,8 @@ turns:
   min_s: 0.6
   max_s: 10.0
   p_switch: 0.75
-  p_laughable: 0.6
-  p_question: 0.2
+  p_laughable: 0.85
+  p_question: 0.5
   plan_lead_s: 0.5
   quick_gap_min_s: -0.25
   quick_gap_max_s: 0.55
@@ -70,13 +70,13 @@ laugh:
   level: 0.1
   breathiness: 0.5
 backchannels:
-  p_laugh_at_cue: 0.15
+  p_laugh_at_cue: 0.1
   laugh_delay_max_s: 0.8
   random_laugh_rate_hz: 0.03
-  nod_rate_hz: 0.1
+  nod_rate_hz: 0.15
   nod_min_s: 0.5
   nod_max_s: 1.1
-  smile_rate_hz: 0.06
+  smile_rate_hz: 0.09
   smile_median_s: 1.5
   shake_rate_hz: 0.01
   shake_min_s: 0.5
@@ -95,6 +95,7 @@ engagement:
   reference: 0.5
   baseline_min: 0.465
   baseline_max: 0.665
+  stratified_baselines: true
   tau_s: 12.0
   noise_std: 0.03
   cue_pre_s: 0.25

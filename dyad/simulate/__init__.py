@@ -2,6 +2,7 @@
 
 - :class:`SimConfig`: the generative model's parameters (``docs/simulator.md``).
 - :func:`simulate_corpus`: write a corpus (generic or IEMOCAP layout) plus latent state.
+- :func:`record_corpus`: the same dialogs in memory, latent-only (no audio): fast statistics.
 - reader ``"simulated"``: ``read_corpus("simulated", root=...)``.
 - :class:`InteractivePartner`: the step API (``step``, ``restore``, ``history_events``).
 - :mod:`dyad.simulate.calibration`: reference policies and ground-truth returns.
@@ -10,9 +11,9 @@
 from dyad.simulate.config import SimConfig, SimulateAppConfig, SimulatedCorpusConfig, sim_config_from
 from dyad.simulate.partner import InteractivePartner, SimStep
 from dyad.simulate.recording import Recording, record_dialog
-from dyad.simulate.writer import simulate_corpus
+from dyad.simulate.writer import record_corpus, simulate_corpus
 
 __all__ = [
     "SimConfig", "SimulateAppConfig", "SimulatedCorpusConfig", "sim_config_from", "InteractivePartner", "SimStep",
-    "Recording", "record_dialog", "simulate_corpus",
+    "Recording", "record_dialog", "record_corpus", "simulate_corpus",
 ]

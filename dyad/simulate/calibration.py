@@ -26,7 +26,10 @@ from dyad.simulate.behaviour import LaughDurations
 from dyad.simulate.config import SimConfig
 from dyad.simulate.rng import FrameStream, Stream
 
-__all__ = ["Policy", "OraclePolicy", "ConstantPolicy", "BEHAVIOUR", "rollout_return", "policy_values", "default_reward_fn"]
+__all__ = [
+    "Policy", "OraclePolicy", "ConstantPolicy", "BEHAVIOUR", "rollout_return", "policy_values", "default_reward_fn",
+    "PAPER_FIGURES", "window_starts", "laugh_durations", "switch_gaps", "corpus_figures", "policy_margins",
+]
 
 RewardFn = Callable[[Dialog], np.ndarray]
 
@@ -174,3 +177,201 @@ def policy_values(
     """:func:`rollout_return` for each window start, float64 (len(starts),)."""
     reward_fn = reward_fn or default_reward_fn()
     return np.array([rollout_return(partner, agent, policy, s, horizon, gamma, reward_fn) for s in starts])
+
+
+# ------------------------------------------------------------------ calibration figures
+#: The paper's figures the defaults are calibrated to (docs/simulator.md, "Calibration").
+PAPER_FIGURES: dict[str, float] = {
+    "laugh_mean_s": 0.95, "laugh_std_s": 0.89, "laugh_max_s": 9.17, "behaviour_value": 23.15,
+    "pace_min": 0.2, "pace_max": 0.35, "oracle_margin_min": 0.10,
+}
+
+
+def window_starts(n_frames: int, horizon: int = 250, first_frame: int = 1250, every: int = 1) -> np.ndarray:
+    """Start frames of the calibration windows of a dialog: back-to-back windows of ``horizon``
+    frames from ``first_frame`` on (after a full 15 s pace window, so every window's reward
+    history is complete), every ``every``-th one.
+
+    Examples:
+        >>> window_starts(2400, 250, 1250).tolist()
+        [1250, 1500, 1750, 2000]
+    """
+    return np.arange(first_frame, n_frames - horizon, horizon)[::every]
+
+
+def _discounted(r: np.ndarray, starts: np.ndarray, horizon: int, gamma: float) -> np.ndarray:
+    g = gamma ** np.arange(horizon)
+    return np.array([float(np.sum(r[s : s + horizon] * g)) for s in starts])
+
+
+def laugh_durations(recordings: Sequence[Any]) -> np.ndarray:
+    """Durations (s) of all laughs of the recordings, float64."""
+    from dyad.simulate.recording import EVENT_TYPES
+
+    code = EVENT_TYPES.index("laugh")
+    out = [(r.events[r.events[:, 1] == code][:, 3] - r.events[r.events[:, 1] == code][:, 2]) * r.hop for r in recordings]
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def switch_gaps(recordings: Sequence[Any]) -> np.ndarray:
+    """Gaps (s) between a turn's end and the other speaker's next turn onset (negative: overlap)."""
+    gaps = []
+    for r in recordings:
+        turns = r.turns[np.argsort(r.turns[:, 1], kind="stable")]
+        for a, b in zip(turns[:-1], turns[1:]):
+            if a[0] != b[0]:
+                gaps.append((b[1] - a[2]) * r.hop)
+    return np.asarray(gaps, dtype=np.float64)
+
+
+def corpus_figures(
+    recordings: Sequence[Any],
+    reward_fn: RewardFn | None = None,
+    horizon: int = 250,
+    gamma: float = 0.99,
+    first_frame: int = 1250,
+) -> dict[str, float]:
+    """The calibration figures of a (latent-only) corpus that need no rollout.
+
+    Args:
+        recordings: the corpus's recordings (:func:`dyad.simulate.writer.record_corpus`).
+        reward_fn: ``dialog -> (2, T)`` rewards; default :func:`default_reward_fn`.
+        horizon, gamma: the value's window and discount (the paper: 250 steps, 0.99).
+        first_frame: first window start (see :func:`window_starts`).
+
+    Returns:
+        ``gap_median_s``, ``gap_overlap``, ``gap_under_0_5s``, ``gap_over_1s`` (fractions of
+        speaker switches), ``n_laughs``, ``laugh_mean_s``, ``laugh_std_s``, ``laugh_max_s``,
+        ``pace_mean`` (CE/s, both speakers' pace over all frames) and ``behaviour_value`` (the
+        mean logged discounted return over all windows, both speakers as agent: the
+        paper's WIS-style value of the behaviour policy).
+    """
+    reward_fn = reward_fn or default_reward_fn()
+    g = switch_gaps(recordings)
+    dur = laugh_durations(recordings)
+    rewards = [np.asarray(reward_fn(r.to_dialog())) for r in recordings]
+    values = np.concatenate([
+        _discounted(rw[a], window_starts(r.n_frames, horizon, first_frame), horizon, gamma)
+        for r, rw in zip(recordings, rewards) for a in (0, 1)
+    ])
+    return {
+        "gap_median_s": float(np.median(g)), "gap_overlap": float(np.mean(g < 0)),
+        "gap_under_0_5s": float(np.mean(g < 0.5)), "gap_over_1s": float(np.mean(g > 1.0)),
+        "n_laughs": int(len(dur)), "laugh_mean_s": float(dur.mean()), "laugh_std_s": float(dur.std()),
+        "laugh_max_s": float(dur.max()), "pace_mean": float(np.mean([rw.mean() for rw in rewards])),
+        "behaviour_value": float(values.mean()),
+    }
+
+
+def policy_margins(
+    recordings: Sequence[Any],
+    reward_fn: RewardFn | None = None,
+    every: int = 3,
+    horizon: int = 250,
+    gamma: float = 0.99,
+    first_frame: int = 1250,
+    check_behaviour: bool = False,
+    oracle_seed: int = 0,
+) -> dict[str, float]:
+    """Ground-truth returns of the reference policies against the behaviour policy's logged return.
+
+    On every ``every``-th window of every dialog, with each speaker as the agent, the oracle,
+    always-laugh and never-laugh policies are rolled out (:func:`rollout_return`, latent-only)
+    with common random numbers: all differences are the policies'.
+
+    Args:
+        recordings: the corpus's recordings (their config is used).
+        reward_fn: default :func:`default_reward_fn`.
+        every: use every ``every``-th window (3: 360 windows on the default 1 h corpus).
+        horizon, gamma, first_frame: as in :func:`corpus_figures`.
+        check_behaviour: also roll out the behaviour policy and report the largest
+            difference from the logged return (``behaviour_rollout_error``; 0 up to float32
+            rounding: the rollout reproduces the recording).
+        oracle_seed: seed of the oracle's own duration draws.
+
+    Returns:
+        Mean returns ``behaviour`` (logged), ``oracle``, ``always``, ``never``, the relative
+        margins ``oracle_margin``, ``always_margin``, ``never_margin`` (``policy / behaviour -
+        1``) and ``n_windows``.
+    """
+    from dyad.simulate.partner import InteractivePartner
+
+    reward_fn = reward_fn or default_reward_fn()
+    got: dict[str, list[np.ndarray]] = {"behaviour": [], "oracle": [], "always": [], "never": []}
+    err = 0.0
+    for rec in recordings:
+        cfg = rec.cfg
+        p = InteractivePartner(cfg, rec.seed, rec.dialog_index, rec.n_frames * cfg.hop_s,
+                               session_index=rec.session_index, audio=False, recording=rec)
+        rw = np.asarray(reward_fn(rec.to_dialog()))
+        starts = window_starts(rec.n_frames, horizon, first_frame, every)
+        for a in (0, 1):
+            logged = _discounted(rw[a], starts, horizon, gamma)
+            got["behaviour"].append(logged)
+            for name, pol in (("oracle", OraclePolicy(cfg, seed=oracle_seed)), ("always", ConstantPolicy(1)),
+                              ("never", ConstantPolicy(0))):
+                got[name].append(policy_values(p, a, pol, starts, horizon, gamma, reward_fn))
+            if check_behaviour:
+                rolled = policy_values(p, a, BEHAVIOUR, starts, horizon, gamma, reward_fn)
+                rel = np.abs(rolled - logged) / np.maximum(np.abs(logged), 1e-12)
+                err = max(err, float(np.max(rel, initial=0.0)))
+    v = {k: float(np.concatenate(x).mean()) for k, x in got.items()}
+    out = dict(v)
+    for k in ("oracle", "always", "never"):
+        out[f"{k}_margin"] = v[k] / v["behaviour"] - 1.0
+    out["n_windows"] = int(sum(len(x) for x in got["behaviour"]))
+    if check_behaviour:
+        out["behaviour_rollout_error"] = err
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m dyad.simulate.calibration [--seeds 0 1 2 3 4] [--every 3] [--paper-scale]``.
+
+    Prints the calibration table of ``docs/simulator.md`` for the default config (the 1 h
+    corpus; with ``--paper-scale`` also the laugh figures of the 10 h corpus), one column
+    per seed, latent-only.
+    """
+    import argparse
+    import dataclasses
+
+    from dyad.simulate.writer import record_corpus
+
+    ap = argparse.ArgumentParser(description="calibration figures of the simulated dyad")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--every", type=int, default=3, help="policy comparison on every n-th window")
+    ap.add_argument("--no-policies", action="store_true", help="skip the rollouts (corpus figures only)")
+    ap.add_argument("--paper-scale", action="store_true", help="also the laugh figures of the 10 h corpus")
+    args = ap.parse_args(argv)
+    rows: dict[str, list[str]] = {}
+    for seed in args.seeds:
+        cfg = SimConfig(seed=seed)
+        recs = record_corpus(cfg)
+        fig = corpus_figures(recs)
+        cells = {
+            "switch gaps: median / overlaps / < 0.5 s / > 1 s": f"{fig['gap_median_s']:.2f} s / {fig['gap_overlap']:.0%} / "
+            f"{fig['gap_under_0_5s']:.0%} / {fig['gap_over_1s']:.0%}",
+            "laughs, 1 h: mean / std / max (n)": f"{fig['laugh_mean_s']:.2f} / {fig['laugh_std_s']:.2f} / "
+            f"{fig['laugh_max_s']:.2f} s ({fig['n_laughs']})",
+            "mean pace (CE/s)": f"{fig['pace_mean']:.3f}",
+            "behaviour value, 250 steps, gamma 0.99": f"{fig['behaviour_value']:.1f}",
+        }
+        if args.paper_scale:
+            big = record_corpus(dataclasses.replace(cfg, dialogs_per_session=24, minutes=5.0))
+            d = laugh_durations(big)
+            cells["laughs, 10 h: mean / std / max (n)"] = f"{d.mean():.2f} / {d.std():.2f} / {d.max():.2f} s ({len(d)})"
+        if not args.no_policies:
+            m = policy_margins(recs, every=args.every)
+            cells["oracle: margin (value)"] = f"{m['oracle_margin']:+.1%} ({m['oracle']:.1f} vs {m['behaviour']:.1f})"
+            cells["always / never laugh: margin"] = f"{m['always_margin']:+.1%} / {m['never_margin']:+.1%}"
+        for k, c in cells.items():
+            rows.setdefault(k, []).append(c)
+        print(f"seed {seed} done", flush=True)
+    print("| figure | " + " | ".join(f"seed {s}" for s in args.seeds) + " |")
+    print("|---|" + "---|" * len(args.seeds))
+    for k, cells_ in rows.items():
+        print(f"| {k} | " + " | ".join(cells_) + " |")
+
+
+if __name__ == "__main__":
+    main()

@@ -72,8 +72,8 @@ class TurnConfig:
     min_s: float = 0.6
     max_s: float = 10.0
     p_switch: float = 0.75
-    p_laughable: float = 0.6
-    p_question: float = 0.2
+    p_laughable: float = 0.85
+    p_question: float = 0.5
     plan_lead_s: float = 0.5
     quick_gap_min_s: float = -0.25
     quick_gap_max_s: float = 0.55
@@ -190,13 +190,13 @@ class BackchannelConfig:
             this long after the partner's turn.
     """
 
-    p_laugh_at_cue: float = 0.15
+    p_laugh_at_cue: float = 0.1
     laugh_delay_max_s: float = 0.8
     random_laugh_rate_hz: float = 0.03
-    nod_rate_hz: float = 0.1
+    nod_rate_hz: float = 0.15
     nod_min_s: float = 0.5
     nod_max_s: float = 1.1
-    smile_rate_hz: float = 0.06
+    smile_rate_hz: float = 0.09
     smile_median_s: float = 1.5
     shake_rate_hz: float = 0.01
     shake_min_s: float = 0.5
@@ -242,6 +242,11 @@ class EngagementConfig:
         reference: engagement at which the configured rates hold.
         baseline_min: a speaker's baseline is uniform between this ...
         baseline_max: ... and this (drawn once per speaker).
+        stratified_baselines: draw the baselines of a corpus's speakers at stratified
+            quantiles of that range (one golden-ratio sequence over all speakers, like the
+            laugh durations), so every corpus has about the same spread and mean of
+            temperaments and its figures (pace, value, oracle margin) vary little from seed to
+            seed; ``False`` draws each speaker independently.
         tau_s: time constant of the mean reversion.
         noise_std: diffusion of ``e`` per square root of a second.
         cue_pre_s: a partner laugh is *timed* when it starts at most this long before ...
@@ -269,6 +274,7 @@ class EngagementConfig:
     reference: float = 0.5
     baseline_min: float = 0.465
     baseline_max: float = 0.665
+    stratified_baselines: bool = True
     tau_s: float = 12.0
     noise_std: float = 0.03
     cue_pre_s: float = 0.25

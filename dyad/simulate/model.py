@@ -109,7 +109,12 @@ def speaker_traits(cfg: SimConfig, seed: int, session_index: int, speaker: int) 
         f0 = v.f0_male_min_hz + (v.f0_male_max_hz - v.f0_male_min_hz) * u[0]
         role, scale = "M", 1.0
     level = v.speech_level * 10.0 ** ((u[1] - 0.5) * v.level_spread_db / 20.0)
-    baseline = e.baseline_min + (e.baseline_max - e.baseline_min) * u[2]
+    q = u[2]
+    if e.stratified_baselines:
+        # all speakers of the corpus on one golden-ratio sequence: an even spread of temperaments
+        offset = FrameStream(seed, 0, 0, Stream.LAUGH_ORDER, 4).block(0, 1)[0, 1]
+        q = BehaviourPolicy.laugh_quantile(float(offset), 2, speaker, session_index)
+    baseline = e.baseline_min + (e.baseline_max - e.baseline_min) * q
     nod = hd.nod_amp_min_deg + (hd.nod_amp_max_deg - hd.nod_amp_min_deg) * u[3]
     return SpeakerTraits(role, float(f0), float(level), float(baseline), float(nod), float(scale))
 
@@ -220,6 +225,11 @@ class DyadModel:
         session_index: index of the session (keys the speakers' traits).
         action_names: names of the agent's action indices (index 0 = ``"none"``); default
             ``cfg.action_names``.
+        controls: compute the synthesis controls (prosody, head angles). ``False`` is the
+            latent-only path (about a quarter faster): turns, events and engagement are the
+            same, ``FrameOutput.controls`` is zeros and the state's synthesis fields
+            (syllable plan, f0, head angles) are not advanced, so such a run cannot feed the
+            synthesiser.
 
     Examples:
         >>> from dyad.simulate.config import SimConfig
@@ -237,8 +247,10 @@ class DyadModel:
         dialog_index: int,
         session_index: int,
         action_names: Sequence[str] | None = None,
+        controls: bool = True,
     ) -> None:
         self.cfg = cfg
+        self.with_controls = bool(controls)
         self.seed = int(seed)
         self.dialog_index = int(dialog_index)
         self.session_index = int(session_index)
@@ -350,7 +362,7 @@ class DyadModel:
         cfg = self.cfg
         sp = self.sp
         u = (self.noise[0].frame(t).tolist(), self.noise[1].frame(t).tolist())
-        out = FrameOutput(t, np.empty((2, len(CONTROL_FIELDS)), dtype=np.float64))
+        out = FrameOutput(t, (np.empty if self.with_controls else np.zeros)((2, len(CONTROL_FIELDS)), dtype=np.float64))
         hop = self.hop
 
         # 1. turns whose last frame was t-1 end now
@@ -405,7 +417,8 @@ class DyadModel:
             z = math.sqrt(-2.0 * math.log(1.0 - u[i][U["eng_1"]])) * math.cos(2.0 * math.pi * u[i][U["eng_2"]])
             e = s.e + (self.traits[i].baseline - s.e) * self._decay + self._diff * z
             s.e = 0.0 if e < 0.0 else (1.0 if e > 1.0 else e)
-            self._controls(i, t, u[i], out.controls[i])
+            if self.with_controls:
+                self._controls(i, t, u[i], out.controls[i])
         out.engagement = self.engagement()
         self.t = t + 1
         return out
@@ -514,7 +527,9 @@ class DyadModel:
                     p.pending_laugh = t + 1 + int(up[U["shared_delay"]] * self._shared_delay)
                 if up[U["return_gaze"]] < min(1.0, e.p_return_gaze * rate) and p.g_start < 0 and p.pending_gaze < 0:
                     p.pending_gaze = t + 1 + int(up[U["return_delay"]] * self._return_delay)
-            elif not (in_prev or in_cur):
+            elif not (in_prev or in_cur) and p.a_start0 < 0:
+                # a laugh outside every cue window is mistimed, unless it joins the partner's
+                # laugh (laughing along, e.g. the reply to one's own timed laugh, is no faux pas)
                 p.e = p.e - e.mistimed_laugh_loss * p.e
         elif k in (NOD, SMILE) and p.in_turn:
             p.e = p.e + e.backchannel_gain * (1.0 - p.e)

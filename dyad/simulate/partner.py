@@ -115,7 +115,9 @@ class InteractivePartner:
         self.action_names = tuple(self.cfg.action_names if action_names is None else action_names)
         self.audio = bool(audio)
         self.dialog_id = dialog_id
-        self.model = DyadModel(self.cfg, self.seed, self.dialog_index, self.session_index, self.action_names)
+        # without audio the synthesis controls are not needed: the latent-only path is faster
+        self.model = DyadModel(self.cfg, self.seed, self.dialog_index, self.session_index, self.action_names,
+                               controls=self.audio)
         self.synth = Synthesizer(self.cfg, self.model.traits, self.seed, self.dialog_index)
         self._recording = recording
         self._name_index = {n: k for k, n in enumerate(self.action_names)}

@@ -176,7 +176,10 @@ def record_dialog(
         seed, dialog_index, session_index: the keys of the dialog's randomness.
         dialog_id: id stored in the recording.
         n_frames: length (default ``cfg.frames_per_dialog``).
-        audio: render audio and head motion (``False``: dynamics only, for fast statistics).
+        audio: render audio and head motion. ``False`` is the latent-only path (dynamics
+            only, no synthesis controls, for fast statistics and event-level rollouts): the
+            events, turns and engagement are identical, but its checkpoints cannot restore
+            audio.
         on_frames: called with the number of frames done after each block (progress bars).
 
     Returns:
@@ -186,7 +189,7 @@ def record_dialog(
     T = cfg.frames_per_dialog if n_frames is None else int(n_frames)
     if T < 1:
         raise ValueError(f"a dialog needs at least one frame, got {T}")
-    model = DyadModel(cfg, seed, dialog_index, session_index, action_names=["none"])
+    model = DyadModel(cfg, seed, dialog_index, session_index, action_names=["none"], controls=audio)
     synth = Synthesizer(cfg, model.traits, seed, dialog_index)
     carry = synth.initial_carry()
     K = cfg.checkpoint_every

@@ -35,7 +35,7 @@ class Stream(IntEnum):
     AUDIO = 2     # per-sample excitation noise (400 words per frame)
     TRAIT = 3     # per-speaker traits (voice, engagement baseline), keyed by session
     ORACLE = 4    # randomness of reference policies (calibration)
-    LAUGH_ORDER = 5  # per-dialog offset of the stratified laugh-duration quantiles (behaviour)
+    LAUGH_ORDER = 5  # per-seed offsets of stratified sequences (slot 0: laugh durations, 1: engagement baselines)
 
 
 def stream_key(seed: int, dialog: int, speaker: int, stream: int) -> np.ndarray:

@@ -43,7 +43,7 @@ from dyad.simulate.config import SimConfig, sim_config_from
 from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
 from dyad.simulate.synthesis import to_pcm16
 
-__all__ = ["simulate_corpus", "dialog_plan", "DialogPlan", "LAYOUTS"]
+__all__ = ["simulate_corpus", "record_corpus", "dialog_plan", "DialogPlan", "LAYOUTS"]
 
 LAYOUTS = ("generic", "iemocap")
 _ROLES = ("F", "M")
@@ -85,6 +85,45 @@ def dialog_plan(cfg: SimConfig) -> list[DialogPlan]:
             wearers = (0, 1) if mode == "both" else ((w,) if mode == "alternate" else (int(mode),))
             out.append(DialogPlan(s * cfg.dialogs_per_session + d, s, did, f"Session{s + 1}", wearers))
     return out
+
+
+def record_corpus(cfg: SimConfig | Any, *, audio: bool = False, progress: bool = False) -> list[Recording]:
+    """Simulate every dialog of a corpus in memory, by default latent-only (no audio synthesis).
+
+    The latent-only path runs the generative model without rendering audio, head motion or
+    the synthesis controls: the turns, events, engagement traces and state checkpoints are the
+    ones :func:`simulate_corpus` would write (same seed, same dialog keys), about 8x faster
+    than writing the corpus. Use it for corpus statistics (the calibration figures, the laugh
+    durations at paper scale) and for event-level ground truth
+    (``InteractivePartner(..., audio=False, recording=rec)``); its checkpoints cannot restore
+    audio.
+
+    Args:
+        cfg: the simulator config (or a mapping of its fields).
+        audio: also render audio (then the recordings' checkpoints carry the synthesis state;
+            the audio itself is dropped).
+        progress: show a tqdm progress bar (frames simulated).
+
+    Returns:
+        One :class:`~dyad.simulate.recording.Recording` per dialog, in :func:`dialog_plan` order.
+
+    Examples:
+        >>> recs = record_corpus(SimConfig(sessions=1, dialogs_per_session=2, minutes=0.5))
+        >>> [r.dialog_id for r in recs], recs[0].n_frames
+        (['Ses01F_impro01', 'Ses01M_impro01'], 1200)
+    """
+    cfg = sim_config_from(cfg)
+    plans = dialog_plan(cfg)
+    bar = _progress(progress, len(plans) * cfg.frames_per_dialog)
+    try:
+        return [
+            record_dialog(cfg, cfg.seed, plan.index, plan.session_index, dialog_id=plan.dialog_id, audio=audio,
+                          on_frames=bar.update if bar is not None else None)[0]
+            for plan in plans
+        ]
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def _fmt(x: float) -> str:

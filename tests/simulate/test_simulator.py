@@ -11,7 +11,7 @@ import soundfile as sf
 
 from dyad.corpus import read_corpus
 from dyad.simulate import InteractivePartner, SimConfig, simulate_corpus
-from dyad.simulate.model import DyadModel
+from dyad.simulate.model import DyadModel, frame_time
 from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
 from dyad.simulate.rng import FrameStream, Stream
 from dyad.simulate.synthesis import Synthesizer
@@ -112,7 +112,7 @@ def test_restore_then_replay_reproduces_recorded_frames(generic_corpus: Path) ->
     events_by_end: dict[int, list[tuple[int, str, float]]] = {}
     events_by_start: dict[int, list[tuple[int, str]]] = {}
     for s, c, a, b in partner.recording.events.tolist():
-        events_by_end.setdefault(b, []).append((s, EVENT_TYPES[c], a * 0.025))
+        events_by_end.setdefault(b, []).append((s, EVENT_TYPES[c], frame_time(a, 0.025)))  # the step API's decimal frame times
         events_by_start.setdefault(a, []).append((s, EVENT_TYPES[c]))
     turn_starts = {(s, a) for s, a, b, _, _ in partner.recording.turns.tolist()}
     turn_ends = {(s, b) for s, a, b, _, _ in partner.recording.turns.tolist() if b < T}
@@ -281,7 +281,9 @@ def test_laughable_turns_end_with_an_audible_cue() -> None:
     """The last 0.25 s of a laughable turn is louder and higher than the turn's body (the cue the
     speech features must carry); plain turns fall (declination)."""
     librosa = pytest.importorskip("librosa")
-    rec, audio, _ = record_dialog(SimConfig(minutes=1.5), 0, 0, 0)
+    # the acoustics, not the rate, are tested: enough plain turns in 1.5 min need fewer laughable ones
+    cfg = SimConfig(minutes=1.5, turns={"p_laughable": 0.5, "p_question": 0.2})
+    rec, audio, _ = record_dialog(cfg, 0, 0, 0)
     hop = 400
     by_kind: dict[str, list[tuple[float, float]]] = {"laughable": [], "plain": []}
     for i in (0, 1):
