@@ -141,6 +141,25 @@ def _standardised_copy(td, norm):
     return out
 
 
+def fold_mem_child(out: Path, which: str) -> dict:
+    """Child process: the peak RSS growth of preparing middle fold 2 one way (old or new)."""
+    from dyad.mdp import collect_fold
+    from dyad.mdp.dataset import DyadDataset
+    from dyad.mdp.folds import loso_fold
+
+    (path,) = [p.parent for p in out.glob("*/dyad_meta.json")]
+    ds = DyadDataset.load(path)
+    rss0 = _vm_hwm_bytes()
+    if which == "old":
+        fold = loso_fold(ds, 2, n_folds=5, normalize=True)
+        got = (_standardised_copy(fold.train, fold.normalizer), _standardised_copy(fold.test, fold.normalizer))
+    else:
+        data = collect_fold(ds, 2, n_folds=5, normalize=True)
+        got = (data.train, data.test)
+    held = sum(t.numel() * t.element_size() for td in got for t in td.values(True, True))
+    return {"rss_growth": _vm_hwm_bytes() - rss0, "held_bytes": held}
+
+
 def fold_prep_child(cache_root: Path, out: Path, repeats: int) -> dict:
     """Child process: a fold's learner data, the old way (loso_fold + copy + standardise) and
     through ``collect_fold`` (collector -> torchrl storage, in-place standardisation), side by
@@ -200,7 +219,12 @@ def bench_fold_prep(out: Path, hours: float, repeats: int) -> dict:
     synthesise_caches(out / "caches", hours, 5.0, 5, seed=1)
     proc = subprocess.run([sys.executable, __file__, "--child", "folds", "--out", str(out), "--fold-repeats", str(repeats)],
                           capture_output=True, text=True, check=True)
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    for which in ("old", "new"):  # each in a fresh process, so the peak is its own
+        proc = subprocess.run([sys.executable, __file__, "--child", "foldmem", "--which", which, "--out", str(out)],
+                              capture_output=True, text=True, check=True)
+        res[f"mem_{which}"] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return res
 
 
 def simulated_corpus_child(root: Path, out: Path) -> dict:
@@ -356,7 +380,8 @@ def main() -> None:
     p.add_argument("--fold-hours", type=float, default=2.0,
                    help="corpus size of the fold-preparation comparison (0: skip); the old path holds ~3 copies of a middle fold's training rows")
     p.add_argument("--fold-repeats", type=int, default=3)
-    p.add_argument("--child", choices=["build", "simcorpus", "folds"], help=argparse.SUPPRESS)
+    p.add_argument("--which", choices=["old", "new"], help=argparse.SUPPRESS)
+    p.add_argument("--child", choices=["build", "simcorpus", "folds", "foldmem"], help=argparse.SUPPRESS)
     args = p.parse_args()
 
     if args.child == "build":
@@ -364,6 +389,9 @@ def main() -> None:
         return
     if args.child == "folds":
         print(json.dumps(fold_prep_child(args.out / "caches", args.out / "datasets", args.fold_repeats)))
+        return
+    if args.child == "foldmem":
+        print(json.dumps(fold_mem_child(args.out / "datasets", args.which)))
         return
     if args.child == "simcorpus":
         print(json.dumps(simulated_corpus_child(args.out / "corpus", args.out)))
@@ -415,6 +443,11 @@ def main() -> None:
                   f"({args.fold_hours} h corpus), median of {args.fold_repeats}: loso_fold + copy + standardise "
                   f"{t['old']:.2f} s, collect_fold (collector -> torchrl storage) {t['new']:.2f} s; "
                   f"ratio old/new {t['old'] / t['new']:.2f}x (bitwise equal: checked)")
+        mo, mn = fp["mem_old"], fp["mem_new"]
+        print(f"fold preparation, middle fold, peak RSS growth (fresh process each): old path "
+              f"{mo['rss_growth'] / 1e9:.2f} GB, collect_fold {mn['rss_growth'] / 1e9:.2f} GB, for "
+              f"{mn['held_bytes'] / 1e9:.2f} GB of train + test rows held; ratio old/new "
+              f"{mo['rss_growth'] / max(mn['rss_growth'], 1):.2f}x")
         if not args.keep:
             shutil.rmtree(args.out / "folds", ignore_errors=True)
     env = bench_env()
