@@ -184,6 +184,12 @@ def test_policy_groups_must_be_the_views_groups(dataset):
     assert collect_fold(dataset, 0, view="role", policy=asym_role).group_key == schema.ROLE
 
 
+def test_every_view_grouping_is_a_learner_group_key():
+    from algorithms.config import GROUP_KEYS
+
+    assert {c for c in schema.VIEW_GROUP_KEYS.values() if c is not None} <= set(GROUP_KEYS)
+
+
 @pytest.mark.parametrize("kind", ["role", "speaker"])
 def test_learner_groups_are_the_view_groups(dataset, kind):
     """An asymmetric learner routes every row of view ``name`` to the network of ``name``: the
