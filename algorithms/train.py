@@ -351,11 +351,14 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
         push_batch = cfg.push_batch_size or cfg.batch_size
         learning_starts = cfg.learning_starts or cfg.batch_size
         eps_decay_steps = round(cfg.eps_decay_fraction * total_steps)
-    nfq_targets = torch.zeros(0)
+    # NFQ's targets y_i, one per tuple, rewritten in place at each iteration
+    nfq_targets = torch.zeros(n if cfg.target == "iteration" else 0)
     # what a minibatch needs: NFQ regresses on precomputed targets and never reads s'
     fit_data = data
     if cfg.target == "iteration" or cfg.objective == "bc":
         fit_data = data.select(schema.OBSERVATION, schema.ACTION, *id_keys)
+    if cfg.target == "iteration":
+        fit_data.set(NFQ_TARGET, nfq_targets)                 # gathered with the minibatch
     gather = _Gather(fit_data)
     replay_batch = None                                       # batch-DQN's preallocated minibatch
 
@@ -390,7 +393,7 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
             epoch_sampler.load_state_dict(state["epoch_sampler"])
         if replay is not None:
             replay.load_state_dict(state["replay"])
-        nfq_targets = state["nfq_targets"]
+        nfq_targets.copy_(state["nfq_targets"])
         step, history, acc = state["step"], state["history"], state["acc"]
         resumed_from = step
 
@@ -423,7 +426,7 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
         # 1. NFQ: at the start of iteration k, freeze Q_k and compute the targets over the set
         if cfg.target == "iteration" and step % steps_per_iteration == 0:
             updater.step()                                    # Q_k := current network
-            nfq_targets = loss_module.compute_targets(data, cfg.eval_chunk_size)
+            nfq_targets.copy_(loss_module.compute_targets(data, cfg.eval_chunk_size))
             if cfg.reinit_each_iteration and step > 0:
                 _reinitialise(qnet)                           # fit Q_{k+1} from scratch
                 optimizer.state.clear()
@@ -452,16 +455,13 @@ def train(train_td: TensorDictBase, cfg: AlgorithmConfig | Mapping | None = None
                     replay_batch = replay.empty_batch(cfg.batch_size)
                 _drop_loss_outputs(replay_batch, gather.top_keys)
                 batch = replay.sample(cfg.batch_size, out=replay_batch)
-        if batch is not None and cfg.target == "iteration":
-            batch.set(NFQ_TARGET, nfq_targets[idx])
 
         # 3. gradient step
         if full_batch:
             optimizer.zero_grad(set_to_none=True)
             total = 0.0
             for start in range(0, n, cfg.eval_chunk_size):
-                chunk = fit_data[start:start + cfg.eval_chunk_size]
-                chunk.set(NFQ_TARGET, nfq_targets[start:start + cfg.eval_chunk_size])
+                chunk = fit_data[start:start + cfg.eval_chunk_size]     # with its NFQ targets
                 part = loss_module(chunk)["loss"] * (chunk.batch_size[0] / n)
                 part.backward()
                 total += float(part.detach())

@@ -95,5 +95,13 @@ class NFQLoss(LossModule):
         q = self._q(tensordict, schema.OBSERVATION)
         pred = q.gather(-1, tensordict.get(schema.ACTION).unsqueeze(-1)).squeeze(-1)
         target = tensordict.get(NFQ_TARGET).detach()
-        loss = distance_loss(pred, target, self.loss_function).mean()
+        fused = _MEAN_LOSSES.get(self.loss_function)       # = distance_loss(...).mean(), one op
+        if fused is not None:
+            loss = fused(pred, target)
+        else:
+            loss = distance_loss(pred, target, self.loss_function).mean()
         return TensorDict({"loss": loss}, batch_size=[])
+
+
+_MEAN_LOSSES = {"smooth_l1": torch.nn.functional.smooth_l1_loss, "l2": torch.nn.functional.mse_loss,
+                "l1": torch.nn.functional.l1_loss}
