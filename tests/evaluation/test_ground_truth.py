@@ -385,7 +385,7 @@ def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
         with pytest.warns(RuntimeWarning, match="n_rollouts"):
             gt[name] = ground_truth_value(q, td, w, make, cfg, gamma=0.99, greedy_prob=0.9)
     gains = {k: v["gain"] for k, v in gt.items()}
-    print(gains)  # measured: oracle 0.369, always 0.482, never -0.384
+    print(gains)  # measured (simulator before 890a8e8): oracle 0.369, always 0.482, never -0.384
     assert gt["oracle"]["window_positions"] == gt["never"]["window_positions"]
     assert gt["oracle"]["behaviour_value"] == gt["always"]["behaviour_value"] == gt["never"]["behaviour_value"]
     assert not np.allclose(gt["always"]["window_greedy"], gt["never"]["window_greedy"])
