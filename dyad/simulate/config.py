@@ -254,7 +254,7 @@ class EngagementConfig:
         good_laugh_gain: a timed laugh (the first per cue) moves ``e`` this fraction of the
             way to 1.
         mistimed_laugh_loss: a laugh outside every cue window moves ``e`` this fraction of the
-            way to 0.
+            way to 0 (not when it starts while the speaker is laughing: laughing along).
         missed_cue_loss: a laughable cue whose window closes without a partner laugh (the
             joke fell flat) moves the speaker's ``e`` this fraction of the way to 0.
         long_laugh_s: a partner laugh longer than this ...
