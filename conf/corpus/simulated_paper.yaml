@@ -1,6 +1,6 @@
 # Paper-scale simulated corpus: 5 sessions x 24 dialogs x 5 min = 10 h (~1.44 M frames per
 # speaker role, ~2.9 M tuples with both roles), like the paper's IEMOCAP batch. Same keys as
-# simulated.yaml (dyad.simulate.config.SimulatedCorpusConfig). Generating it takes ~4 min.
+# simulated.yaml (dyad.simulate.config.SimulatedCorpusConfig). Generating it takes ~2.5 min of one core (latent-only, record_corpus: ~25 s).
 seed: 0
 sessions: 5
 dialogs_per_session: 24

@@ -92,8 +92,8 @@ def record_corpus(cfg: SimConfig | Any, *, audio: bool = False, progress: bool =
 
     The latent-only path runs the generative model without rendering audio, head motion or
     the synthesis controls: the turns, events, engagement traces and state checkpoints are the
-    ones :func:`simulate_corpus` would write (same seed, same dialog keys), about 8x faster
-    than writing the corpus. Use it for corpus statistics (the calibration figures, the laugh
+    ones :func:`simulate_corpus` would write (same seed, same dialog keys), about 7x faster
+    than writing the corpus (``benchmarks/simulator.py``: 2.0 vs 14.8 s of one core per hour). Use it for corpus statistics (the calibration figures, the laugh
     durations at paper scale) and for event-level ground truth
     (``InteractivePartner(..., audio=False, recording=rec)``); its checkpoints cannot restore
     audio.
