@@ -212,3 +212,64 @@ def test_state_vectors_of_the_first_format_still_load() -> None:
     assert m2.frame == 300 and m2.sp[1].e == m.sp[1].e and m2.sp[0].prev_cue_used == 1 and m2.sp[0].n_laughs == 0
     with pytest.raises(ValueError, match="state vector has"):
         m2.load_state(v[:-1])
+
+
+# ---------------------------------------------------------------- laughing along
+def test_laughing_along_is_not_mistimed_but_a_lone_laugh_is() -> None:
+    """A laugh that starts while the partner laughs, outside the partner's cue windows, leaves the
+    partner's engagement exactly as no laugh would; one frame after the partner's laugh has ended
+    the same laugh is mistimed (common random numbers: the only difference is the action)."""
+    cfg = SimConfig(minutes=3.0)
+    e = cfg.engagement
+    pre, post = int(round(e.cue_pre_s / cfg.hop_s)), int(round(e.cue_post_s / cfg.hop_s))
+    for d in range(20):
+        rec = record_dialog(cfg, cfg.seed, d, d // cfg.dialogs_per_session, audio=False)[0]
+        for pi in (0, 1):
+            cues = rec.laughable_cues(pi)
+            outside = lambda t: bool(np.all((t < cues - pre - 2) | (t > cues + post + 2)))  # noqa: E731
+            for _, _, a, b in rec.events[(rec.events[:, 0] == pi) & (rec.events[:, 1] == LAUGH)].tolist():
+                if b - a < 4 or a < 400 or b + 2 >= rec.n_frames or not (outside(a + 2) and outside(b + 1)):
+                    continue
+                if _laughs_near(rec, 1 - pi, a - 2, b + 3):
+                    continue
+                p = _partner(cfg, rec)
+                agent = 1 - pi
+                along = _run(p, a + 2, agent, [1], 1)[0] - _run(p, a + 2, agent, [0], 1)[0]
+                lone = _run(p, b + 1, agent, [1], 1)[0] - _run(p, b + 1, agent, [0], 1)[0]
+                assert along == 0.0
+                assert lone < -0.5 * e.mistimed_laugh_loss * _run(p, b + 1, agent, [0], 1)[0]
+                return
+    raise AssertionError("no partner laugh outside every cue window found in 20 dialogs")
+
+
+# ---------------------------------------------------------------- latent-only path and traits
+def test_latent_only_path_has_the_recorded_events_turns_and_engagement() -> None:
+    from dyad.simulate import record_corpus
+
+    cfg = SimConfig(sessions=1, dialogs_per_session=2, minutes=1.0)
+    latent = record_corpus(cfg)
+    full = record_corpus(cfg, audio=True)
+    for a, b in zip(latent, full):
+        assert a.dialog_id == b.dialog_id and len(a.events) > 0
+        np.testing.assert_array_equal(a.events, b.events)
+        np.testing.assert_array_equal(a.turns, b.turns)
+        np.testing.assert_array_equal(a.engagement, b.engagement)
+
+
+def test_speaker_baselines_are_stratified_across_the_corpus() -> None:
+    """The ten speakers' baselines spread evenly over the range on every seed (over seeds 0-19
+    their mean stays within 0.016 of the middle, 0.006 on average); independent draws wander
+    about 2.6 times as far (0.047 at most, 0.016 on average)."""
+    from dyad.simulate.model import speaker_traits
+
+    e = SimConfig().engagement
+    mid, span = (e.baseline_min + e.baseline_max) / 2, e.baseline_max - e.baseline_min
+
+    def spread(cfg: SimConfig, seed: int) -> tuple[float, float]:
+        b = np.sort([speaker_traits(cfg, seed, s, i).baseline for s in range(5) for i in (0, 1)])
+        return abs(b.mean() - mid), float(np.max(np.diff(np.r_[e.baseline_min, b, e.baseline_max])))
+
+    strat = [spread(SimConfig(), s) for s in range(20)]
+    indep = [spread(SimConfig(engagement={"stratified_baselines": False}), s) for s in range(20)]
+    assert max(m for m, _ in strat) < 0.02 and max(g for _, g in strat) < 0.25 * span
+    assert np.mean([m for m, _ in indep]) > 2 * np.mean([m for m, _ in strat])
