@@ -38,6 +38,7 @@ from dyad.mdp.config import MdpConfig
 from dyad.mdp.dataset import DialogHeader, DyadDataset, id_tables
 from dyad.mdp.env import DyadParallelEnv
 from dyad.mdp.tuples import DialogArrays, TrackIds, columns_to_td, dialog_tensordict
+from dyad.timebase import DEFAULT_HOP_S
 
 
 class OfflineCollector:
@@ -400,34 +401,78 @@ def _split(pending: list[TensorDict], n: int) -> tuple[TensorDict, list[TensorDi
     return torch.cat(out, 0), rest, sum(t.shape[0] for t in rest)
 
 
-def grouped_to_schema(td: TensorDict, *, hop_s: float = 0.025, group: str = schema.ENV_AGENT_PREFIX,
+def online_id_tables(env: DyadParallelEnv) -> dict[str, list[str]]:
+    """The id tables :func:`grouped_to_schema` uses for ``env`` by default: :func:`id_tables`
+    of the dialogs the env knows, in session order (in replay mode exactly the tables of
+    :class:`OfflineCollector` and of the dataset built from the same dialogs)."""
+    known = [h for h in env.dialog_headers() if h is not None]
+    return id_tables(sorted(known, key=lambda h: (h.session, h.dialog)))
+
+
+def grouped_to_schema(td: TensorDict, *, env: DyadParallelEnv | None = None,
+                      tables: Mapping[str, Sequence[str]] | None = None, hop_s: float | None = None,
+                      episode_offset: int = 0, group: str = schema.ENV_AGENT_PREFIX,
                       n_features: int | None = None) -> TensorDict:
     """Flatten a torchrl rollout/collection of the wrapped env into schema rows.
 
     torchrl's ``PettingZooWrapper`` groups both agents (``td[group, "observation"]`` is
     ``[n, 2, F]``); the learners read the schema's flat rows. This turns ``[n]`` steps into
-    ``[2n]`` rows, agent 0's then agent 1's, with ``agent``, ``frame``, ``time``, ``dialog``
-    and ``episode`` (``2 * dialog + agent``) from the infos. ``speaker``, ``role`` and
-    ``session`` are not known to the env and are set to ``-1``. ``observation`` is the env's
-    observation as is (with the own-action state on, partner features then own-action
-    columns, like the dataset's); pass ``n_features`` (the partner feature count) to also
-    fill the separate ``own_action_state`` keys from its tail.
+    ``[2n]`` rows, agent 0's then agent 1's, with ``agent``, ``frame`` and ``time`` from the
+    infos.
+
+    Ids: given ``env`` (the unwrapped :class:`DyadParallelEnv`), the env's dialog index in the
+    infos is mapped through the env's dialog headers (:meth:`DyadParallelEnv.dialog_header`)
+    to ``dialog``, ``session``, ``speaker`` and ``role`` indices into ``tables`` (default
+    :func:`online_id_tables`: in replay mode the tables of the dataset / ``OfflineCollector``
+    of the same dialogs; pass a dataset's ``ds.tables`` to index into it). In simulated mode
+    the env knows a dialog once it has been reset onto it, so pass ``tables`` for ids that stay
+    the same across batches. Without ``env``, or for a dialog it does not know, ``dialog`` is
+    the env's index and ``speaker``, ``role``, ``session`` are ``-1``.
+
+    Episodes: a step starts a new trajectory at the first row, after a done step, and where
+    the dialog changes or the frame does not follow on; with torchrl's collectors, whose
+    batches carry ``("collector", "traj_ids")``, those ids are used instead (so a trajectory
+    cut by a batch boundary keeps its id). Trajectory ``j`` (counted from 0 in ``td``, or the
+    collector's id) of agent ``a`` gets ``episode = episode_offset + 2 * j + a``: distinct per
+    rollout and agent; to keep them distinct across calls pass
+    ``episode_offset = int(rows["episode"].max()) + 1`` of the previous call.
+
+    ``observation`` is the env's observation as is (with the own-action state on, partner
+    features then own-action columns, like the dataset's); pass ``n_features`` (the partner
+    feature count) to also fill the separate ``own_action_state`` keys from its tail.
+
+    Args:
+        td: ``[n]`` steps from ``PettingZooWrapper(env).rollout`` or a torchrl collector.
+        env: the unwrapped env, for the ids (``wrapped._env`` is torchrl's handle to it).
+        tables: id tables to index into (default :func:`online_id_tables` of ``env``).
+        hop_s: the frame hop for ``time`` (default ``env.hop_s``, else
+            :data:`dyad.timebase.DEFAULT_HOP_S`).
+        episode_offset: added to every episode id.
+        group: the wrapper's agent group.
+        n_features: the partner feature count (see above).
 
     Examples:
         >>> roll = wrapped_env.rollout(1000, policy)                          # doctest: +SKIP
-        >>> rows = grouped_to_schema(roll)                                    # doctest: +SKIP
+        >>> rows = grouped_to_schema(roll, env=env)                           # doctest: +SKIP
+        >>> more = grouped_to_schema(roll2, env=env, episode_offset=int(rows["episode"].max()) + 1)  # doctest: +SKIP
     """
     keys = schema.group_keys(group)
     obs = td.get(keys.observation)
     nxt = td.get(keys.next_observation)
     n, n_agents = obs.shape[0], obs.shape[1]
     F = n_features if n_features is not None else obs.shape[-1]
+    if hop_s is None:
+        hop_s = env.hop_s if env is not None else DEFAULT_HOP_S
     frame = td.get(keys.frame).round().long()
-    dialog = td.get(keys.dialog).round().long()
+    env_dialog = td.get(keys.dialog).round().long()
+    trunc_all = td.get(keys.truncated).bool().reshape(n, n_agents)
+    term_all = td.get(keys.terminated).bool().reshape(n, n_agents)
+    traj = _trajectories(td, env_dialog[:, 0], frame[:, 0], (trunc_all | term_all).any(-1))
+    ids = _online_ids(env, tables, env_dialog, n_agents)
     parts = []
     for a in range(n_agents):
-        trunc = td.get(keys.truncated)[:, a].bool()
-        term = td.get(keys.terminated)[:, a].bool()
+        trunc = trunc_all[:, a : a + 1]
+        term = term_all[:, a : a + 1]
         out = TensorDict(
             {
                 schema.OBSERVATION: obs[:, a],
@@ -438,11 +483,11 @@ def grouped_to_schema(td: TensorDict, *, hop_s: float = 0.025, group: str = sche
                 schema.TERMINATED: term,
                 schema.TRUNCATED: trunc,
                 schema.AGENT: torch.full((n,), a, dtype=torch.int64),
-                schema.SPEAKER: torch.full((n,), -1, dtype=torch.int64),
-                schema.ROLE: torch.full((n,), -1, dtype=torch.int64),
-                schema.SESSION: torch.full((n,), -1, dtype=torch.int64),
-                schema.DIALOG: dialog[:, a],
-                schema.EPISODE: 2 * dialog[:, a] + a,
+                schema.SPEAKER: ids["speaker"][:, a],
+                schema.ROLE: ids["role"][:, a],
+                schema.SESSION: ids["session"][:, a],
+                schema.DIALOG: ids["dialog"][:, a],
+                schema.EPISODE: int(episode_offset) + n_agents * traj + a,
                 schema.FRAME: frame[:, a],
                 schema.TIME: ((frame[:, a] + 1).double() * hop_s).float(),
             },
@@ -453,3 +498,50 @@ def grouped_to_schema(td: TensorDict, *, hop_s: float = 0.025, group: str = sche
             out.set(schema.NEXT_OWN_ACTION_STATE, nxt[:, a, F:])
         parts.append(out)
     return torch.cat(parts, 0)
+
+
+#: torchrl collectors' per-step trajectory id (``SyncDataCollector`` / ``Collector`` batches).
+COLLECTOR_TRAJ_IDS = ("collector", "traj_ids")
+
+
+def _trajectories(td: TensorDict, dialog: torch.Tensor, frame: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+    """``[n]`` trajectory number of each step (see :func:`grouped_to_schema`)."""
+    traj = td.get(COLLECTOR_TRAJ_IDS, None)
+    if traj is not None:
+        return traj.reshape(traj.shape[0], -1)[:, 0].long()
+    n = frame.shape[0]
+    start = torch.zeros(n, dtype=torch.bool)
+    if n:
+        start[0] = True
+        start[1:] = done[:-1] | (dialog[1:] != dialog[:-1]) | (frame[1:] != frame[:-1] + 1)
+    return torch.cumsum(start.long(), 0) - 1
+
+
+def _online_ids(env: DyadParallelEnv | None, tables: Mapping[str, Sequence[str]] | None, env_dialog: torch.Tensor,
+                n_agents: int) -> dict[str, torch.Tensor]:
+    """``[n, n_agents]`` dialog / session / speaker / role ids of each step's agents."""
+    unknown = torch.full(env_dialog.shape, -1, dtype=torch.int64)
+    out = {"dialog": env_dialog.clone(), "session": unknown.clone(), "speaker": unknown.clone(), "role": unknown.clone()}
+    if env is None:
+        return out
+    tables = dict(tables) if tables is not None else online_id_tables(env)
+    index = {name: {v: k for k, v in enumerate(tables.get(name, ()))} for name in ("dialog", "session", "speaker", "role")}
+
+    def lookup(table: str, name: str) -> int:
+        try:
+            return index[table][name]
+        except KeyError:
+            raise KeyError(f"grouped_to_schema: {table} {name!r} is not in the id tables {list(tables.get(table, ()))}") from None
+
+    for d in torch.unique(env_dialog).tolist():
+        h = env.dialog_header(int(d)) if 0 <= d < env.n_dialogs else None
+        if h is None:
+            continue
+        rows = env_dialog == d
+        for a in range(n_agents):
+            sel = rows[:, a]
+            out["dialog"][sel, a] = lookup("dialog", h.dialog)
+            out["session"][sel, a] = lookup("session", h.session)
+            out["speaker"][sel, a] = lookup("speaker", h.speakers[a])
+            out["role"][sel, a] = lookup("role", h.roles[a])
+    return out

@@ -174,6 +174,7 @@ class DyadParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, shape=(2 * self.n_features,), dtype=np.float32)
         self._rng = np.random.default_rng()
         self._backend: Any = None
+        self._sim_headers: dict[int, Any] = {}  # simulated mode: ids of the dialogs met so far
         self._feats: np.ndarray | None = None
         self.dialog_index = -1
         self.start_frame = 0
@@ -207,6 +208,37 @@ class DyadParallelEnv(ParallelEnv):
             kwargs["mdp"] = MdpConfig(own_action_state=True,
                                       own_action_max_run_s=float(stored.get("own_action_max_run_s", 10.0)))
         return cls([ds.dialog_arrays(d) for d in names], mode="replay", **kwargs)
+
+    # -- ids ----------------------------------------------------------------------------------
+    def dialog_header(self, index: int) -> Any:
+        """The :class:`~dyad.mdp.dataset.DialogHeader` (dialog, session, speaker and role ids,
+        frame count) of dialog ``index``, or ``None`` when the env does not know it.
+
+        Replay mode knows every dialog's (from its :class:`DialogArrays`). Simulated mode knows
+        a dialog's once its partner has been built (on the first ``reset`` onto it), from the
+        partner's corpus dialog or the simulator's naming (:func:`dyad.mdp.simulated.partner_header`).
+        """
+        from dyad.mdp.dataset import DialogHeader
+
+        if self.mode == "replay":
+            d = self.dialogs[index]
+            return DialogHeader(d.dialog, d.session, d.speakers, d.roles, d.n_frames)
+        return self._sim_headers.get(int(index))
+
+    def dialog_headers(self) -> list[Any]:
+        """:meth:`dialog_header` of every dialog index (``None`` where unknown)."""
+        return [self.dialog_header(i) for i in range(self.n_dialogs)]
+
+    @property
+    def hop_s(self) -> float:
+        """The frame hop of the dialogs (of the current backend in simulated mode)."""
+        if self.mode == "replay":
+            return float(self.dialogs[0].hop_s)
+        if self._backend is not None:
+            return float(self._backend.hop_s)
+        from dyad.timebase import DEFAULT_HOP_S
+
+        return DEFAULT_HOP_S
 
     # -- spaces (cached: PettingZoo requires the identical object on every call) ---------
     def observation_space(self, agent: str) -> spaces.Box:  # type: ignore[override]
@@ -245,6 +277,9 @@ class DyadParallelEnv(ParallelEnv):
             self._backend = _ReplayBackend(self.dialogs[idx])
         else:
             self._backend = self._simulator(idx, self._rng)
+            header = getattr(self._backend, "header", None)
+            if header is not None:
+                self._sim_headers[idx] = header
         if not 0 <= start < self._backend.n_frames - 1:
             raise ValueError(f"start_frame {start} outside [0, {self._backend.n_frames - 1})")
         self.dialog_index, self.start_frame, self.steps = idx, start, 0

@@ -36,6 +36,8 @@ class SimulatedBackend:
         reward_fn: ``(partner, frame) -> (2,) float`` the agents' rewards at ``frame``.
         recorded: (2, T) behaviour-policy labels (reported in ``infos``), or ``None``.
         hop_s: frame hop.
+        header: the dialog's ids (a :class:`~dyad.mdp.dataset.DialogHeader`), reported by
+            ``DyadParallelEnv.dialog_header`` so online tuples carry real ids; ``None``: unknown.
     """
 
     def __init__(
@@ -47,6 +49,7 @@ class SimulatedBackend:
         reward_fn: Callable[[Any, int], np.ndarray],
         recorded: np.ndarray | None = None,
         hop_s: float = DEFAULT_HOP_S,
+        header: Any = None,
     ) -> None:
         if len(extractors) != 2:
             raise ValueError("SimulatedBackend needs one streaming extractor per speaker")
@@ -56,6 +59,7 @@ class SimulatedBackend:
         self.reward_fn = reward_fn
         self.recorded_actions = recorded
         self.hop_s = float(hop_s)
+        self.header = header
         self.t = 0
         self._played = np.zeros((2, 0), dtype=np.int64)
 
@@ -153,10 +157,34 @@ def partner_backend_factory(
             reward_fn=reward_fn,
             recorded=np.asarray(partner.recorded_actions(space), dtype=np.int64),
             hop_s=hop,
+            header=partner_header(partner),
         )
         return backends[index]
 
     return make
+
+
+def partner_header(partner: Any) -> Any:
+    """The ids of a partner's dialog as a :class:`~dyad.mdp.dataset.DialogHeader`.
+
+    A partner made from a simulated corpus' dialog (``InteractivePartner.from_dialog``) has
+    that dialog's ids; a built-in partner gets the names its ``dialog_so_far`` gives the dialog
+    (``sim<k>``, ``Session<s+1>``, speakers ``Ses<ss>_F`` / ``Ses<ss>_M``). ``None`` when the
+    partner carries neither.
+    """
+    from dyad.mdp.dataset import DialogHeader
+
+    dialog = getattr(partner, "dialog", None)
+    n = int(getattr(partner, "n_frames", 0))
+    if dialog is not None and getattr(dialog, "speakers", None):
+        return DialogHeader(dialog.id, dialog.session, (dialog.speakers[0].id, dialog.speakers[1].id),
+                            (dialog.speakers[0].role, dialog.speakers[1].role), n)
+    if not hasattr(partner, "session_index") or not hasattr(partner, "dialog_index"):
+        return None
+    s = int(partner.session_index)
+    roles = ("F", "M")  # InteractivePartner: speaker 0 is female, 1 is male, as in IEMOCAP
+    return DialogHeader(getattr(partner, "dialog_id", "") or f"sim{int(partner.dialog_index)}", f"Session{s + 1}",
+                        tuple(f"Ses{s + 1:02d}_{r}" for r in roles), roles, n)  # type: ignore[arg-type]
 
 
 def simulated_backend_factory(dialogs: Sequence[Any], *, partner_cfg: Any = None, **kwargs: Any) -> Callable[[int, np.random.Generator], SimulatedBackend]:

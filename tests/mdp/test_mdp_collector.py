@@ -197,3 +197,82 @@ def test_grouped_key_names_come_from_the_schema(dialogs):
     literals = {n.value for n in ast.walk(ast.parse(inspect.getsource(collector.grouped_to_schema)))
                 if isinstance(n, ast.Constant) and isinstance(n.value, str)}
     assert not literals & {"info", "observation", "action", "reward", "done", "terminated", "truncated", "next"}
+
+
+def _wrapped(env):
+    import warnings
+
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return PettingZooWrapper(env, return_state=False)
+
+
+def _recorded(td):
+    return td.set(("speaker", "action"), td.get(("speaker", "info", "recorded_action")).long())
+
+
+def test_grouped_rows_carry_the_real_ids_and_distinct_episodes(dialogs):
+    """Online rows: dialog / session / speaker / role index the same tables as the offline
+    collector (and so the dataset), every trajectory of the rollout has its own episode ids,
+    and ``time`` uses the env's hop."""
+    from dyad.mdp.collector import grouped_to_schema, online_id_tables
+    from dyad.mdp.env import DyadParallelEnv
+
+    col = OfflineCollector(dialogs, action_names=ACTIONS)
+    env = DyadParallelEnv(list(reversed(dialogs)), action_names=ACTIONS)  # env order != table order
+    wrapped = _wrapped(env)
+    wrapped.set_seed(3)
+    n_steps = 149 * 3 + 20  # >= 3 whole episodes (auto-reset onto seeded random dialogs), then a part
+    roll = wrapped.rollout(n_steps, policy=_recorded, break_when_any_done=False)
+    rows = grouped_to_schema(roll, env=env)
+    assert online_id_tables(env) == col.tables
+    done = roll["next", "speaker", "done"].any(-2).squeeze(-1)
+    n_traj = int(done.sum()) + (0 if bool(done[-1]) else 1)
+    assert n_traj >= 4
+    assert torch.unique(rows[schema.EPISODE]).numel() == 2 * n_traj
+    for ep in torch.unique(rows[schema.EPISODE]).tolist():
+        r = rows[rows[schema.EPISODE] == ep]
+        k, agent = int(r[schema.DIALOG][0]), int(r[schema.AGENT][0])
+        assert (r[schema.DIALOG] == k).all() and (r[schema.AGENT] == agent).all()
+        ref = col.collect_dialog(k)
+        ref = ref[(ref[schema.AGENT] == agent) & torch.isin(ref[schema.FRAME], r[schema.FRAME])]
+        for key in (schema.SPEAKER, schema.ROLE, schema.SESSION, schema.DIALOG, schema.OBSERVATION,
+                    schema.ACTION, schema.REWARD, schema.FRAME, schema.TIME, schema.TRUNCATED):
+            assert torch.equal(r[key], ref[key]), (ep, key)
+    assert (rows[schema.SPEAKER] >= 0).all() and (rows[schema.SESSION] >= 0).all()
+    # a second rollout (it may replay the same dialogs) gets new episode ids with the offset
+    more = grouped_to_schema(wrapped.rollout(50, policy=_recorded), env=env,
+                             episode_offset=int(rows[schema.EPISODE].max()) + 1)
+    assert not torch.isin(more[schema.EPISODE], rows[schema.EPISODE]).any()
+    # ids into a caller's tables (e.g. a dataset's); a name missing from them is an error
+    with pytest.raises(KeyError, match="speaker"):
+        grouped_to_schema(roll, env=env, tables={**col.tables, "speaker": ["nobody"]})
+
+
+def test_grouped_time_uses_the_timebase_hop(dialogs):
+    from dyad.mdp.collector import grouped_to_schema
+    from dyad.mdp.env import DyadParallelEnv
+    from dyad.mdp.tuples import DialogArrays
+    from dyad.timebase import DEFAULT_HOP_S
+
+    d = dialogs[0]
+    slow = DialogArrays(d.dialog, d.session, d.speakers, d.roles, d.features, d.actions, d.rewards, hop_s=0.01)
+    env = DyadParallelEnv([slow], action_names=ACTIONS)
+    roll = _wrapped(env).rollout(10, policy=_recorded)
+    frame = roll["speaker", "info", "frame"][:, 0].round().double()
+    assert torch.allclose(grouped_to_schema(roll, env=env)[schema.TIME][:10].double(), (frame + 1) * 0.01)
+    assert torch.allclose(grouped_to_schema(roll)[schema.TIME][:10].double(), (frame + 1) * DEFAULT_HOP_S)
+
+
+def test_partner_header_names_match_the_partners_dialog():
+    """Simulated mode: the ids the env reports are the ones the partner gives its dialog."""
+    from dyad.mdp.simulated import builtin_partner, partner_header
+
+    p = builtin_partner(2, audio=False)
+    h = partner_header(p)
+    p.step([-1, -1])
+    d = p.dialog_so_far()
+    assert (h.dialog, h.session, h.speakers, h.roles) == (d.id, d.session, tuple(s.id for s in d.speakers),
+                                                          tuple(s.role for s in d.speakers))
