@@ -29,9 +29,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Iterator
@@ -39,6 +36,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from dyad.atomic import atomic_path
+from dyad.atomic import atomic_dir
 from dyad.simulate.config import SimConfig, sim_config_from
 from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
 from dyad.simulate.synthesis import to_pcm16
@@ -164,49 +162,39 @@ def simulate_corpus(
         raise FileExistsError(f"{out} exists; pass overwrite=True (dyad simulate overwrite=true) to replace it")
     out.parent.mkdir(parents=True, exist_ok=True)
     plans = dialog_plan(cfg)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     bar = _progress(progress, len(plans) * cfg.frames_per_dialog)
     try:
-        meta: dict[str, Any] = {}
-        tables = _Tables()
-        for plan in plans:
-            if bar is not None:
-                bar.set_postfix_str(plan.dialog_id)
-            rec, audio, head = record_dialog(
-                cfg, cfg.seed, plan.index, plan.session_index, dialog_id=plan.dialog_id,
-                on_frames=bar.update if bar is not None else None,
-            )
-            rel_state = f"sim/{plan.dialog_id}.npz"
-            rec.save(tmp / rel_state)
+        with atomic_dir(out) as tmp:
+            meta: dict[str, Any] = {}
+            tables = _Tables()
+            for plan in plans:
+                if bar is not None:
+                    bar.set_postfix_str(plan.dialog_id)
+                rec, audio, head = record_dialog(
+                    cfg, cfg.seed, plan.index, plan.session_index, dialog_id=plan.dialog_id,
+                    on_frames=bar.update if bar is not None else None,
+                )
+                rel_state = f"sim/{plan.dialog_id}.npz"
+                rec.save(tmp / rel_state)
+                if layout == "generic":
+                    _write_generic_dialog(tmp, plan, rec, audio, head, tables)
+                else:
+                    _write_iemocap_dialog(tmp, plan, rec, audio, head)
+                eng = rec.engagement.astype(np.float64)
+                meta[plan.dialog_id] = {
+                    "sim_state": rel_state, "dialog_index": plan.index, "session_index": plan.session_index,
+                    "mocap_wearer": [plan.speaker_id(w) for w in plan.wearers],
+                    "mean_engagement": [round(float(eng[:, 0].mean()), 6), round(float(eng[:, 1].mean()), 6)],
+                }
             if layout == "generic":
-                _write_generic_dialog(tmp, plan, rec, audio, head, tables)
-            else:
-                _write_iemocap_dialog(tmp, plan, rec, audio, head)
-            eng = rec.engagement.astype(np.float64)
-            meta[plan.dialog_id] = {
-                "sim_state": rel_state, "dialog_index": plan.index, "session_index": plan.session_index,
-                "mocap_wearer": [plan.speaker_id(w) for w in plan.wearers],
-                "mean_engagement": [round(float(eng[:, 0].mean()), 6), round(float(eng[:, 1].mean()), 6)],
+                tables.write(tmp)
+            corpus_json = {
+                "name": "simulated",
+                "provenance": {"reader": "simulated", "simulator": "dyad.simulate", "layout": layout,
+                               "config": asdict(cfg), "seed": cfg.seed},
+                "dialogs": meta,
             }
-        if layout == "generic":
-            tables.write(tmp)
-        corpus_json = {
-            "name": "simulated",
-            "provenance": {"reader": "simulated", "simulator": "dyad.simulate", "layout": layout,
-                           "config": asdict(cfg), "seed": cfg.seed},
-            "dialogs": meta,
-        }
-        (tmp / "corpus.json").write_text(json.dumps(corpus_json, indent=1, sort_keys=True) + "\n")
-        if out.exists():
-            trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-            os.replace(out, trash / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+            (tmp / "corpus.json").write_text(json.dumps(corpus_json, indent=1, sort_keys=True) + "\n")
     finally:
         if bar is not None:
             bar.close()
