@@ -81,12 +81,21 @@ def atomic_path(path: str | os.PathLike[str], *, suffix: str = ".tmp", durable: 
 
 
 @contextmanager
-def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_dir(path: str | os.PathLike[str], *, durable: bool = False) -> Iterator[Path]:
     """Yield an empty temporary folder next to ``path``; on a clean exit it becomes ``path``.
 
     An existing ``path`` is moved aside first and deleted only after the new folder is in
     place, so readers see the old tree or the new one; on an exception the temporary folder
     is removed and ``path`` is untouched. For trees such as a written corpus.
+
+    The temporary folder is named ``.<name>.<random>.tmp`` and the old tree is moved into
+    ``.<name>.<random>.old/`` before it is deleted: a process killed outright can leave
+    either behind, and a cache may sweep such names (``dyad.mdp.dataset.remove_orphans``).
+
+    Args:
+        path: the destination folder; its parent folders are created.
+        durable: also fsync the parent folder after the rename (the files inside are the
+            caller's to fsync, as it writes them), for caches that must survive a power cut.
 
     Examples:
         >>> import tempfile, pathlib
@@ -105,9 +114,13 @@ def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
             old = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".old", dir=dest.parent))
             os.replace(dest, old / dest.name)
             os.replace(tmp, dest)
+            if durable:
+                _fsync_dir(dest.parent)
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, dest)
+            if durable:
+                _fsync_dir(dest.parent)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

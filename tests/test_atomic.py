@@ -57,3 +57,21 @@ def test_atomic_dir_replaces_tree_or_leaves_it(tmp_path):
         (tmp / "c").write_text("3")
     assert sorted(x.name for x in out.iterdir()) == ["c"]
     assert sorted(x.name for x in tmp_path.iterdir()) == ["tree"]
+
+
+def test_atomic_dir_durable_publishes_the_same(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    import dyad.atomic as atomic
+
+    synced = []
+    monkeypatch.setattr(atomic, "_fsync_dir", lambda folder: synced.append(Path(folder)))
+    out = tmp_path / "tree"
+    for text in ("1", "2"):  # a first publication, then a replacement
+        with atomic.atomic_dir(out, durable=True) as tmp:
+            (tmp / "a").write_text(text)
+    assert (out / "a").read_text() == "2" and synced == [tmp_path, tmp_path]
+    with atomic.atomic_dir(tmp_path / "other") as tmp:  # not durable: no fsync
+        pass
+    assert synced == [tmp_path, tmp_path]
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["other", "tree"]

@@ -12,8 +12,9 @@ slice of the memmap (no copy), and so is every episode.
 ``dyad_meta.json`` holds the config hash and the configs it was computed from, the feature
 and action names, the corpus provenance and fingerprint, counts, the id tables (speaker,
 role, dialog, session) and the row range of every session and episode. A directory is
-published atomically (built under ``.tmp-*`` in the same parent, then ``os.replace``), so a
-build killed half-way is never visible; a directory whose metadata does not match the
+published atomically with :func:`dyad.atomic.atomic_dir` (built under ``.<hash>.*.tmp`` in
+the same parent, every file fsynced, then renamed in), so a build killed half-way is never
+visible; a directory whose metadata does not match the
 request is rebuilt, never reused.
 
 Two layers:
@@ -32,7 +33,7 @@ import json
 import logging
 import os
 import shutil
-import uuid
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -42,6 +43,7 @@ import torch
 from filelock import FileLock
 from tensordict import TensorDict
 
+from dyad.atomic import atomic_dir
 from dyad.mdp import schema
 from dyad.mdp.config import DATASET_FIELDS, MdpConfig
 from dyad.mdp.tuples import DialogArrays, MdpError, TrackIds, own_action_names, schema_row_spec, track_columns
@@ -417,22 +419,31 @@ def build_dataset_from_arrays(
                 except Exception as exc:  # unreadable arrays: rebuild rather than fail later
                     why = f"arrays unreadable ({exc})"
             log.warning("dataset %s does not match the request (%s): rebuilding", final, why)
-        tmp = root / f".tmp-{digest}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-        try:
+        # dyad.atomic.atomic_dir: built in ``.<hash>.*.tmp`` next to ``final`` (every file
+        # fsynced by ``_write``), renamed in (a stale ``final`` moved aside first, deleted
+        # after), the parent fsynced; an exception removes the temporary folder.
+        with atomic_dir(final, durable=True) as tmp:
+            # mkdtemp makes the folder private (0700): give it the cache root's permissions,
+            # so a cache shared by a group stays readable after the rename
+            os.chmod(tmp, stat.S_IMODE(root.stat().st_mode))
             meta = _write(tmp, headers, load, expected, mdp, provenance or {})
-            _publish(tmp, final)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
     ds = DyadDataset.load(final, reused=False)
     assert ds.meta["config_hash"] == meta["config_hash"]
     return ds
 
 
-def remove_orphans(root: Path, max_age_s: float, *, now: float | None = None) -> list[str]:
-    """Delete ``.tmp-*`` and ``.stale-*`` directories under ``root`` unchanged for ``max_age_s``.
+def _is_build_leftover(name: str) -> bool:
+    """A folder name a dataset build can leave behind when killed: :func:`dyad.atomic.atomic_dir`'s
+    ``.<hash>.*.tmp`` / ``.<hash>.*.old``, or this module's former ``.tmp-*`` / ``.stale-*``."""
+    return name.startswith((".tmp-", ".stale-")) or (name.startswith(".") and name.endswith((".tmp", ".old")))
 
-    A build that is killed (SIGKILL, power loss) cannot remove its ``.tmp-*`` directory, and
+
+def remove_orphans(root: Path, max_age_s: float, *, now: float | None = None) -> list[str]:
+    """Delete build leftovers under ``root`` unchanged for ``max_age_s``: the ``.<hash>.*.tmp``
+    and ``.<hash>.*.old`` folders of :func:`dyad.atomic.atomic_dir` (and ``.tmp-*`` /
+    ``.stale-*`` of earlier versions).
+
+    A build that is killed (SIGKILL, power loss) cannot remove its temporary directory, and
     those can be gigabytes. A live build creates all its files when it starts and then only
     writes into them, so its directory's mtime stays at the start; the age is taken as the
     newest mtime of the directory and its files, so only a directory nobody has touched for
@@ -443,7 +454,7 @@ def remove_orphans(root: Path, max_age_s: float, *, now: float | None = None) ->
     now = time.time() if now is None else now
     removed = []
     for entry in root.iterdir():
-        if not entry.name.startswith((".tmp-", ".stale-")) or not entry.is_dir():
+        if not _is_build_leftover(entry.name) or not entry.is_dir():
             continue
         try:
             newest = max([entry.stat().st_mtime] + [p.stat().st_mtime for p in entry.rglob("*")])
@@ -454,17 +465,6 @@ def remove_orphans(root: Path, max_age_s: float, *, now: float | None = None) ->
             removed.append(entry.name)
             log.warning("removed orphaned dataset build %s (unchanged for %.1f h)", entry, (now - newest) / 3600)
     return removed
-
-
-def _publish(tmp: Path, final: Path) -> None:
-    """Move a finished build into place; an existing (stale) directory is moved aside first."""
-    stale = None
-    if final.exists():
-        stale = final.with_name(f".stale-{final.name}-{uuid.uuid4().hex[:8]}")
-        os.replace(final, stale)
-    os.replace(tmp, final)
-    if stale is not None:
-        shutil.rmtree(stale, ignore_errors=True)
 
 
 def id_tables(headers: Sequence[DialogHeader]) -> dict[str, list[str]]:

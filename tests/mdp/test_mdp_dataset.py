@@ -119,7 +119,8 @@ def test_mismatching_metadata_is_rebuilt(arrays, tmp_path):
     (again.path / META_FILE).unlink()
     third = _build(arrays, tmp_path)
     assert not third.reused and (third.path / META_FILE).exists()
-    assert not [p for p in os.listdir(tmp_path) if p.startswith((".tmp-", ".stale-"))]
+    assert not [p for p in os.listdir(tmp_path) if p.startswith((".tmp-", ".stale-")) or p.endswith((".tmp", ".old"))]
+    assert [p for p in os.listdir(tmp_path) if not p.endswith(".lock")] == [third.path.name]
 
 
 def test_failed_build_leaves_nothing(arrays, tmp_path):
@@ -327,18 +328,22 @@ def test_changed_content_behind_the_same_dialog_ids_is_rebuilt(tmp_path):
 def test_orphaned_build_directories_are_removed(arrays, tmp_path):
     import time
 
-    old_tmp, old_stale, fresh, other = (tmp_path / n for n in (".tmp-abc-1-x", ".stale-def-y", ".tmp-new-2-z", "keep"))
-    for d in (old_tmp, old_stale, fresh, other):
+    # atomic_dir's leftovers (``.<hash>.*.tmp`` / ``.<hash>.*.old``) and the former names
+    names_ = (".tmp-abc-1-x", ".stale-def-y", ".abc.k2j3.tmp", ".def.q9w8.old", ".tmp-new-2-z", ".new.z1.tmp", "keep")
+    old_tmp, old_stale, old_atomic_tmp, old_atomic_old, fresh, fresh_atomic, other = (tmp_path / n for n in names_)
+    for d in (old_tmp, old_stale, old_atomic_tmp, old_atomic_old, fresh, fresh_atomic, other):
         d.mkdir()
         (d / "observation.memmap").write_bytes(b"0" * 16)
     past = time.time() - 7 * 3600
-    for d in (old_tmp, old_stale, other):
+    for d in (old_tmp, old_stale, old_atomic_tmp, old_atomic_old, other):
         os.utime(d / "observation.memmap", (past, past))
         os.utime(d, (past, past))
     _build(arrays[:2], tmp_path, mdp=MdpConfig(orphan_max_age_h=6.0))
     names = {p.name for p in tmp_path.iterdir()}
-    assert old_tmp.name not in names and old_stale.name not in names
-    assert fresh.name in names and other.name in names  # a live build and foreign files stay
+    for gone in (old_tmp, old_stale, old_atomic_tmp, old_atomic_old):
+        assert gone.name not in names
+    for kept in (fresh, fresh_atomic, other):  # live builds and foreign files stay
+        assert kept.name in names
     # off: nothing is removed
     old_tmp.mkdir()
     os.utime(old_tmp, (past, past))
