@@ -107,6 +107,22 @@ def agents_without_events(corpus: Corpus) -> list[str]:
     return [f"{d.id}:{s.id}" for d in corpus.dialogs for s in d.speakers if not s.events]
 
 
+def agents_without_actions(corpus: Corpus, space: Any, hop_s: float) -> list[str]:
+    """``"dialog:speaker"`` of every speaker that has events but none of them labels an action
+    of ``space`` (e.g. only nods in the ``laugh`` space): all its actions are "none", like a
+    speaker without events, which is worth reporting rather than accepting silently.
+
+    Computed from the action labels themselves (``space.labels``: interval masks, no audio),
+    so it agrees with the dataset whatever the space's event mapping is.
+    """
+    out = []
+    for d in corpus.dialogs:
+        for i, s in enumerate(d.speakers):
+            if s.events and not np.any(np.asarray(space.labels(d, i, hop_s=hop_s))):
+                out.append(f"{d.id}:{s.id}")
+    return out
+
+
 def dialog_arrays(
     dialog: Dialog,
     *,
@@ -245,8 +261,14 @@ def build_dataset(
     if silent:
         log.warning("%d of %d agents have no events (all their actions are 'none'): %s", len(silent),
                     2 * len(corpus.dialogs), ", ".join(silent[:10]) + (" ..." if len(silent) > 10 else ""))
+    outside = agents_without_actions(corpus, space, hop)
+    if outside:
+        log.warning("%d of %d agents have events but none in the action space %s (all their actions are "
+                    "'none'): %s", len(outside), 2 * len(corpus.dialogs), tuple(space.action_names),
+                    ", ".join(outside[:10]) + (" ..." if len(outside) > 10 else ""))
     provenance = {"corpus": corpus.name, **plain(dict(corpus.provenance)),
-                  "skipped": [str(s) for s in corpus.skipped], "agents_without_events": silent}
+                  "skipped": [str(s) for s in corpus.skipped], "agents_without_events": silent,
+                  "agents_without_actions": outside}
     return build_dataset_from_arrays(
         headers=headers, load=load, feature_names=feature_names(features), action_names=space.action_names,
         mdp=mdp, cache_dir=root, config=config, provenance=provenance, force=force,

@@ -115,3 +115,42 @@ def test_mismatched_reward_length_is_an_error(monkeypatch):
     monkeypatch.setattr(dyad.rewards, "agent_rewards", lambda dialog, cfg, hop_s=0.025: np.zeros((2, 10), np.float32))
     with pytest.raises(MdpError, match="odd_dialog.*lengths disagree.*'rewards': 10"):
         dialog_arrays(d)
+
+
+def test_agent_whose_events_are_all_outside_the_action_space_is_reported(tmp_path, caplog):
+    import logging
+
+    d = _dialog("nod_dialog", "S0", 0, laughs=False)
+    d.speakers[0].events.append(Event("nod", 1.0, 1.4, "test"))  # a nod: not an action of the laugh space
+    with caplog.at_level(logging.WARNING, logger="dyad.mdp.wiring"):
+        ds = build_dataset(Corpus("nods", [d]), action_space="laugh", cache_dir=tmp_path)
+    prov = ds.meta["provenance"]
+    assert prov["agents_without_actions"] == ["nod_dialog:S0_F"]  # S0_M laughs (_speaker's default)
+    assert prov["agents_without_events"] == []  # it has an event: not the no-events case
+    assert int(ds.td[schema.ACTION][ds.td[schema.AGENT] == 0].sum()) == 0
+    assert "nod_dialog:S0_F" in caplog.text and "none in the action space" in caplog.text
+    # the same agent in a space that has nods is not listed
+    ds2 = build_dataset(Corpus("nods", [d]), action_space=("none", "laugh", "nod"), cache_dir=tmp_path)
+    assert ds2.meta["provenance"]["agents_without_actions"] == []
+    assert int(ds2.td[schema.ACTION][ds2.td[schema.AGENT] == 0].sum()) > 0
+
+
+def test_features_shorter_than_rewards_is_an_error_naming_the_dialog(tmp_path, monkeypatch):
+    import dyad.features
+
+    real = dyad.features.cached_features
+
+    def short(dialog, i, cfg, cache_dir=None):
+        f = real(dialog, i, cfg, cache_dir)
+        return f[:-3] if dialog.id == "cut_dialog" else f
+
+    monkeypatch.setattr(dyad.features, "cached_features", short)
+    T = int(DURATION / 0.025)
+    d = _dialog("cut_dialog", "S1", 1)
+    with pytest.raises(MdpError, match=rf"cut_dialog.*session 'S1'.*lengths disagree.*'features\[0\]': {T - 3}.*'rewards': {T}"):
+        dialog_arrays(d)
+    # through the whole build: the same error, and nothing left in the cache
+    good = _dialog("fine_dialog", "S0", 0)
+    with pytest.raises(MdpError, match="cut_dialog.*lengths disagree"):
+        build_dataset(Corpus("c", [good, d]), cache_dir=tmp_path / "ds", feature_cache_dir=tmp_path / "feat")
+    assert [p.name for p in (tmp_path / "ds").iterdir() if not p.name.endswith(".lock")] == []
