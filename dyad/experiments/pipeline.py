@@ -136,18 +136,6 @@ def build_tuples(rc: RunConfig, corpus: Any, cache: ArtifactCache) -> Any:
                          mdp=rc.mdp, cache_dir=cache.dir("datasets"), feature_cache_dir=cache.dir("features"))
 
 
-def standardised(td: Any, norm: Any) -> Any:
-    """A copy of ``td`` in memory, observations standardised with the training-fold norm."""
-    from dyad.mdp.folds import normalize_td
-
-    out = td.to_tensordict() if hasattr(td, "to_tensordict") else td.clone()
-    if norm is not None:
-        out = normalize_td(norm, out)
-        for key in (schema.OBSERVATION, schema.NEXT_OBSERVATION):
-            out.set(key, torch.as_tensor(out.get(key), dtype=torch.float32))
-    return out
-
-
 # ------------------------------------------------------------------------------------------
 # the job
 
