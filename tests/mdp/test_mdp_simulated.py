@@ -179,3 +179,29 @@ def test_partner_reacts_to_a_timed_laugh():
     assert laughed[0][-1] > quiet[0][-1]                     # a timed laugh engages the partner
     assert quiet[2] != laughed[2]                            # who then behaves differently
     assert laughed[1][cue:].sum() > quiet[1][cue:].sum()     # and the agent is rewarded for it
+
+
+def test_simulated_env_reports_the_dialog_ids_it_met():
+    """Online tuples get real ids in simulated mode: the env knows a dialog's header once it
+    has been reset onto it, and grouped_to_schema indexes them into the tables."""
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    from dyad.mdp.collector import grouped_to_schema, online_id_tables
+    from dyad.mdp.simulated import builtin_partner, partner_header
+
+    env = _sim(max_cycles=8)
+    assert env.dialog_headers() == [None] * env.n_dialogs
+    env.reset(options={"dialog": 1})
+    h = env.dialog_header(1)
+    assert h == partner_header(builtin_partner(1, audio=False)) and env.dialog_header(0) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        wrapped = PettingZooWrapper(env, return_state=False)
+    roll = wrapped.rollout(8, policy=lambda td: td.set(("speaker", "action"),
+                                                       td.get(("speaker", "info", "recorded_action")).long().clamp(min=0)))
+    rows = grouped_to_schema(roll, env=env)
+    tables = online_id_tables(env)
+    met = {env.dialog_header(int(i)).dialog for i in roll["speaker", "info", "dialog"][:, 0].round().long().unique()}
+    assert {tables["dialog"][i] for i in rows["dialog"].tolist()} == met
+    assert (rows["speaker"] >= 0).all() and (rows["session"] >= 0).all() and (rows["role"] >= 0).all()
+    assert abs(float(rows["time"][0]) - (int(rows["frame"][0]) + 1) * env.hop_s) < 1e-6
