@@ -285,9 +285,17 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         first = next((f for f in results.of(next(iter(algos))) if f.fold == k), None)
         beh = FoldResult(algorithm=BEHAVIOUR, fold=k, test_session=fold.test_session, seed=rc.seed)
         beh.metrics = behaviour_metrics(first.metrics if first else {}, ctx.behaviour_report if ctx else None)
+        for stat in ("bias", "rmse"):  # the policy's ope.behaviour.<stat> is against the *policy's* truth
+            beh.metrics.pop(f"ope.behaviour.{stat}", None)
         if first is not None and "ground_truth.behaviour_value" in first.metrics:
-            # the logged policy's true value on the same windows is its recorded return
+            # the logged policy's true value on the same windows is its recorded return; beside it
+            # the behaviour estimate (mean discounted logged return) on exactly those windows
             beh.metrics["ground_truth.value"] = first.metrics["ground_truth.behaviour_value"]
+            for key in ("ground_truth.n_windows", "ground_truth.n_windows_total", "ground_truth.ope.behaviour.value"):
+                if key in first.metrics:
+                    beh.metrics[key] = first.metrics[key]
+            if "ground_truth.ope.behaviour.value" in beh.metrics:
+                beh.metrics["ope.behaviour.bias"] = beh.metrics["ground_truth.ope.behaviour.value"] - beh.metrics["ground_truth.value"]
         results.add(beh)
         if k == timeline_fold:
             tl_path = fold_dir / f"timeline_fold_{k}.json"

@@ -136,6 +136,25 @@ def render_markdown(results: RunResults, *, title: str = "dyad run report", figu
 
 
 
+def truth_caption(cov: dict[str, Any], horizon: Any, unit: str = "folds") -> str:
+    """Table 2's ground-truth note: which folds and how many windows the truth covers."""
+    folds = cov["folds"]
+    n = cov["n_windows"]
+    tot = cov["n_windows_total"]
+    per = []
+    for label, k, w, wt in zip(cov["labels"], folds, n, tot):
+        size = f"{int(w)} sampled" if math.isfinite(w) else "sampled"
+        of = f" of {int(wt)}" if math.isfinite(wt) else ""
+        per.append(f"{label}: {size}{of} windows")
+    what = "fold" if unit == "folds" else "unit"
+    return (f"Ground truth: the simulator's Monte-Carlo value of the same policy on a **sample of windows of "
+            f"{len(folds)} ground-truth {what}(s) only** ({'; '.join(per)}; `ground_truth_folds`, "
+            f"`eval.ground_truth.n_windows`), not on all the windows V is computed over, so it is compared with "
+            f"\"V on the truth's windows\" (the same estimator recomputed on exactly those {horizon}-step windows; bias = "
+            f"that minus the truth, mean over the ground-truth {what}s), never with the all-window V. The behaviour row's "
+            f"truth is its recorded return on those windows. Simulated corpora only.")
+
+
 def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -> list[str]:
     """The paper's three tables (plus the estimator and diagnostics tables) as markdown lines.
 
@@ -161,17 +180,27 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
     cols, rows = tables.ope_table(results)
     t = meta.get("ope_horizon", "T")
     lines += [f"{h} Table 2: off-policy evaluation", "",
-              f"Step-wise WIS estimate of V over {t}-step windows (mean over {unit} ± std across them; CI = mean of the "
-              "per-fold 95 % bootstrap bounds over test dialogs). Ground truth: the simulator's Monte Carlo value of the "
-              "same policy from the same windows (simulated corpora only). The behaviour row is the logged policy's "
-              "own mean discounted return.", ""]
-    lines.append(markdown_table(
-        ["Technique", unit, "V (this run)", "95 % CI", "ground truth", "V (paper)"],
-        [[r["technique"], str(r["folds"]), pm(r["value"], r["value_std"]),
-          f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]" if math.isfinite(r["ci_low"]) else "–",
-          (f"{fmt(r['ground_truth'])} ± {fmt(r['ground_truth_se'])}" if math.isfinite(r["ground_truth_se"])
-           else fmt(r["ground_truth"])),
-          fmt(r["paper_value"])] for r in rows]))
+              f"V: the step-wise WIS estimate over **all** {t}-step windows of every test fold (mean over {unit} ± std "
+              "across them; CI = mean of the per-fold 95 % bootstrap bounds over test dialogs), the paper's number. "
+              "The behaviour row is the logged policy's own mean discounted window return.", ""]
+    has_truth = any(r["truth_folds"] for r in rows)
+    cov = tables.truth_coverage(results) if has_truth else None
+    header = ["Technique", unit, "V, all windows (this run)", "95 % CI", "V (paper)"]
+    if has_truth:
+        header += ["V on the truth's windows", "ground truth ± MC SE", "bias on the truth's windows"]
+    body = []
+    for r in rows:
+        cells = [r["technique"], str(r["folds"]), pm(r["value"], r["value_std"]),
+                 f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]" if math.isfinite(r["ci_low"]) else "–", fmt(r["paper_value"])]
+        if has_truth:
+            cells += [fmt(r["value_on_truth_windows"]),
+                      (f"{fmt(r['ground_truth'])} ± {fmt(r['ground_truth_se'])}" if math.isfinite(r["ground_truth_se"])
+                       else fmt(r["ground_truth"])),
+                      fmt(r["bias_on_truth_windows"])]
+        body.append(cells)
+    lines.append(markdown_table(header, body))
+    if cov is not None:
+        lines += ["", truth_caption(cov, t, unit)]
     dialogs = [f.metrics.get("ope.n_dialogs") for a in results.algorithms() for f in results.of(a)]
     dialogs = [int(d) for d in dialogs if d is not None and math.isfinite(d)]
     if dialogs and min(dialogs) < 5:
@@ -180,12 +209,15 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
     lines.append("")
     ecols, erows = tables.estimator_table(results, OPE_ESTIMATORS)
     if erows:
-        lines += [f"{h}# All estimators", "", "V and CI over all folds; bias and RMSE against the ground truth on the ground "
-                  "truth's own sampled windows, mean over the folds that have one (`ground_truth_folds`). Per-decision and ordinary IS are unnormalised: over long windows their weights "
+        lines += [f"{h}# All estimators", "", "V and CI over all windows of every test fold. On the ground truth's own "
+                  "sampled windows only (the folds that have a truth, `ground_truth_folds`): the estimate recomputed there, "
+                  "its bias against the truth (mean of the per-fold biases) and its RMSE (mean of the per-fold paired "
+                  "dialog-bootstrap RMSEs). Per-decision and ordinary IS are unnormalised: over long windows their weights "
                   "explode, which is why the paper uses step-wise WIS.", "", markdown_table(
-            ["Technique", "estimator", "V", "95 % CI", "bias vs truth", "RMSE vs truth"],
+            ["Technique", "estimator", "V, all windows", "95 % CI", "truth folds", "V on the truth's windows",
+             "bias vs truth", "RMSE vs truth"],
             [[r["technique"], r["estimator"], pm(r["value"], r["value_std"]), f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]",
-              fmt(r["bias"]), fmt(r["rmse"])] for r in erows]), ""]
+              str(r["truth_folds"]), fmt(r["value_on_truth_windows"]), fmt(r["bias"]), fmt(r["rmse"])] for r in erows]), ""]
 
     for action in meta.get("action_names", ["none", "laugh"])[1:]:
         ncols, nrows = tables.naturalness_table(results, action)
@@ -273,7 +305,8 @@ def table_numbers(results: RunResults) -> dict[str, list[float]]:
     - ``ope``: V of every row, the CI bounds of every trained algorithm;
     - ``ground_truth``: when the results have ground-truth folds (simulated corpus,
       ``meta["ground_truth_folds"]`` non-empty), the true value of every row, behaviour
-      included, and the SE of every trained algorithm;
+      included, and the SE of every trained algorithm; beside them the estimate recomputed on
+      the truth's windows and its bias there, of every row;
     - ``naturalness.<type>``, for **every** backchannel type of the action space: the human's
       mean duration, and for every trained algorithm its KL against the human and, when it
       produced segments of that type, its mean duration.
@@ -290,7 +323,9 @@ def table_numbers(results: RunResults) -> dict[str, list[float]]:
     if results.meta.get("ground_truth_folds"):
         by = {r["algorithm"]: r for r in rows}
         out["ground_truth"] = [by[a]["ground_truth"] if a in by else float("nan") for a in [BEHAVIOUR, *algos]] + \
-                              [by[a]["ground_truth_se"] if a in by else float("nan") for a in algos]
+                              [by[a]["ground_truth_se"] if a in by else float("nan") for a in algos] + \
+                              [by[a]["value_on_truth_windows"] if a in by else float("nan") for a in [BEHAVIOUR, *algos]] + \
+                              [by[a]["bias_on_truth_windows"] if a in by else float("nan") for a in [BEHAVIOUR, *algos]]
     for action in results.meta.get("action_names", ["none", "laugh"])[1:]:
         _, rows = tables.naturalness_table(results, action)
         by = {r["algorithm"]: r for r in rows}

@@ -81,15 +81,56 @@ def bellman_table(results: RunResults) -> tuple[Columns, Rows]:
     return cols, rows
 
 
+def truth_metric_on_windows(estimator: str) -> str:
+    """``ground_truth.ope.<estimator>.value``: the estimator recomputed on exactly the truth's windows."""
+    return f"ground_truth.ope.{estimator}.value"
+
+
+def truth_coverage(results: RunResults) -> dict[str, Any]:
+    """Which folds and how many windows the ground truth covers (for Table 2's caption).
+
+    The truth is the simulator's value on ``eval.ground_truth.n_windows`` windows sampled from
+    each ground-truth fold's test windows (``ground_truth_folds``), not on all of them.
+
+    Returns:
+        ``{"folds": [fold, ...], "labels": [test session, ...], "n_windows": [per fold],
+        "n_windows_total": [per fold]}``: the folds where a trained algorithm has a truth, its
+        sample size and the fold's number of OPE windows (from the metrics, else NaN).
+    """
+    out: dict[str, Any] = {"folds": [], "labels": [], "n_windows": [], "n_windows_total": []}
+    by_fold: dict[int, Any] = {}
+    for algo in results.algorithms():
+        for f in results.of(algo):
+            if math.isfinite(f.metrics.get(truth_metric(), float("nan"))):
+                by_fold.setdefault(f.fold, f)
+    for k in sorted(by_fold):
+        f = by_fold[k]
+        out["folds"].append(k)
+        out["labels"].append(f.test_session or f"fold {k}")
+        out["n_windows"].append(f.metrics.get(truth_metric("n_windows"), float("nan")))
+        total = f.metrics.get(truth_metric("n_windows_total"), f.metrics.get("ope.n_windows", float("nan")))
+        out["n_windows_total"].append(total)
+    return out
+
+
 def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Columns, Rows]:
     """Table 2: OPE estimate of V (mean over folds) with its CI and, on simulated data, the truth.
 
-    The CI columns average the per-fold 95 % bootstrap bounds (each fold's interval resamples
-    that fold's test dialogs); ``value_std`` is the spread of the estimate across folds.
-    The behaviour row is the logged policy's own value (mean discounted window return).
+    Two sets of numbers, on different windows, kept apart:
+
+    - ``value`` (± ``value_std``, CI): the estimate over **all** OPE windows of every test
+      fold, the paper's number. The CI columns average the per-fold 95 % bootstrap bounds;
+      ``value_std`` is the spread across folds. The behaviour row is the logged policy's own
+      value (mean discounted window return).
+    - ``ground_truth`` (± ``ground_truth_se``, the Monte-Carlo SE) and, beside it,
+      ``value_on_truth_windows``: the same estimator recomputed on exactly the truth's sampled
+      windows (``ground_truth.ope.<est>.value``), with ``bias_on_truth_windows`` = estimate
+      minus truth on those windows (mean of the per-fold ``ope.<est>.bias``). All three are
+      means over the ground-truth folds only (``truth_folds``); ``truth_windows`` is the number
+      of sampled windows summed over them. Only these are comparable with each other.
     """
-    cols = ["technique", "algorithm", "folds", "value", "value_std", "ci_low", "ci_high", "ground_truth",
-            "ground_truth_se", "paper_value"]
+    cols = ["technique", "algorithm", "folds", "value", "value_std", "ci_low", "ci_high", "truth_folds", "truth_windows",
+            "value_on_truth_windows", "ground_truth", "ground_truth_se", "bias_on_truth_windows", "paper_value"]
     rows: Rows = []
     for algo in [BEHAVIOUR, *results.algorithms()]:
         est = "behaviour" if algo == BEHAVIOUR else estimator
@@ -98,21 +139,46 @@ def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Co
             continue
         lo, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_low")))
         hi, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_high")))
-        gt, _, _ = mean_std(results.values(algo, truth_metric()))
-        se = _pooled_se(results.values(algo, truth_metric("se")))
+        truth_folds = [f for f in results.of(algo) if math.isfinite(f.metrics.get(truth_metric(), float("nan")))]
+        gt, _, _ = mean_std([f.metrics[truth_metric()] for f in truth_folds])
+        se = _pooled_se([f.metrics.get(truth_metric("se"), float("nan")) for f in truth_folds])
+        on_truth = [f.metrics.get(truth_metric_on_windows(est), float("nan")) for f in truth_folds]
+        v_truth, _, n_on = mean_std(on_truth)
+        if algo == BEHAVIOUR:
+            # the behaviour row's truth is its recorded return on the sampled windows: the error
+            # is computed here (the policies' ope.behaviour.bias is against *their* truth)
+            errs = [v - f.metrics[truth_metric()] for v, f in zip(on_truth, truth_folds)]
+        else:
+            errs = [f.metrics.get(ope_metric(est, "bias"), float("nan")) for f in truth_folds]
+        bias, _, _ = mean_std(errs)
+        n_windows = [f.metrics.get(truth_metric("n_windows"), float("nan")) for f in truth_folds]
         rows.append(
             {"technique": display(algo), "algorithm": algo, "folds": n, "value": m, "value_std": s, "ci_low": lo,
-             "ci_high": hi, "ground_truth": gt, "ground_truth_se": se, "paper_value": PAPER_OPE.get(algo, float("nan"))}
+             "ci_high": hi, "truth_folds": len(truth_folds),
+             "truth_windows": float(sum(n_windows)) if n_windows and all(math.isfinite(x) for x in n_windows) else float("nan"),
+             "value_on_truth_windows": v_truth if n_on == len(truth_folds) else float("nan"),
+             "ground_truth": gt, "ground_truth_se": se,
+             "bias_on_truth_windows": bias if n_on == len(truth_folds) else float("nan"),
+             "paper_value": PAPER_OPE.get(algo, float("nan"))}
         )
     return cols, rows
 
 
 def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Columns, Rows]:
-    """Every OPE estimator per algorithm, with bias and RMSE against the truth across folds."""
-    cols = ["technique", "algorithm", "estimator", "value", "value_std", "ci_low", "ci_high", "bias", "rmse"]
+    """Every OPE estimator per algorithm: V over all windows, and its error on the truth's windows.
+
+    ``value`` (± std, CI) is over all windows of every test fold. ``value_on_truth_windows``,
+    ``bias`` and ``rmse`` are on the ground truth's own sampled windows, over the folds that
+    have a truth: ``bias`` = mean over those folds of the per-fold ``ope.<est>.bias`` (the
+    estimate recomputed on the truth's windows minus the truth), ``rmse`` = mean of the per-fold
+    ``ope.<est>.rmse`` (paired dialog-bootstrap RMSE). A fold without these per-fold errors
+    contributes none: the full-fold estimate minus a sampled truth would mix window-sampling
+    error into the estimator's error.
+    """
+    cols = ["technique", "algorithm", "estimator", "value", "value_std", "ci_low", "ci_high", "truth_folds",
+            "value_on_truth_windows", "bias", "rmse"]
     rows: Rows = []
     for algo in results.algorithms():
-        truth = {f.fold: f.metrics.get(truth_metric(), float("nan")) for f in results.of(algo)}
         for est in estimators:
             vals = results.values(algo, ope_metric(est))
             if not vals:
@@ -120,20 +186,14 @@ def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Col
             m, s, _ = mean_std(vals)
             lo, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_low")))
             hi, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_high")))
-            # per-fold errors on the ground truth's own windows (evaluation files ope.<est>.bias/rmse);
-            # older results without them: full-fold estimate minus the truth
-            fold_bias = [v for v in results.values(algo, ope_metric(est, "bias")) if math.isfinite(v)]
-            fold_rmse = [v for v in results.values(algo, ope_metric(est, "rmse")) if math.isfinite(v)]
-            if fold_bias:
-                bias = float(np.mean(fold_bias))
-                rmse = float(np.mean(fold_rmse)) if fold_rmse else float(np.sqrt(np.mean(np.square(fold_bias))))
-            else:
-                err = [f.metrics[ope_metric(est)] - truth[f.fold] for f in results.of(algo)
-                       if ope_metric(est) in f.metrics and math.isfinite(truth.get(f.fold, float("nan")))]
-                bias = float(np.mean(err)) if err else float("nan")
-                rmse = float(np.sqrt(np.mean(np.square(err)))) if err else float("nan")
+            matched = [f for f in results.of(algo) if math.isfinite(f.metrics.get(ope_metric(est, "bias"), float("nan")))
+                       and math.isfinite(f.metrics.get(truth_metric(), float("nan")))]
+            bias, _, n_b = mean_std([f.metrics[ope_metric(est, "bias")] for f in matched])
+            rmse, _, _ = mean_std([f.metrics.get(ope_metric(est, "rmse"), float("nan")) for f in matched])
+            v_truth, _, _ = mean_std([f.metrics.get(truth_metric_on_windows(est), float("nan")) for f in matched])
             rows.append({"technique": display(algo), "algorithm": algo, "estimator": est, "value": m, "value_std": s,
-                         "ci_low": lo, "ci_high": hi, "bias": bias, "rmse": rmse})
+                         "ci_low": lo, "ci_high": hi, "truth_folds": n_b, "value_on_truth_windows": v_truth,
+                         "bias": bias, "rmse": rmse})
     return cols, rows
 
 

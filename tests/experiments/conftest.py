@@ -17,6 +17,7 @@ def make_results(seed: int = 0, shift: float = 0.0, algorithms=("nfq", "dqn", "b
         b = r.fold(BEHAVIOUR, k, test_session=f"s{k}", seed=seed)
         b.metrics[ope_metric("behaviour")] = 23.0 + rng.normal()
         b.metrics[truth_metric()] = 23.5
+        b.metrics["ground_truth.ope.behaviour.value"] = 23.5  # recorded return on the truth's windows
         h = r.fold(HUMAN, k, test_session=f"s{k}", seed=seed)
         h.durations["laugh"] = list(rng.lognormal(-0.3, 0.7, size=20))
         for i, a in enumerate(algorithms):
@@ -27,6 +28,9 @@ def make_results(seed: int = 0, shift: float = 0.0, algorithms=("nfq", "dqn", "b
                 f.metrics[ope_metric(est)] = v
                 f.metrics[ope_metric(est, "ci_low")] = v - 1.0
                 f.metrics[ope_metric(est, "ci_high")] = v + 1.0
+                f.metrics[f"ground_truth.ope.{est}.value"] = 24.4 + i  # recomputed on the truth's windows
+                f.metrics[ope_metric(est, "bias")] = -0.1
+                f.metrics[ope_metric(est, "rmse")] = 0.3
             f.metrics[truth_metric()] = 24.5 + i
             f.metrics[truth_metric("se")] = 0.1
             f.metrics[naturalness_metric("laugh", "kl")] = 0.2 + 0.01 * i

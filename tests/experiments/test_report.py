@@ -68,3 +68,70 @@ def test_report_lists_the_corpus_skips(tmp_path, fake_results):
     assert "**2 item(s) skipped**" in text and "`turns.tsv:12: end before start`" in text
     fake_results.meta["corpus"]["skipped"] = report_skips(Corpus("c", []))
     assert "nothing skipped" in write_report(fake_results, tmp_path).read_text()
+
+
+def _truth_on_fold_0(r: RunResults) -> RunResults:
+    """Ground truth on 8 sampled windows of fold 0 only (the default ground_truth_folds=[0])."""
+    from dyad.experiments.results import BEHAVIOUR, ope_metric, truth_metric
+
+    r.meta["ground_truth_folds"] = [0]
+    for algo in [BEHAVIOUR, *r.algorithms()]:
+        for f in r.of(algo):
+            for key in [k for k in f.metrics if k.startswith("ground_truth.") or k.endswith((".bias", ".rmse"))]:
+                del f.metrics[key]
+            if f.fold != 0:
+                continue
+            est = "behaviour" if algo == BEHAVIOUR else "step_wis"
+            f.metrics[truth_metric()] = 40.0
+            f.metrics[truth_metric("se")] = 0.5
+            f.metrics[truth_metric("n_windows")] = 8.0
+            f.metrics[truth_metric("n_windows_total")] = 500.0
+            f.metrics[f"ground_truth.ope.{est}.value"] = 41.5   # far from the all-window V (~24)
+            if algo != BEHAVIOUR:
+                for e in ("step_wis", "per_decision_is", "ordinary_is"):
+                    f.metrics[f"ground_truth.ope.{e}.value"] = 41.5
+                    f.metrics[ope_metric(e, "bias")] = 1.5
+                    f.metrics[ope_metric(e, "rmse")] = 2.0
+    return r
+
+
+def test_table2_puts_the_truth_beside_the_estimate_on_the_same_windows(tmp_path, fake_results):
+    """The truth covers 8 windows of fold 0: it sits beside the estimate on those windows, and
+    the all-window V (mean over 5 folds) is a separate column."""
+    from dyad.experiments.results import BEHAVIOUR, ope_metric
+    from dyad.experiments.tables import estimator_table
+
+    r = _truth_on_fold_0(fake_results)
+    _, rows = ope_table(r)
+    by = {x["algorithm"]: x for x in rows}
+    for algo in ("nfq", "batch_dqn", BEHAVIOUR):
+        row = by[algo]
+        est = "behaviour" if algo == BEHAVIOUR else "step_wis"
+        all_windows = r.values(algo, ope_metric(est))
+        assert len(all_windows) == 5 and math.isclose(row["value"], sum(all_windows) / 5)
+        assert row["truth_folds"] == 1 and row["truth_windows"] == 8
+        assert row["ground_truth"] == 40.0 and row["value_on_truth_windows"] == 41.5
+        assert math.isclose(row["bias_on_truth_windows"], 1.5)
+        assert abs(row["value"] - row["ground_truth"]) > 10  # the two numbers the old table put side by side
+    text = write_report(r, tmp_path).read_text()
+    table2 = text[text.index("Table 2"):text.index("All estimators")]
+    assert "V on the truth's windows" in table2 and "V, all windows" in table2
+    assert "1 ground-truth fold(s) only" in table2 and "s0: 8 sampled of 500 windows" in table2
+    assert "from the same windows" not in text
+    # the estimator table: per-fold matched bias (1.5), not the full-fold V minus the truth (~ -16)
+    _, erows = estimator_table(r, ("step_wis", "per_decision_is"))
+    for e in erows:
+        assert e["bias"] == 1.5 and e["rmse"] == 2.0 and e["truth_folds"] == 1 and e["value_on_truth_windows"] == 41.5
+    nums = table_numbers(RunResults.load(tmp_path / "results.json"))
+    assert len(nums["ground_truth"]) == 4 + 3 + 4 + 4 and all(math.isfinite(x) for x in nums["ground_truth"])
+
+
+def test_estimator_table_has_no_bias_without_matched_windows(fake_results):
+    """Without per-fold errors on the truth's windows no bias is made up from mismatched windows."""
+    from dyad.experiments.tables import estimator_table
+
+    for f in fake_results.folds:  # results whose truth was not compared on its own windows
+        for key in [k for k in f.metrics if k.endswith((".bias", ".rmse"))]:
+            del f.metrics[key]
+    _, erows = estimator_table(fake_results, ("step_wis",))
+    assert erows and all(math.isnan(e["bias"]) and math.isnan(e["rmse"]) for e in erows)
