@@ -18,6 +18,9 @@ defaults:
   - eval: default
   - _self_
   - experiment: null
+  # the experiment's settings that only make sense for one corpus (the simulated corpus's size):
+  # conf/experiment_corpus/<experiment>_<corpus>.yaml, skipped when no such file exists
+  - optional experiment_corpus: ${experiment}_${corpus}
 
 name: default
 seed: 0
@@ -50,6 +53,9 @@ eval:
   ground_truth:
     n_windows: 8               # x 3 rollouts: Monte-Carlo SE about 1.5 % of the value (criterion 2 %), ~1 min per policy
     n_rollouts: 3
+# true: build the corpus, features, dataset and behaviour indexes into cache_dir, then stop
+# (PREPARED.json lists them; no training, no results): pre-builds the cache of a sweep
+prepare_only: false
 plugins: []
 
 hydra:

@@ -206,6 +206,12 @@ class RunConfig:
             true value by simulator rollouts (``eval.ground_truth`` sizes it); ``null`` = every
             fold, ``[]`` = none. Rollouts step the simulator with streaming features (a few
             hundred frames per second), so the default limits them to fold 0.
+        prepare_only: build the caches and stop: the corpus, features, the tuple dataset and,
+            for each requested fold, the behaviour-policy index (when it is cached, i.e. above
+            ``eval.behaviour.exact_threshold`` training states), then write ``PREPARED.json``
+            (what was built, with the cache keys) into the run directory; no training, no
+            evaluation, no ``results.json`` / ``DONE.json``. A later run with the same config
+            and ``cache_dir`` reads them from the cache (``docs/recipes/slurm_sweep.md``).
         plugins: Python modules imported before anything else, so that their registrations
             (``register_reader``, ``register_action_space``, ``register_corpus_schema``)
             take effect, e.g. ``plugins=[my_lab.backchannels]`` (see ``docs/recipes/``).
@@ -231,6 +237,7 @@ class RunConfig:
     timeline_fold: int = 0
     timeline_seconds: float = 60.0
     ground_truth_folds: Optional[list[int]] = None
+    prepare_only: bool = False
     plugins: list[str] = field(default_factory=list)
 
 
@@ -346,10 +353,40 @@ def check_job_settings(rc: RunConfig) -> None:
     if rc.seed < 0:
         raise ConfigError(f"seed={rc.seed}: must be >= 0")
     corpus = rc.corpus
+    check_corpus_root(corpus)
     if corpus is not None and corpus.get("reader") == "simulated" and corpus.get("sessions") is not None:
         if int(corpus.sessions) < n_folds:
             raise ConfigError(f"corpus.sessions={corpus.sessions}: leave-one-session-out with mdp.n_folds={n_folds} "
                               f"needs at least {n_folds} sessions")
+
+
+def check_corpus_root(corpus: Any) -> None:
+    """A recorded corpus's ``root`` must name an existing folder: checked before any work.
+
+    Every reader with a ``root`` key but the simulated one (whose root is an output folder).
+
+    Raises:
+        ConfigError: ``corpus.root`` unset (``???``) or not an existing directory, naming the
+            key, the path and the fix.
+    """
+    # (``"root" in corpus`` is False for a ``???`` value: look at the keys)
+    if corpus is None or not OmegaConf.is_config(corpus) or "root" not in list(corpus.keys()):
+        return
+    reader = corpus.get("reader", "?")
+    if reader == "simulated":  # its root is where it writes the generated corpus (null: the cache)
+        return
+    if OmegaConf.is_missing(corpus, "root"):
+        raise ConfigError(f"corpus.root is not set: corpus={reader} reads a recorded corpus from a folder; "
+                          f"pass corpus.root=/path/to/the/corpus")
+    root = corpus.get("root")
+    if root is None or str(root).strip() == "":
+        raise ConfigError(f"corpus.root is empty: corpus={reader} needs the corpus folder (corpus.root=/path/to/the/corpus)")
+    path = os.path.abspath(os.path.expanduser(str(root)))
+    if not os.path.exists(path):
+        raise ConfigError(f"corpus.root={root}: no such directory ({path}); corpus={reader} needs the folder that holds "
+                          "the corpus")
+    if not os.path.isdir(path):
+        raise ConfigError(f"corpus.root={root}: {path} is a file, not the corpus folder")
 
 
 def _instantiate(group: str, schema: Any, node: Any) -> Any:
@@ -399,7 +436,7 @@ def algorithms_to_train(cfg: RunConfig, *, algorithm_on_command_line: bool = Fal
 __all__: list[str] = [
     "RunConfig", "ConfigError", "register_configs", "register_corpus_schema", "validate_corpus", "to_run_config",
     "compose_run_config", "algorithms_to_train", "import_plugins", "GROUP_SCHEMAS", "CORPUS_SCHEMAS",
-    "check_job_settings", "light_import", "bind_light_modules",
+    "check_job_settings", "check_corpus_root", "light_import", "bind_light_modules",
 ]
 
 _: Callable[..., Any] = register_configs  # keep a reference for linters

@@ -1,11 +1,9 @@
 # @package _global_
 # experiment=quick: a few minutes on 2 cores; numbers with the right shape but wide CIs.
 # 5 sessions x 1 dialog x 3 min = 15 min of dyadic audio (~72 k tuples), 5 epochs.
+# The corpus size is in conf/experiment_corpus/quick_simulated.yaml (loaded for corpus=simulated
+# only): with corpus=iemocap|generic the settings below apply to your corpus, read whole.
 name: quick
-corpus:
-  sessions: 5
-  dialogs_per_session: 1
-  minutes: 3.0
 algorithm:
   epochs: 5
 baselines:

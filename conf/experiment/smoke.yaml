@@ -3,11 +3,10 @@
 # check of a new install). Tiny simulated corpus (5 sessions x 1 dialog x 45 s = 3.75 min of
 # dyadic audio, ~18 k tuples), 2 epochs per algorithm, short OPE windows, few bootstrap draws.
 # The numbers are not meaningful: use the default run (or experiment=quick) for results.
+# Its corpus size is in conf/experiment_corpus/smoke_simulated.yaml (conf/run.yaml loads
+# experiment_corpus/<experiment>_<corpus> when it exists): with corpus=iemocap|generic the
+# settings below apply to your corpus, read whole.
 name: smoke
-corpus:
-  sessions: 5
-  dialogs_per_session: 1
-  minutes: 0.75
 algorithm:
   epochs: 2
   iteration_epochs: 1          # NFQ: one epoch per iteration (also used when algorithm=nfq)

@@ -51,7 +51,8 @@ def main(cfg: DictConfig) -> float | None:
         guard_run_dir(run_dir, rc.overwrite)
         from dyad.experiments.pipeline import run_experiment
 
-        return run_experiment(cfg, run_dir, algorithm_on_command_line=on_cli, overrides=overrides)
+        return run_experiment(cfg, run_dir, algorithm_on_command_line=on_cli, overrides=overrides,
+                              prepare_only=rc.prepare_only)
     except ConfigError as exc:
         print(f"dyad run: invalid config: {exc}", file=sys.stderr)
         sys.exit(2)
@@ -62,6 +63,39 @@ def main(cfg: DictConfig) -> float | None:
             return None
         print(f"dyad run: {exc}", file=sys.stderr)
         sys.exit(3)
+    except Exception as exc:
+        if not is_input_error(exc):
+            raise
+        # bad input data (a corpus file, a dialog): its message names the file and the line
+        print(f"dyad run: bad input: {one_line(exc)}", file=sys.stderr)
+        sys.exit(INPUT_ERROR_EXIT)
+
+
+#: Exit status of a run stopped by bad input data (a corpus file, a dialog the MDP rejects).
+INPUT_ERROR_EXIT = 4
+
+#: dyad's bad-input errors, by module and class name. They are looked up in the modules
+#: already imported (an error of a module never imported cannot have been raised), so the
+#: check imports nothing.
+INPUT_ERRORS: tuple[tuple[str, str], ...] = (
+    ("dyad.corpus.errors", "CorpusError"),
+    ("dyad.mdp.tuples", "MdpError"),
+)
+
+
+def is_input_error(exc: BaseException) -> bool:
+    """Whether ``exc`` is one of dyad's input errors (:data:`INPUT_ERRORS`)."""
+    for module, name in INPUT_ERRORS:
+        cls = getattr(sys.modules.get(module), name, None)
+        if isinstance(cls, type) and isinstance(exc, cls):
+            return True
+    return False
+
+
+def one_line(exc: BaseException) -> str:
+    """The error's class and message on one line (readable, no traceback)."""
+    msg = " ".join(part.strip() for part in str(exc).splitlines() if part.strip())
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
 
 
 if __name__ == "__main__":  # pragma: no cover

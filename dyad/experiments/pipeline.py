@@ -39,7 +39,8 @@ from omegaconf import DictConfig, OmegaConf
 from dyad.config import ConfigError, RunConfig, algorithms_to_train, bind_light_modules, to_run_config
 from dyad.experiments.cache import ArtifactCache, config_hash, to_plain, write_json_atomic
 from dyad.experiments.results import BEHAVIOUR, HUMAN, METRIC_BELLMAN, FoldResult, RunResults
-from dyad.experiments.rundir import CHECKPOINT_DIR, DONE_FILE, FOLDS_DIR, JobExists, done_record, guard_run_dir
+from dyad.experiments.rundir import (CHECKPOINT_DIR, DONE_FILE, FOLDS_DIR, PREPARED_FILE, JobExists, done_record,
+                                    guard_run_dir)
 from dyad.mdp import schema
 
 log = logging.getLogger(__name__)
@@ -141,7 +142,7 @@ def build_tuples(rc: RunConfig, corpus: Any, cache: ArtifactCache) -> Any:
 
 
 def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command_line: bool = False,
-                   overrides: list[str] | None = None) -> float | None:
+                   overrides: list[str] | None = None, prepare_only: bool | None = None) -> float | None:
     """Run one ``dyad run`` job into ``run_dir``; returns the primary algorithm's mean test Bellman residual.
 
     Args:
@@ -151,6 +152,8 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
             baselines are trained when ``train_baselines`` is null).
         overrides: the job's command-line overrides, kept in ``DONE.json`` and the results
             (``dyad report`` groups a sweep's jobs by them).
+        prepare_only: stop once the caches are built (``None``: the config's ``prepare_only``;
+            see :func:`prepare_caches`); returns ``None``.
 
     Raises:
         ConfigError: an invalid config (before any work).
@@ -168,6 +171,13 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     timings: dict[str, float] = {}
     _CPU.clear()
     t_start, c_start = time.perf_counter(), time.process_time()
+    prepare_only = rc.prepare_only if prepare_only is None else bool(prepare_only)
+    from dyad.experiments.report import versions
+
+    # the code that runs is the code at job start (a long job may outlive several commits)
+    job_versions = versions()
+    if not prepare_only:
+        write_json_atomic(run_dir / "versions.json", job_versions)
 
     with stage(timings, "corpus"):
         corpus, corpus_info = load_corpus(rc, cache, progress=rc.progress)
@@ -188,19 +198,23 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     dataset_hash = ds.meta.get("config_hash", "")
     n_folds = int(rc.mdp.n_folds)
     folds = list(rc.folds) if rc.folds is not None else list(range(n_folds))  # checked by to_run_config
+    eval_cfg = dataclasses.replace(
+        rc.eval, behaviour=dataclasses.replace(rc.eval.behaviour, cache_dir=str(cache.dir("behaviour_index"))))
+    if prepare_only:
+        prepare_caches(rc, ds, cache, eval_cfg, folds, run_dir, corpus_info=corpus_info, timings=timings,
+                       versions=job_versions, overrides=overrides)
+        return None
 
     results = RunResults(meta={
         "name": rc.name, "seed": rc.seed, "action_names": action_names, "ope_horizon": rc.eval.ope.horizon,
         "algorithms": list(algos), "folds": folds, "corpus": corpus_info, "dataset": _dataset_summary(ds),
-        "overrides": list(overrides) if overrides is not None else None,
+        "overrides": list(overrides) if overrides is not None else None, "versions": job_versions,
     })
     from dyad.experiments.evaluate import (behaviour_metrics, file_ground_truth, file_policy_result, greedy_actions,
                                            human_durations)
 
     simulated = all((getattr(d, "metadata", {}) or {}).get("sim_state") for d in corpus.dialogs)
 
-    eval_cfg = dataclasses.replace(
-        rc.eval, behaviour=dataclasses.replace(rc.eval.behaviour, cache_dir=str(cache.dir("behaviour_index"))))
     fold_dir = run_dir / FOLDS_DIR
     units = [(k, name) for k in folds for name in algos]
     gt_folds = [k for k in folds if simulated and (rc.ground_truth_folds is None or k in rc.ground_truth_folds)]
@@ -323,6 +337,50 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     primary = next(iter(algos))
     vals = results.values(primary, METRIC_BELLMAN)
     return float(np.mean(vals)) if vals else None
+
+
+def prepare_caches(rc: RunConfig, ds: Any, cache: ArtifactCache, eval_cfg: Any, folds: list[int], run_dir: Path, *,
+                   corpus_info: dict[str, Any], timings: dict[str, float], versions: dict[str, Any],
+                   overrides: list[str] | None) -> dict[str, Any]:
+    """``prepare_only=true``: build each fold's behaviour index into the cache, write ``PREPARED.json``.
+
+    The corpus, features and dataset are already cached when this runs. For every requested
+    fold the fold's tuples are collected and, when the behaviour index is cached (training
+    fold above ``eval.behaviour.exact_threshold`` states), it is built under its lock; below
+    the threshold exact search is used and nothing is cached. No training, no evaluation, no
+    ``results.json`` or ``DONE.json``: the directory is not a finished job, and a later run
+    with the same config and ``cache_dir`` finds every artifact in the cache.
+
+    Returns:
+        The ``PREPARED.json`` record: cache dir, corpus, dataset, and per fold the index status
+        (``"cached"`` or ``"exact search (nothing to cache)"``) and the training-state count.
+    """
+    from dyad.mdp import collect_fold
+
+    n_folds = int(rc.mdp.n_folds)
+    bcfg = eval_cfg.behaviour
+    per_fold: dict[str, Any] = {}
+    n_actions = len(ds.action_names)
+    with _bar(total=len(folds), desc="prepare: behaviour index (folds)", disable=not rc.progress) as bar:
+        for k in folds:
+            with stage(timings, "behaviour policy"):
+                fold = collect_fold(ds, k, mdp=rc.mdp, n_folds=n_folds, policy=rc.policy)
+                train = fold.train
+                n_train = int(train.batch_size[0])
+                if n_train >= int(bcfg.exact_threshold):
+                    fit_behaviour(cache, train, fold.test, n_actions, eval_cfg, dataset_hash=ds.meta.get("config_hash", ""),
+                                  fold=k)
+                    status = "cached"
+                else:
+                    status = "exact search (nothing to cache)"
+            per_fold[str(k)] = {"test_session": fold.test_session, "n_train": n_train, "behaviour_index": status}
+            bar.update(1)
+    record = {"prepared_at": time.time(), "cache_dir": str(cache.root), "corpus": corpus_info,
+              "dataset": _dataset_summary(ds), "folds": per_fold, "timings": dict(timings), "versions": versions,
+              "overrides": list(overrides) if overrides is not None else None}
+    write_json_atomic(Path(run_dir) / PREPARED_FILE, record)
+    log.info("prepare_only: caches ready in %s (%d fold(s)); no training, no results", cache.root, len(folds))
+    return record
 
 
 def fold_config_hash(rc: RunConfig, algo_cfg: Any, fold: int, *, dataset_hash: str, ground_truth: bool) -> str:
@@ -494,4 +552,5 @@ def _cues(dialog: Any, speaker_index: int, t_end: float) -> list[float]:
     return []
 
 
-__all__ = ["run_experiment", "JobExists", "guard_run_dir", "load_corpus", "build_tuples", "DONE_FILE"]
+__all__ = ["run_experiment", "prepare_caches", "JobExists", "guard_run_dir", "load_corpus", "build_tuples", "DONE_FILE",
+           "PREPARED_FILE"]

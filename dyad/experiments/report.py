@@ -9,7 +9,7 @@ Layout of a run directory after :func:`write_report`::
     tables/*.csv            each table of report.md as CSV
     figures/*.png           bellman_residual_vs_epoch, <action>_durations, timeline
     config.yaml             the resolved config of the job
-    versions.json           dyad version, git commit, Python and package versions
+    versions.json           dyad version, git commit (at job start), Python and package versions
 
 Examples:
     >>> write_report(results, Path("outputs/run"), config=cfg)   # doctest: +SKIP
@@ -292,7 +292,8 @@ def write_report(results: RunResults, run_dir: str | Path, *, config: Any = None
         from omegaconf import OmegaConf
 
         write_text_atomic(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(to_plain(config))))
-    write_json_atomic(run_dir / "versions.json", versions())
+    # the versions recorded at job start (the code that computed the numbers), else now's
+    write_json_atomic(run_dir / "versions.json", results.meta.get("versions") or {**versions(), "recorded": "at report time"})
     report = run_dir / "report.md"
     write_text_atomic(report, render_markdown(results, title=title, figure_paths=rel, config_summary=config_summary))
     return report

@@ -36,6 +36,12 @@ CHECKPOINT_DIR = "checkpoints"
 HYDRA_DIR = ".hydra"
 #: The files Hydra writes into ``.hydra/`` before the job runs.
 HYDRA_FILES = ("config.yaml", "hydra.yaml", "overrides.yaml")
+#: What the report stage writes (``dyad.experiments.report.write_report``); ``results.json`` is
+#: what ``dyad report`` aggregates. They exist only for a finished job: removed before a rerun.
+REPORT_OUTPUTS = ("results.json", "report.md", "metrics.csv", "history.csv", "config.yaml", "versions.json",
+                  "tables", "figures")
+#: Written by ``prepare_only=true`` (the caches it built); never a finished job.
+PREPARED_FILE = "PREPARED.json"
 
 
 class JobExists(RuntimeError):
@@ -54,8 +60,32 @@ def read_done(run_dir: Path) -> dict[str, Any]:
         return {}
 
 
+def remove_report_outputs(run_dir: Path) -> list[str]:
+    """Remove what the report stage wrote (:data:`REPORT_OUTPUTS`); returns the names removed."""
+    removed = []
+    for name in REPORT_OUTPUTS:
+        p = Path(run_dir) / name
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        elif p.exists():
+            p.unlink()
+        else:
+            continue
+        removed.append(name)
+    return removed
+
+
 def guard_run_dir(run_dir: Path, overwrite: bool) -> None:
     """Refuse to overwrite a finished job; with ``overwrite`` clear its previous results.
+
+    - A finished job (``DONE.json``) without ``overwrite``: :class:`JobExists`, nothing changed.
+    - With ``overwrite``: its folds, checkpoints, ``DONE.json`` and every report output
+      (``results.json``, ``report.md``, ``metrics.csv``, ``tables/``, ``figures/``, ...) are
+      removed before the rerun starts, so a rerun that crashes leaves nothing that looks
+      finished or that ``dyad report`` would aggregate.
+    - An unfinished job (no ``DONE.json``) resumes: its finished folds are kept, but a report
+      left by a crash between the report and ``DONE.json`` (``results.json`` present) is
+      removed (the report is rewritten from the folds at the end).
 
     Raises:
         JobExists: ``run_dir`` holds ``DONE.json`` and ``overwrite`` is false (nothing is
@@ -70,9 +100,15 @@ def guard_run_dir(run_dir: Path, overwrite: bool) -> None:
                 "Pass overwrite=true to rerun it there, or choose another hydra.run.dir."
             )
         log.warning("overwrite=true: removing the previous results in %s", run_dir)
+        done.unlink()  # first: from here on the directory is not a finished job
         for name in (FOLDS_DIR, CHECKPOINT_DIR):
             shutil.rmtree(run_dir / name, ignore_errors=True)
-        done.unlink()
+        remove_report_outputs(run_dir)
+    elif (run_dir / "results.json").is_file():  # a dyad job's report without DONE.json
+        stale = remove_report_outputs(run_dir)
+        if stale:
+            log.warning("%s: removed the report of an unfinished run (%s); it is rewritten at the end",
+                        run_dir, ", ".join(stale))
 
 
 def restore_hydra_files(run_dir: Path) -> list[str]:
@@ -121,5 +157,5 @@ def job_overrides(run_dir: Path) -> list[str] | None:
     return None
 
 
-__all__ = ["DONE_FILE", "FOLDS_DIR", "CHECKPOINT_DIR", "JobExists", "guard_run_dir", "refuse_rerun",
+__all__ = ["DONE_FILE", "FOLDS_DIR", "CHECKPOINT_DIR", "PREPARED_FILE", "REPORT_OUTPUTS", "remove_report_outputs", "JobExists", "guard_run_dir", "refuse_rerun",
            "restore_hydra_files", "done_record", "job_overrides", "is_finished", "read_done"]

@@ -31,11 +31,10 @@ def options(group: str) -> list[str]:
 
 
 def overrides_for(combo: dict[str, str]) -> list[str]:
+    """The combination's overrides, every group kept (none is dropped to make it compose)."""
     ov = [f"{g}={o}" for g, o in combo.items()]
     if combo["corpus"] in ("iemocap", "generic"):
-        ov.append("corpus.root=/data/corpus")  # required (???) for recorded corpora
-        if combo["experiment"] in ("smoke", "quick"):
-            ov = [o for o in ov if not o.startswith("experiment=")]  # they size the simulated corpus
+        ov.append(f"corpus.root={CONF}")  # required (???) for recorded corpora; must exist (checked)
     return [o for o in ov if o != "experiment=none"]
 
 
@@ -75,6 +74,8 @@ def _check(cfg, combo) -> RunConfig:
     expected_reader = "simulated" if combo["corpus"].startswith("simulated") else combo["corpus"]
     assert cfg.corpus.reader == expected_reader
     assert set(rc.baselines) == {"nfq", "dqn"}
+    if combo["experiment"] != "none":
+        assert rc.name == combo["experiment"], (combo, rc.name)  # the experiment was applied, not dropped
     return rc
 
 
