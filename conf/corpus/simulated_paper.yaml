@@ -65,6 +65,7 @@ laugh:
   pitch_decline: 0.2
   level: 0.1
   breathiness: 0.5
+  duration_sampling: frame
 backchannels:
   p_laugh_at_cue: 0.1
   laugh_delay_max_s: 0.8

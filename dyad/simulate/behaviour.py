@@ -101,6 +101,7 @@ class BehaviourPolicy:
         self.durations = LaughDurations(cfg.laugh)
         b = cfg.backchannels
         self._delay = b.laugh_delay_max_s / hop
+        self._frame_keyed = cfg.laugh.duration_sampling == "frame"
 
     @staticmethod
     def laugh_quantile(offset: float, stride: int, slot: int, k: int) -> float:
@@ -155,7 +156,12 @@ class BehaviourPolicy:
             elif not s.in_turn:
                 start = u[U["rand_laugh"]] < b.random_laugh_rate_hz * rate * hop
             if start:
-                s.b_start0, s.b_end0 = t, t + self.laugh_frames(self.laugh_quantile(*m.laugh_order[0 if s is m.sp[0] else 1], s.n_laughs))
+                if self._frame_keyed:
+                    # the onset frame's own draw: same frame, same duration in every rollout
+                    q = u[U["laugh_dur"]]
+                else:
+                    q = self.laugh_quantile(*m.laugh_order[0 if s is m.sp[0] else 1], s.n_laughs)
+                s.b_start0, s.b_end0 = t, t + self.laugh_frames(q)
                 s.n_laughs += 1
         # nod / smile / shake while listening
         if listening:

@@ -152,6 +152,14 @@ class LaughConfig:
         pitch_decline: relative f0 fall over the first second of a laugh.
         level: peak linear amplitude of the laugh source.
         breathiness: noise amplitude of laugh bursts relative to ``level``.
+        duration_sampling: how the behaviour policy draws a laugh's duration quantile.
+            ``"frame"`` (default): the onset frame's own uniform (``laugh_dur`` slot of the
+            speaker's CONTROL stream), a pure function of (seed, dialog, speaker, frame), so
+            common random numbers hold for durations too: a laugh starting at the same frame
+            of two rollouts lasts the same, whatever the agent did before. ``"stratified"``:
+            the speaker's ``k``-th laugh takes the ``k``-th point of a corpus-wide golden-ratio
+            sequence (tighter 1 h moments, but ``k`` depends on the agent's past actions, so
+            two rollouts can give a laugh at the same frame different durations).
     """
 
     duration_mean_s: float = 0.95
@@ -164,6 +172,11 @@ class LaughConfig:
     pitch_decline: float = 0.2
     level: float = 0.1
     breathiness: float = 0.5
+    duration_sampling: str = "frame"
+
+    def __post_init__(self) -> None:
+        if self.duration_sampling not in ("frame", "stratified"):
+            raise ValueError(f"laugh.duration_sampling must be 'frame' or 'stratified', got {self.duration_sampling!r}")
 
 
 @dataclass

@@ -35,6 +35,12 @@ from dyad.simulate.config import BACKCHANNEL_TYPES, SimConfig, sim_config_from
 from dyad.simulate.model import DyadModel, frame_time
 from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
 from dyad.simulate.synthesis import Synthesizer
+
+_LATENT_ONLY = (
+    "{rec}: the recording is latent-only (recorded with audio=False): its checkpoints hold no "
+    "synthesis state, so audio rendered from them would be wrong; build the partner with "
+    "audio=False, or record the dialog with audio (record_dialog(..., audio=True) or the corpus writer)"
+)
 from dyad.timebase import n_frames as _n_frames
 
 __all__ = ["InteractivePartner", "SimStep"]
@@ -83,7 +89,9 @@ class InteractivePartner:
             ``("none", "laugh")`` or ``("none", "laugh", "nod", "smile")``.
         audio: render audio and head motion (``False`` is faster, for event-level rollouts).
         recording: an existing recording of this dialog (``from_dialog`` passes it); ``None``
-            computes it lazily on the first ``restore`` / ``recorded_actions``.
+            computes it lazily on the first ``restore`` / ``recorded_actions``. With
+            ``audio=True`` it must have been recorded with audio (a latent-only recording
+            raises ``ValueError``: its checkpoints hold no synthesis state).
 
     Examples:
         >>> p = InteractivePartner(seed=1, dialog_index=4, duration_s=20.0, audio=False)
@@ -119,6 +127,8 @@ class InteractivePartner:
         self.model = DyadModel(self.cfg, self.seed, self.dialog_index, self.session_index, self.action_names,
                                controls=self.audio)
         self.synth = Synthesizer(self.cfg, self.model.traits, self.seed, self.dialog_index)
+        if self.audio and recording is not None and not recording.has_controls:
+            raise ValueError(_LATENT_ONLY.format(rec=recording.dialog_id or f"dialog {recording.dialog_index}"))
         self._recording = recording
         self._name_index = {n: k for k, n in enumerate(self.action_names)}
         #: (action index, state field telling whether that backchannel is on)
@@ -194,11 +204,14 @@ class InteractivePartner:
         the history (events and turns completed before ``frame``) is the recording's.
 
         Raises:
-            ValueError: ``frame`` is outside ``[0, n_frames]``.
+            ValueError: ``frame`` is outside ``[0, n_frames]``, or the partner renders audio
+                and the recording is latent-only (``Recording.has_controls`` false).
         """
         if not 0 <= frame <= self.n_frames:
             raise ValueError(f"restore: frame {frame} outside the recording [0, {self.n_frames}]")
         rec = self.recording
+        if self.audio and not rec.has_controls:
+            raise ValueError(_LATENT_ONLY.format(rec=rec.dialog_id or f"dialog {rec.dialog_index}"))
         k = int(np.searchsorted(rec.checkpoint_frames, frame, side="right")) - 1
         f0 = int(rec.checkpoint_frames[k])
         self.model.load_state(rec.states[k])

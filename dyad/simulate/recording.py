@@ -53,6 +53,11 @@ class Recording:
         events: int64 (m, 4) rows ``speaker, type code, start frame, end frame`` (end exclusive).
         turns: int64 (n, 5) rows ``speaker, start frame, end frame, laughable, question``.
         engagement: float32 (n_frames, 2) latent engagement after each frame.
+        has_controls: the states and carries include the synthesis state (the dialog was
+            recorded with audio). ``False`` for a latent-only recording
+            (``record_dialog(audio=False)``): its checkpoints restore events and engagement
+            exactly, but their syllable plan, f0, head angles and synthesis carries are stale,
+            so audio cannot be rendered from them (``InteractivePartner`` refuses).
     """
 
     cfg: SimConfig
@@ -67,6 +72,7 @@ class Recording:
     events: np.ndarray
     turns: np.ndarray
     engagement: np.ndarray
+    has_controls: bool = True
 
     @property
     def hop(self) -> float:
@@ -118,6 +124,7 @@ class Recording:
             "format_version": FORMAT_VERSION, "config": asdict(self.cfg), "seed": self.seed,
             "dialog_index": self.dialog_index, "session_index": self.session_index,
             "dialog_id": self.dialog_id, "n_frames": self.n_frames, "event_types": list(EVENT_TYPES),
+            "has_controls": bool(self.has_controls),
         }
         arrays = {
             "meta": np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8),
@@ -154,7 +161,8 @@ class Recording:
         return cls(
             cfg=sim_config_from(meta["config"]), seed=int(meta["seed"]), dialog_index=int(meta["dialog_index"]),
             session_index=int(meta["session_index"]), dialog_id=str(meta["dialog_id"]), n_frames=int(meta["n_frames"]),
-            **arrays,
+            # files written before the field existed came from the corpus writer (with audio)
+            has_controls=bool(meta.get("has_controls", True)), **arrays,
         )
 
 
@@ -244,5 +252,6 @@ def record_dialog(
         cfg=cfg, seed=int(seed), dialog_index=int(dialog_index), session_index=int(session_index),
         dialog_id=dialog_id, n_frames=T, checkpoint_frames=np.array(ck_frames, dtype=np.int64),
         states=np.stack(states), carries=np.stack(carries), events=ev, turns=tu, engagement=engagement,
+        has_controls=bool(audio),
     )
     return rec, out_audio, out_head

@@ -273,3 +273,71 @@ def test_speaker_baselines_are_stratified_across_the_corpus() -> None:
     indep = [spread(SimConfig(engagement={"stratified_baselines": False}), s) for s in range(20)]
     assert max(m for m, _ in strat) < 0.02 and max(g for _, g in strat) < 0.25 * span
     assert np.mean([m for m, _ in indep]) > 2 * np.mean([m for m, _ in strat])
+
+
+def _partner_laughs(cfg: SimConfig, dialog: int, agent_laughs: bool, n_frames: int):
+    """Speaker 1's laughs ``{onset: (duration frames, laughs before)}`` while speaker 0 is the
+    agent: it never laughs, or laughs for 1 s at each of speaker 1's cue windows."""
+    from dyad.simulate.model import DyadModel
+
+    m = DyadModel(cfg, cfg.seed, dialog, dialog // cfg.dialogs_per_session, controls=False)
+    pre = int(round(cfg.engagement.cue_pre_s / cfg.hop_s))
+    laughs, count, start = {}, 0, -1
+    for t in range(n_frames):
+        p = m.sp[1]
+        a = 1 if agent_laughs and p.in_turn and p.laughable and p.turn_end - pre <= t < p.turn_end - pre + 40 else 0
+        out = m.step((a, -1))
+        for i, ev in out.started:
+            if i == 1 and ev.type == "laugh":
+                start = t
+        for i, ev in out.ended:
+            if i == 1 and ev.type == "laugh":
+                laughs[start] = (t - start, count)
+                count += 1
+    return laughs
+
+
+@pytest.mark.parametrize("sampling", ["frame", "stratified"])
+def test_common_random_numbers_hold_for_laugh_durations(sampling: str) -> None:
+    """The agent's timed laughs earn shared laughs from the partner, so the partner's laugh count
+    differs between the two rollouts. With frame-keyed durations (the default) every later
+    partner laugh starting at the same frame lasts the same; the count-indexed stratified
+    scheme (the old default) breaks this, which shows the check can fail."""
+    cfg = SimConfig()
+    cfg = dataclasses.replace(cfg, laugh=dataclasses.replace(cfg.laugh, duration_sampling=sampling))
+    n = cfg.frames_per_dialog
+    shifted = same = differ = 0
+    for d in range(4):
+        a = _partner_laughs(cfg, d, False, n)
+        b = _partner_laughs(cfg, d, True, n)
+        for onset in sorted(set(a) & set(b)):
+            if a[onset][1] != b[onset][1]:  # the partner's count diverged before this laugh
+                shifted += 1
+                same += a[onset][0] == b[onset][0]
+                differ += a[onset][0] != b[onset][0]
+    assert shifted >= 3
+    if sampling == "frame":
+        assert differ == 0 and same == shifted
+    else:
+        assert differ > 0
+
+
+def test_latent_only_recording_is_marked_and_refuses_audio(tmp_path) -> None:
+    """A latent-only recording has no synthesis state: rendering audio from it raises, naming the
+    problem; the mark survives save/load; an audio recording and a latent-only partner still work."""
+    cfg = SimConfig(minutes=0.2)
+    latent = record_dialog(cfg, 0, 0, 0, audio=False)[0]
+    full, audio, _ = record_dialog(cfg, 0, 0, 0, audio=True)
+    assert latent.has_controls is False and full.has_controls is True
+    back = type(latent).load(latent.save(tmp_path / "latent.npz"))
+    assert back.has_controls is False
+    assert type(full).load(full.save(tmp_path / "full.npz")).has_controls is True
+    with pytest.raises(ValueError, match="latent-only"):
+        InteractivePartner(cfg, 0, 0, recording=back, audio=True)
+    p = InteractivePartner(cfg, 0, 0, recording=back, audio=False)
+    p.restore(100)
+    assert p.frame == 100
+    q = InteractivePartner(cfg, 0, 0, recording=full, audio=True)
+    q.restore(100)
+    spf = cfg.samples_per_frame
+    assert np.array_equal(q.step((-1, -1)).audio, audio[:, 100 * spf : 101 * spf])
