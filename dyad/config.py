@@ -111,12 +111,24 @@ def bind_light_modules() -> None:
 
 
 def _optional_schema(module: str, name: str) -> Any:
-    """Import a stage's config dataclass (light: see :func:`light_import`); ``None`` while
-    that stage is not installed."""
+    """Import a stage's config dataclass (light: see :func:`light_import`).
+
+    ``None`` only while that stage's package is not installed at all (the group is then
+    untyped). A stage that is installed but whose config module fails to import, or lacks
+    the class, raises: silently untyping a group would let every typo in it through.
+    """
     try:
-        return getattr(light_import(module), name)
-    except (ModuleNotFoundError, AttributeError):
-        return None
+        mod = light_import(module)
+    except ModuleNotFoundError as exc:
+        package = module.rpartition(".")[0]  # the stage: "dyad.features", "algorithms"
+        if exc.name is not None and (exc.name == package or package.startswith(exc.name + ".")):
+            return None  # the stage itself is absent
+        raise
+    try:
+        return getattr(mod, name)
+    except AttributeError as exc:
+        raise ImportError(f"{module} has no config class {name!r}: the {module.rsplit('.', 1)[0]} stage's schema "
+                          "cannot be bound (dyad.config)") from exc
 
 
 FeatureConfig = _optional_schema("dyad.features.config", "FeatureConfig")
@@ -352,6 +364,14 @@ def check_job_settings(rc: RunConfig) -> None:
         raise ConfigError(f"torch_threads={rc.torch_threads}: must be >= 1 (or null for torch's default)")
     if rc.seed < 0:
         raise ConfigError(f"seed={rc.seed}: must be >= 0")
+    mdp = rc.mdp
+    if not isinstance(mdp, dict) and hasattr(mdp, "view"):
+        # mdp.view / view_key against the policy's groups (light: no torch), before the dataset
+        check_policy_view = getattr(light_import("dyad.mdp.config"), "check_policy_view")
+        try:
+            check_policy_view(mdp.view, getattr(mdp, "view_key", None), rc.policy)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
     corpus = rc.corpus
     check_corpus_root(corpus)
     if corpus is not None and corpus.get("reader") == "simulated" and corpus.get("sessions") is not None:

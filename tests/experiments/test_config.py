@@ -189,3 +189,70 @@ def test_launcher_presets_compose(hydra_ctx, launcher, target, fields):
     if launcher in ("submitit", "slurm"):
         over = compose("run", overrides=[f"hydra/launcher={launcher}", "hydra.launcher.partition=cpu"], return_hydra_config=True)
         assert over.hydra.launcher.partition == "cpu"
+
+
+def test_every_stage_schema_is_bound():
+    """No group is silently untyped: every stage's dataclass was imported (not the None fallback)."""
+    from dyad import config as c
+
+    assert all(schema is not None for schema in c.GROUP_SCHEMAS.values()), \
+        [g for g, schema in c.GROUP_SCHEMAS.items() if schema is None]
+    assert set(c.GROUP_SCHEMAS) == {"features", "reward", "action_space", "mdp", "algorithm", "policy", "eval"}
+    assert {"generic", "iemocap", "simulated"} <= set(c.CORPUS_SCHEMAS)
+    assert all(isinstance(schema, type) for schema in c.CORPUS_SCHEMAS.values())
+    rc = RunConfig(corpus={})
+    for group, schema in c.GROUP_SCHEMAS.items():
+        assert isinstance(getattr(rc, group), schema), group  # the field defaults to the typed schema, not a dict
+
+
+def test_schema_fallback_only_for_an_absent_stage():
+    from dyad.config import _optional_schema
+
+    assert _optional_schema("no_such_stage_pkg.config", "X") is None  # the stage is not installed
+    with pytest.raises(ImportError, match="NoSuchConfig"):
+        _optional_schema("dyad.features.config", "NoSuchConfig")  # installed, class missing: loud
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("features.hop_ss=0.01", "hop_ss"),          # unknown key of the features group
+    ("features.n_mfcc=many", "features.n_mfcc"),  # wrong type
+    ("reward.window_ss=15", "window_ss"),
+    ("reward.window_s=long", "reward.window_s"),
+    ("mdp.n_foldz=5", "n_foldz"),
+    ("mdp.n_folds=five", "mdp.n_folds"),
+])
+def test_bad_stage_keys_rejected_at_compose(hydra_ctx, override, needle):
+    with pytest.raises(ConfigCompositionException) as exc:
+        compose("run", overrides=[override])
+    assert needle in str(exc.value) + " " + str(exc.value.__cause__)
+
+
+@pytest.mark.parametrize("overrides, needle", [
+    (["corpus=iemocap"], "corpus.root is not set"),
+    (["corpus=generic"], "corpus.root is not set"),
+    (["corpus=iemocap", "corpus.root=/nonexistent/IEMOCAP_full_release"], "/nonexistent/IEMOCAP_full_release: no such directory"),
+    (["corpus=generic", f"corpus.root={Path(__file__)}"], "is a file"),
+    (["corpus=iemocap", "experiment=smoke"], "corpus.root is not set"),   # composes; the root is what is missing
+    (["mdp.view=role"], "policy.kind=asymmetric"),                        # view vs policy, before the dataset
+    (["mdp.view=speaker", "policy=asymmetric"], "group_key"),
+])
+def test_recorded_corpus_and_view_checked_before_any_work(hydra_ctx, overrides, needle):
+    cfg = compose("run", overrides=overrides)
+    with pytest.raises(ConfigError) as exc:
+        to_run_config(cfg)
+    assert needle in str(exc.value)
+
+
+def test_smoke_and_quick_compose_with_recorded_corpora(hydra_ctx, tmp_path):
+    for experiment in ("smoke", "quick"):
+        for corpus in ("iemocap", "generic"):
+            rc = to_run_config(compose("run", overrides=[f"experiment={experiment}", f"corpus={corpus}", f"corpus.root={tmp_path}"]))
+            assert rc.name == experiment and rc.corpus.reader == corpus
+            assert rc.algorithm.epochs == (2 if experiment == "smoke" else 5)
+        sim = to_run_config(compose("run", overrides=[f"experiment={experiment}"]))
+        assert sim.corpus.sessions == 5 and sim.corpus.dialogs_per_session == 1  # the simulated sizing still applies
+
+
+def test_view_key_trains_one_role(hydra_ctx):
+    rc = to_run_config(compose("run", overrides=["mdp.view=role", "mdp.view_key=F", "policy=asymmetric"]))
+    assert rc.mdp.view_key == "F" and rc.policy.kind == "asymmetric"
