@@ -304,3 +304,89 @@ def test_behaviour_index_built_under_the_cache_lock(tmp_path, monkeypatch):
     exact = dataclasses.replace(cached, behaviour=dataclasses.replace(cached.behaviour, exact_threshold=1000))
     assert fit_behaviour(cache, train, train, 2, exact, dataset_hash="d", fold=1) == "ctx"
     assert held == [False]  # exact search: nothing cached, no lock held
+
+
+def test_corpus_error_is_one_readable_line(tmp_path):
+    """A CorpusError raised while reading (an empty folder given as a generic corpus): one line
+    on stderr naming the folder and what was expected, exit 4, no traceback, no results."""
+    root = tmp_path / "not_a_corpus"
+    root.mkdir()
+    proc = dyad("run", "corpus=generic", f"corpus.root={root}", "progress=false", f"hydra.run.dir={tmp_path / 'r'}",
+                f"cache_dir={tmp_path / 'cache'}", cwd=tmp_path, timeout=120)
+    assert proc.returncode == 4, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("dyad run:")]
+    assert len(lines) == 1 and "CorpusError" in lines[0] and str(root) in lines[0] and "speakers.tsv" in lines[0], lines
+    assert not (tmp_path / "r" / "results.json").exists()
+
+
+def test_input_errors_are_dyads_own_only():
+    from dyad.apps.run import is_input_error, one_line
+    from dyad.corpus.errors import CorpusError, ParseError
+    from dyad.mdp.tuples import MdpError
+
+    assert is_input_error(ParseError("turns.tsv", 3, "4 columns", "a\tb")) and is_input_error(MdpError("dialog d1: x"))
+    assert not is_input_error(ValueError("a bug")) and not is_input_error(KeyError("k"))
+    assert one_line(CorpusError("a.wav:\n  truncated\n")) == "CorpusError: a.wav: truncated"
+
+
+@pytest.mark.parametrize("done", [True, False])
+def test_overwrite_moves_away_every_report_output(tmp_path, done):
+    """overwrite=true (or an unfinished rerun) leaves nothing `dyad report` would aggregate."""
+    from dyad.experiments.report import write_report
+    from dyad.experiments.report_cli import find_jobs
+    from dyad.experiments.rundir import REPORT_OUTPUTS
+    from tests.experiments.conftest import make_results
+
+    run = tmp_path / "run"
+    write_report(make_results(), run, config={"seed": 0})
+    (run / "folds").mkdir()
+    if done:
+        (run / DONE_FILE).write_text("{}")
+    assert find_jobs(tmp_path) and all((run / n).exists() for n in REPORT_OUTPUTS)
+    guard_run_dir(run, overwrite=True)
+    assert not find_jobs(tmp_path)
+    left = [n for n in REPORT_OUTPUTS if (run / n).exists()]
+    assert left == [] and not (run / DONE_FILE).exists()
+    assert (run / "folds").exists() != done  # an unfinished job keeps its folds (resume), a finished one does not
+
+
+def test_versions_are_the_job_starts(tmp_path, fake_results):
+    """versions.json holds the versions recorded when the job started (results.meta), not the
+    report time's (a long job may outlive commits; `dyad report` rewrites keep them)."""
+    from dyad.experiments.report import versions, write_report
+
+    fake_results.meta["versions"] = {**versions(), "git_commit": "0" * 40}
+    write_report(fake_results, tmp_path)
+    assert json.loads((tmp_path / "versions.json").read_text())["git_commit"] == "0" * 40
+    del fake_results.meta["versions"]
+    write_report(fake_results, tmp_path)
+    assert json.loads((tmp_path / "versions.json").read_text())["recorded"] == "at report time"
+
+
+@pytest.mark.slow
+def test_prepare_only_builds_the_caches_and_no_results(tmp_path):
+    """prepare_only=true: corpus, features, dataset, behaviour indexes in the cache; PREPARED.json;
+    no results, no DONE.json; a later run with the same cache builds nothing again."""
+    from dyad.experiments.rundir import PREPARED_FILE
+
+    cache, run = tmp_path / "cache", tmp_path / "prep"
+    # exact_threshold=1000: the smoke folds' ~14 k training states get a cached pynndescent index
+    common = ("experiment=smoke", "eval.behaviour.exact_threshold=1000", f"cache_dir={cache}")
+    proc = dyad("run", *common, "prepare_only=true", "folds=[0,1]", f"hydra.run.dir={run}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    rec = json.loads((run / PREPARED_FILE).read_text())
+    assert set(rec["folds"]) == {"0", "1"} and all(f["behaviour_index"] == "cached" for f in rec["folds"].values())
+    assert rec["dataset"]["n_tuples"] > 0 and rec["versions"]["packages"]["torch"]
+    for name in ("results.json", "report.md", "metrics.csv", DONE_FILE, "versions.json"):
+        assert not (run / name).exists(), name
+    assert not (run / "folds").exists() and not (run / "checkpoints").exists()
+    built = {p.relative_to(cache) for p in cache.rglob("*") if p.is_file() and not p.name.endswith(".lock")}
+    assert any(str(p).startswith("behaviour_index") for p in built) and any(str(p).startswith("datasets") for p in built)
+    # the real run of fold 0 reuses them: no new file in the dataset, feature or index caches
+    proc = dyad("run", *common, "folds=[0]", "train_baselines=false", "ground_truth_folds=[]",
+                f"hydra.run.dir={tmp_path / 'real'}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    after = {p.relative_to(cache) for p in cache.rglob("*") if p.is_file() and not p.name.endswith(".lock")}
+    new = {p for p in after - built if str(p).split("/")[0] in ("datasets", "features", "behaviour_index", "corpus")}
+    assert not new, sorted(map(str, new))[:10]
