@@ -69,12 +69,13 @@ STATE_FIELDS: tuple[str, ...] = (
     "b_start0", "b_start1", "b_start2", "b_start3", "b_end0", "b_end1", "b_end2", "b_end3",
     "a_start0", "a_start1", "a_start2", "a_start3",
     "g_start", "g_end", "pending_gaze", "away_yaw", "yaw", "pitch", "roll", "last_f0", "last_vowel", "n_turns",
-    "prev_cue_frame", "prev_cue_used", "n_laughs",
+    "prev_cue_frame", "prev_cue_used", "n_laughs", "last_laugh_start",
 )
 
-#: Fields of the first state format (before the previous cue and the laugh count were kept);
-#: ``load_state`` still reads it.
-_V1_FIELDS = len(STATE_FIELDS) - 3
+#: Fields of the first state format (before the previous cue and the laugh count were kept)
+#: and of the second (before the last laugh onset was kept); ``load_state`` reads both.
+_V1_FIELDS = len(STATE_FIELDS) - 4
+_V2_FIELDS = len(STATE_FIELDS) - 1
 
 
 @dataclass(frozen=True)
@@ -143,6 +144,7 @@ class SpeakerState:
         self.last_vowel = 0
         self.n_turns = 0
         self.n_laughs = 0
+        self.last_laugh_start = -(10**9)
 
     def to_list(self) -> list[float]:
         return [float(getattr(self, n)) for n in STATE_FIELDS]
@@ -150,6 +152,8 @@ class SpeakerState:
     def load(self, values: Sequence[float]) -> None:
         if len(values) == _V1_FIELDS:  # first format: no previous cue was kept
             self.prev_cue_frame, self.prev_cue_used, self.n_laughs = -(10**9), 1, 0
+        if len(values) in (_V1_FIELDS, _V2_FIELDS):  # no last laugh onset was kept
+            self.last_laugh_start = -(10**9)
         for n, v in zip(STATE_FIELDS, values):
             fv = float(v)
             setattr(self, n, int(fv) if (n not in _FLOAT_FIELDS) else fv)
@@ -297,6 +301,9 @@ class DyadModel:
         self._cue_pre, self._cue_post = f(e.cue_pre_s), f(e.cue_post_s)
         self._long = f(e.long_laugh_s)
         self._shared_delay = e.shared_laugh_delay_max_s / hop
+        #: a laugh starting at most this many frames after the partner's laugh onset laughs
+        #: along (the latest frame a shared-laugh reply can start: ``t + 1 + int(u * delay)``)
+        self._along = 1 + int(math.ceil(self._shared_delay))
         self._return_delay = e.return_gaze_delay_max_s / hop
         self._decay = hop / e.tau_s
         self._diff = e.noise_std * math.sqrt(hop)
@@ -327,8 +334,8 @@ class DyadModel:
 
     def load_state(self, vec: np.ndarray) -> None:
         n = len(STATE_FIELDS)
-        if len(vec) == 1 + 2 * _V1_FIELDS:
-            n = _V1_FIELDS  # a state of the first format (no previous cue): still readable
+        if len(vec) in (1 + 2 * _V1_FIELDS, 1 + 2 * _V2_FIELDS):
+            n = (len(vec) - 1) // 2  # a state of an earlier format: still readable
         elif len(vec) != 1 + 2 * n:
             raise ValueError(f"state vector has {len(vec)} values, expected {1 + 2 * n}")
         self.t = int(vec[0])
@@ -392,9 +399,18 @@ class DyadModel:
             if not s.in_turn and s.onset >= 0 and t >= s.onset:
                 self._start_turn(i, t, u[i], out)
 
-        # 3. backchannels: behaviour proposals, the agent's override, engagement response
+        # 3. backchannels: behaviour proposals, the agent's override, engagement response.
+        # Whether a laugh outside every cue window is mistimed is decided after both speakers'
+        # backchannels, so two laughs starting in the same frame are treated alike (speaker 0
+        # is processed first and would otherwise not see speaker 1's laugh).
+        self._lone_laughs: list[int] = []
         for i in (0, 1):
             self._backchannels(i, t, u, int(actions[i]), ended_turn[1 - i], out)
+        for i in self._lone_laughs:
+            p = sp[1 - i]
+            # laughing along: the partner is laughing, or started within the reply window
+            if p.a_start0 < 0 and t - p.last_laugh_start > self._along:
+                p.e = p.e - cfg.engagement.mistimed_laugh_loss * p.e
 
         # 4. plan who speaks next, plan_lead before a turn ends
         for i in (0, 1):
@@ -493,6 +509,8 @@ class DyadModel:
             a_start = getattr(s, a_name)
             if active and a_start < 0:
                 setattr(s, a_name, t)
+                if k == LAUGH:
+                    s.last_laugh_start = t
                 out.started.append((i, Event(BACKCHANNEL_TYPES[k], frame_time(t, hop), frame_time(t, hop), "simulator", 0.0)))
                 self._respond(i, k, t, s, p, uu[1 - i])
             elif not active and a_start >= 0:
@@ -527,10 +545,11 @@ class DyadModel:
                     p.pending_laugh = t + 1 + int(up[U["shared_delay"]] * self._shared_delay)
                 if up[U["return_gaze"]] < min(1.0, e.p_return_gaze * rate) and p.g_start < 0 and p.pending_gaze < 0:
                     p.pending_gaze = t + 1 + int(up[U["return_delay"]] * self._return_delay)
-            elif not (in_prev or in_cur) and p.a_start0 < 0:
+            elif not (in_prev or in_cur):
                 # a laugh outside every cue window is mistimed, unless it joins the partner's
-                # laugh (laughing along, e.g. the reply to one's own timed laugh, is no faux pas)
-                p.e = p.e - e.mistimed_laugh_loss * p.e
+                # laugh (laughing along, e.g. the reply to one's own timed laugh, is no faux
+                # pas): decided in ``step`` once both speakers' laughs of the frame are known
+                self._lone_laughs.append(i)
         elif k in (NOD, SMILE) and p.in_turn:
             p.e = p.e + e.backchannel_gain * (1.0 - p.e)
 

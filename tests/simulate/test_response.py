@@ -195,9 +195,11 @@ def test_higher_engagement_produces_more_connection_events() -> None:
         assert high.get(key, 0) > low.get(key, 0), key
 
 
-def test_state_vectors_of_the_first_format_still_load() -> None:
-    """State files written before the previous cue and the laugh count were kept (3 fields fewer
-    per speaker) still restore; the new fields start as 'no previous cue, no laughs'."""
+@pytest.mark.parametrize("dropped", [4, 1])
+def test_state_vectors_of_earlier_formats_still_load(dropped: int) -> None:
+    """State files of the first format (no previous cue, laugh count, last laugh onset: 4 fields
+    fewer per speaker) and of the second (no last laugh onset: 1 fewer) still restore; the
+    missing fields start as 'no previous cue, no laughs, no recent laugh'."""
     from dyad.simulate.model import STATE_FIELDS, DyadModel
 
     cfg = SimConfig(minutes=0.5)
@@ -206,19 +208,23 @@ def test_state_vectors_of_the_first_format_still_load() -> None:
         m.step((-1, -1))
     v = m.state_vector()
     n = len(STATE_FIELDS)
-    old = np.concatenate([v[:1], v[1 : 1 + n - 3], v[1 + n : 1 + 2 * n - 3]])
+    old = np.concatenate([v[:1], v[1 : 1 + n - dropped], v[1 + n : 1 + 2 * n - dropped]])
     m2 = DyadModel(cfg, 0, 0, 0)
     m2.load_state(old)
-    assert m2.frame == 300 and m2.sp[1].e == m.sp[1].e and m2.sp[0].prev_cue_used == 1 and m2.sp[0].n_laughs == 0
+    assert m2.frame == 300 and m2.sp[1].e == m.sp[1].e and m2.sp[0].last_laugh_start == -(10**9)
+    if dropped == 4:
+        assert m2.sp[0].prev_cue_used == 1 and m2.sp[0].n_laughs == 0
+    else:
+        assert m2.sp[0].n_laughs == m.sp[0].n_laughs
     with pytest.raises(ValueError, match="state vector has"):
-        m2.load_state(v[:-1])
+        m2.load_state(v[:-3])
 
 
 # ---------------------------------------------------------------- laughing along
 def test_laughing_along_is_not_mistimed_but_a_lone_laugh_is() -> None:
     """A laugh that starts while the partner laughs, outside the partner's cue windows, leaves the
-    partner's engagement exactly as no laugh would; one frame after the partner's laugh has ended
-    the same laugh is mistimed (common random numbers: the only difference is the action)."""
+    partner's engagement exactly as no laugh would; once the partner's laugh has ended and its
+    reply window has passed the same laugh is mistimed (common random numbers: the only difference is the action)."""
     cfg = SimConfig(minutes=3.0)
     e = cfg.engagement
     pre, post = int(round(e.cue_pre_s / cfg.hop_s)), int(round(e.cue_post_s / cfg.hop_s))
@@ -235,9 +241,13 @@ def test_laughing_along_is_not_mistimed_but_a_lone_laugh_is() -> None:
                 p = _partner(cfg, rec)
                 agent = 1 - pi
                 along = _run(p, a + 2, agent, [1], 1)[0] - _run(p, a + 2, agent, [0], 1)[0]
-                lone = _run(p, b + 1, agent, [1], 1)[0] - _run(p, b + 1, agent, [0], 1)[0]
+                # past the partner's laugh and its reply window (``shared_laugh_delay_max_s``)
+                late = max(b, a + 1 + int(np.ceil(e.shared_laugh_delay_max_s / cfg.hop_s))) + 1
+                if not outside(late) or _laughs_near(rec, 1 - pi, a - 2, late + 3):
+                    continue
+                lone = _run(p, late, agent, [1], 1)[0] - _run(p, late, agent, [0], 1)[0]
                 assert along == 0.0
-                assert lone < -0.5 * e.mistimed_laugh_loss * _run(p, b + 1, agent, [0], 1)[0]
+                assert lone < -0.5 * e.mistimed_laugh_loss * _run(p, late, agent, [0], 1)[0]
                 return
     raise AssertionError("no partner laugh outside every cue window found in 20 dialogs")
 
@@ -341,3 +351,67 @@ def test_latent_only_recording_is_marked_and_refuses_audio(tmp_path) -> None:
     q.restore(100)
     spf = cfg.samples_per_frame
     assert np.array_equal(q.step((-1, -1)).audio, audio[:, 100 * spf : 101 * spf])
+
+
+def test_reply_to_a_short_timed_laugh_is_laughing_along() -> None:
+    """The agent's timed laugh lasts 2 frames; the partner's shared-laugh reply starts after it has
+    ended (within ``shared_laugh_delay_max_s``). The reply joins the agent's laugh: the agent's
+    engagement is exactly what it is when the partner never replies (``p_shared_laugh`` 0)."""
+    cfg = SimConfig(minutes=3.0)
+    pre, post = int(round(cfg.engagement.cue_pre_s / cfg.hop_s)), int(round(cfg.engagement.cue_post_s / cfg.hop_s))
+    replies = _with(cfg, p_shared_laugh=100.0)  # always replies (probability capped at 1)
+    silent = _with(cfg, p_shared_laugh=0.0)
+    checked = 0
+    for d in range(10):
+        rec = record_dialog(cfg, cfg.seed, d, d // cfg.dialogs_per_session, audio=False)[0]
+        for pi in (0, 1):
+            agent = 1 - pi
+            own = rec.laughable_cues(agent)
+            for c in rec.laughable_cues(pi).tolist():
+                t0 = c - pre + 1
+                if t0 < 400 or c + post + 40 >= rec.n_frames or _laughs_near(rec, agent, t0 - 30, c + post + 2):
+                    continue
+                if _laughs_near(rec, pi, t0 - 30, t0 + 40) or np.any(np.abs(own - t0) < post + 60):
+                    continue
+                runs = {}
+                for name, c2 in (("replies", replies), ("silent", silent)):
+                    p = _partner(c2, rec)
+                    p.restore(t0)
+                    e_agent, reply = [], -1
+                    for k in range(40):
+                        a = [-1, -1]
+                        a[agent] = 1 if k < 2 else 0
+                        o = p.step(a)
+                        e_agent.append(o.engagement[agent])
+                        if reply < 0 and any(i == pi and ev.type == "laugh" for i, ev in o.started):
+                            reply = k
+                    runs[name] = (np.array(e_agent), reply)
+                if not (2 < runs["replies"][1] < 25) or runs["silent"][1] >= 0:
+                    continue  # the reply must start after the agent's 2-frame laugh has ended
+                np.testing.assert_array_equal(runs["replies"][0], runs["silent"][0])
+                checked += 1
+                if checked >= 3:
+                    return
+    raise AssertionError(f"only {checked} timed laughs with a late shared reply found in 10 dialogs")
+
+
+def test_two_laughs_starting_in_the_same_frame_are_treated_alike() -> None:
+    """Both speakers (both agent-controlled) start a laugh in the same quiet frame, outside every
+    cue window: each laughs along with the other, so neither loses engagement, whatever the order
+    the model processes the speakers in; a lone laugh by either costs the other ``mistimed_laugh_loss``."""
+    cfg = SimConfig(minutes=2.0)
+    loss = cfg.engagement.mistimed_laugh_loss
+    p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
+    cues0 = p.recording.laughable_cues(0)
+    t0 = next(t for t in range(_quiet_frame(p), p.n_frames - 300) if not np.any(np.abs(cues0 - t) < 200))
+
+    def after(actions):
+        p.restore(t0)
+        return p.step(list(actions)).engagement
+
+    none, both = after((0, 0)), after((1, 1))
+    only0, only1 = after((1, 0)), after((0, 1))
+    np.testing.assert_array_equal(both, none)
+    # a lone laugh: the partner's engagement drops by the loss (then one frame of mean reversion)
+    assert only0[1] < none[1] * (1 - 0.9 * loss) and only0[0] == none[0]
+    assert only1[0] < none[0] * (1 - 0.9 * loss) and only1[1] == none[1]
