@@ -83,7 +83,12 @@ def main() -> None:
     q = InteractivePartner(short, seed=0, dialog_index=0, audio=False)
     t_step_na = _median_time(lambda: steps(q), args.repeats)
     t_block = _median_time(lambda: record_dialog(short, 0, 0, 0), args.repeats)
-    t_restore = _median_time(lambda: [p.restore(int(f)) for f in np.linspace(1, p.n_frames - 1, 200)], args.repeats) / 200
+    restore_times = []
+    for f in np.linspace(1, p.n_frames - 1, 200):
+        t0 = time.process_time()
+        p.restore(int(f))
+        restore_times.append(time.process_time() - t0)
+    t_restore, t_restore_mean = statistics.median(restore_times), statistics.fmean(restore_times)
 
     print(f"simulator benchmark ({hours:.2f} h of dialog = {hours * 3600 * 40:.0f} frames per speaker, 2 channels at 16 kHz)")
     print(f"  write {hours:.2f} h corpus (generic)  {t_write:8.2f} s   {t_write / hours:6.1f} s per hour   "
@@ -91,7 +96,7 @@ def main() -> None:
     print(f"  dynamics only                 {t_dyn:8.2f} s   {t_dyn / hours:6.1f} s per hour   {3600.0 * hours / t_dyn:7.0f}x real time")
     print(f"  step with audio               {n / t_step:8.0f} steps/s   {n / t_step / 40.0:7.1f}x real time (40 steps/s)")
     print(f"  step without audio            {n / t_step_na:8.0f} steps/s   {n / t_step_na / 40.0:7.1f}x real time")
-    print(f"  restore (median over frames)  {t_restore * 1e3:8.2f} ms")
+    print(f"  restore, 200 frames: median {t_restore * 1e3:6.2f} ms  mean {t_restore_mean * 1e3:6.2f} ms")
     per_frame = t_step * short.frames_per_dialog / n
     print(f"  1 min dialog: block writer {t_block:6.2f} s vs per-frame stepping {per_frame:6.2f} s "
           f"(block rendering {per_frame / t_block:4.1f}x faster)")

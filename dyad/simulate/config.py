@@ -2,8 +2,9 @@
 
 Every rate, window, gain and default of the generative model is a field here; the equations
 that use them are in ``docs/simulator.md``. Rates named ``*_rate_hz`` are hazards in events
-per second at the reference engagement ``engagement.reference`` and scale linearly with the
-speaker's engagement (see :class:`EngagementConfig`).
+per second at the reference engagement ``engagement.reference``; they are multiplied by the
+speaker's engagement factor ``min(max_rate_factor, (e / reference) ** rate_exponent)`` (cubic
+and capped at 4 by default; see :class:`EngagementConfig`), not scaled linearly.
 
 Examples:
     >>> cfg = SimConfig(sessions=2, dialogs_per_session=1, minutes=0.5, seed=7)
@@ -323,6 +324,8 @@ class HeadConfig:
         jitter_deg: white measurement noise added to every sample.
         wearer: who wears the motion-capture markers: ``"alternate"`` (dialog k: speaker
             k mod 2, as IEMOCAP alternates F and M recordings), ``"both"``, ``"0"`` or ``"1"``.
+            ``"both"`` needs the generic layout (the IEMOCAP tree holds one wearer per dialog;
+            the writer refuses it there).
     """
 
     rate_hz: float = 120.0

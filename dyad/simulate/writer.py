@@ -150,13 +150,18 @@ def simulate_corpus(
 
     Raises:
         FileExistsError: ``out`` exists and ``overwrite`` is false.
-        ValueError: unknown layout, or more than 5 sessions for the IEMOCAP layout.
+        ValueError: unknown layout, or more than 5 sessions or ``head.wearer="both"`` for the
+            IEMOCAP layout.
     """
     cfg = sim_config_from(cfg)
     if layout not in LAYOUTS:
         raise ValueError(f"simulate: layout must be one of {list(LAYOUTS)}, got {layout!r}")
     if layout == "iemocap" and cfg.sessions > 5:
         raise ValueError(f"simulate: the IEMOCAP layout has at most 5 sessions (Session1..5), got {cfg.sessions}")
+    if layout == "iemocap" and cfg.head.wearer == "both":
+        # an IEMOCAP dialog has one MOCAP_head file: the tree cannot carry a second wearer
+        raise ValueError("simulate: head.wearer=both is not possible with layout=iemocap (IEMOCAP's "
+                         "MOCAP_head holds one wearer per dialog); use wearer=alternate|0|1, or layout=generic")
     out = Path(out)
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; pass overwrite=True (dyad simulate overwrite=true) to replace it")

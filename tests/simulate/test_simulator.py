@@ -11,6 +11,7 @@ import soundfile as sf
 
 from dyad.corpus import read_corpus
 from dyad.simulate import InteractivePartner, SimConfig, simulate_corpus
+from dyad.simulate.config import sim_config_from
 from dyad.simulate.model import DyadModel, frame_time
 from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
 from dyad.simulate.rng import FrameStream, Stream
@@ -98,6 +99,10 @@ def test_writer_is_atomic_and_refuses_to_overwrite(tmp_path: Path) -> None:
         simulate_corpus(cfg, tmp_path / "d", layout="elan", progress=False)
     with pytest.raises(ValueError, match="at most 5 sessions"):
         simulate_corpus(SimConfig(sessions=6, dialogs_per_session=1, minutes=0.1), tmp_path / "e", layout="iemocap", progress=False)
+    both = sim_config_from({"sessions": 1, "dialogs_per_session": 1, "minutes": 0.1, "head": {"wearer": "both"}})
+    with pytest.raises(ValueError, match="wearer=both is not possible with layout=iemocap"):
+        simulate_corpus(both, tmp_path / "f", layout="iemocap", progress=False)
+    assert not (tmp_path / "f").exists()
 
 
 # ------------------------------------------------------------------ restore and replay
