@@ -209,6 +209,8 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         "name": rc.name, "seed": rc.seed, "action_names": action_names, "ope_horizon": rc.eval.ope.horizon,
         "algorithms": list(algos), "folds": folds, "corpus": corpus_info, "dataset": _dataset_summary(ds),
         "overrides": list(overrides) if overrides is not None else None, "versions": job_versions,
+        # the naturalness KL's bins: the duration histograms are drawn on them
+        "naturalness": {k: getattr(rc.eval.naturalness, k) for k in ("bin_width_s", "max_duration_s")},
     })
     from dyad.experiments.evaluate import (behaviour_metrics, file_ground_truth, file_policy_result, greedy_actions,
                                            human_durations)

@@ -135,3 +135,71 @@ def test_estimator_table_has_no_bias_without_matched_windows(fake_results):
             del f.metrics[key]
     _, erows = estimator_table(fake_results, ("step_wis",))
     assert erows and all(math.isnan(e["bias"]) and math.isnan(e["rmse"]) for e in erows)
+
+
+def _gids(fig):
+    return [a.get_gid() for ax in fig.axes for a in ax.get_children() if a.get_gid()]
+
+
+def test_figure2_has_one_curve_per_ablation_algorithm(fake_results):
+    from dyad.experiments.figures import bellman_curve_data, draw_bellman_curves
+
+    fold, curves = bellman_curve_data(fake_results)
+    assert fold == 0 and list(curves) == ["nfq", "dqn", "batch_dqn"]
+    for algo, parts in curves.items():
+        hist = next(f.history for f in fake_results.of(algo) if f.fold == 0)
+        assert parts["test"] == ([float(r["epoch"]) for r in hist], [r["test_bellman_residual"] for r in hist])
+        assert parts["train"][1] == [r["train_bellman_residual"] for r in hist]
+    fig = draw_bellman_curves(fake_results)
+    lines = {ln.get_gid(): ln for ln in fig.axes[0].get_lines()}
+    assert set(lines) == {f"{a}:{p}" for a in ("nfq", "dqn", "batch_dqn") for p in ("test", "train")}
+    assert list(lines["dqn:test"].get_ydata()) == curves["dqn"]["test"][1]
+    for f in fake_results.of("dqn"):  # an algorithm without a history has no curve
+        f.history = []
+    assert list(bellman_curve_data(fake_results)[1]) == ["nfq", "batch_dqn"]
+
+
+def test_duration_histogram_uses_the_kl_bins_and_shows_every_series(fake_results):
+    import numpy as np
+
+    from dyad.experiments.figures import draw_duration_histogram, duration_histogram_data
+    from evaluation.config import NaturalnessConfig
+    from evaluation.naturalness import histogram_edges
+
+    fake_results.meta["naturalness"] = {"bin_width_s": 0.5, "max_duration_s": 4.0}
+    fake_results.of("nfq")[0].durations["laugh"].append(30.0)  # one very long laugh: the overflow bin
+    data = duration_histogram_data(fake_results, "laugh")
+    assert list(data["series"]) == ["human", "nfq", "dqn", "batch_dqn"]
+    kl_edges = histogram_edges(NaturalnessConfig(bin_width_s=0.5, max_duration_s=4.0))
+    assert np.allclose(data["edges"][:-1], kl_edges[:-1]) and data["edges"][-1] == 4.5  # overflow drawn [4, 4.5)
+    for algo, share in data["series"].items():
+        d = [x for f in fake_results.of(algo) for x in f.durations["laugh"]]
+        counts, _ = np.histogram(d, bins=kl_edges)
+        assert np.allclose(share, counts / len(d)) and data["counts"][algo] == len(d)
+    assert data["series"]["nfq"][-1] > 0 and data["xmax"] == 4.5
+    fig = draw_duration_histogram(fake_results, "laugh")
+    assert set(_gids(fig)) >= {"human", "nfq", "dqn", "batch_dqn"}
+    assert fig.axes[0].get_xlim() == (0.0, 4.5)
+    # without overflow the axis ends at the last bin that holds a segment
+    for algo in ("human", "nfq", "dqn", "batch_dqn"):
+        for f in fake_results.of(algo):
+            f.durations["laugh"] = [0.3, 0.6, 1.2]
+    data = duration_histogram_data(fake_results, "laugh")
+    assert data["xmax"] == 1.5
+    assert draw_duration_histogram(fake_results, "laugh").axes[0].get_xlim() == (0.0, 1.5)
+
+
+def test_timeline_draws_its_series(fake_results):
+    import numpy as np
+
+    from dyad.experiments.figures import draw_timeline
+
+    tl = fake_results.timeline
+    fig = draw_timeline(tl)
+    gids = _gids(fig)
+    assert gids.count("partner_turn") == len(tl["partner_turns"]) and gids.count("event:laugh") == 1
+    assert gids.count("cue") == len(tl["cues"])
+    assert "track:recorded (behaviour):laugh" in gids and "track:Batch-DQN:laugh" in gids
+    reward = next(a for ax in fig.axes for a in ax.get_lines() if a.get_gid() == "reward")
+    assert np.allclose(reward.get_ydata(), tl["reward"]) and np.allclose(reward.get_xdata(), tl["time"])
+    assert draw_timeline({}) is None
