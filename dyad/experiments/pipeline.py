@@ -185,8 +185,10 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
     with cache.lock("datasets", config_hash(corpus_info, rc.features, rc.reward, rc.action_space)):
         with stage(timings, "features"):
             extract_features(rc, corpus, cache, progress=rc.progress)
-        with stage(timings, "dataset"):
+        with stage(timings, "dataset"), _bar(total=1, desc="dataset (tuples: build or cache read)",
+                                              disable=not rc.progress) as dbar:
             ds = build_tuples(rc, corpus, cache)
+            dbar.update(1)
     from dyad.actions import get_action_space
 
     action_space = get_action_space(rc.action_space)
@@ -333,7 +335,8 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
             "experiment": rc.name, "corpus": corpus_info.get("reader"), "action_space": getattr(rc.action_space, "name", "?"),
             "algorithms": ", ".join(algos), "policy": getattr(rc.policy, "kind", "?"), "folds": len(folds), "seed": rc.seed,
         }
-        write_report(results, run_dir, config=cfg, title=f"dyad run report: {rc.name}", config_summary=results.meta["summary"])
+        write_report(results, run_dir, config=cfg, title=f"dyad run report: {rc.name}", config_summary=results.meta["summary"],
+                     progress=rc.progress)
     # last: DONE.json also keeps the job's overrides and .hydra files (see dyad.experiments.rundir)
     write_json_atomic(run_dir / DONE_FILE, done_record(run_dir, overrides=overrides, seconds=time.perf_counter() - t_start))
     primary = next(iter(algos))

@@ -257,7 +257,7 @@ def render_diagnostics(results: RunResults, *, level: int = 2) -> list[str]:
 
 
 def write_report(results: RunResults, run_dir: str | Path, *, config: Any = None, title: str = "dyad run report",
-                 config_summary: dict[str, Any] | None = None) -> Path:
+                 config_summary: dict[str, Any] | None = None, progress: bool = False) -> Path:
     """Write the whole report of one job into ``run_dir``; returns the path of ``report.md``.
 
     Args:
@@ -266,12 +266,23 @@ def write_report(results: RunResults, run_dir: str | Path, *, config: Any = None
         config: the resolved config (OmegaConf node or plain mapping), written as ``config.yaml``.
         title: heading of ``report.md``.
         config_summary: a few ``setting -> value`` lines shown at the top of the report.
+        progress: a progress bar over the report's parts (data, tables, figures, report.md).
     """
+    from tqdm.auto import tqdm
+
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    action_names = results.meta.get("action_names", ["none", "laugh"])
+    with tqdm(total=4 + len(action_names), desc="report (data, tables, figures)", disable=not progress) as bar:
+        return _write_report(results, run_dir, config=config, title=title, config_summary=config_summary, bar=bar)
+
+
+def _write_report(results: RunResults, run_dir: Path, *, config: Any, title: str, config_summary: dict[str, Any] | None,
+                  bar: Any) -> Path:
     write_json_atomic(run_dir / "results.json", results.to_dict())
     write_csv(run_dir / "metrics.csv", ["algorithm", "fold", "test_session", "seed", "metric", "value"], results.records())
     write_csv(run_dir / "history.csv", ["algorithm", "fold", "epoch", "key", "value"], _history_rows(results))
+    bar.update(1)
     tdir = run_dir / "tables"
     write_csv(tdir / "bellman_residual.csv", *tables.bellman_table(results))
     write_csv(tdir / "ope.csv", *tables.ope_table(results))
@@ -280,12 +291,16 @@ def write_report(results: RunResults, run_dir: str | Path, *, config: Any = None
     action_names = results.meta.get("action_names", ["none", "laugh"])
     for action in action_names[1:]:
         write_csv(tdir / f"naturalness_{action}.csv", *tables.naturalness_table(results, action))
+    bar.update(1)
 
     fig_dir = run_dir / "figures"
     figs: dict[str, Path | None] = {"bellman": figures.bellman_curve_figure(results, fig_dir / "bellman_residual_vs_epoch.png")}
+    bar.update(1)
     for action in action_names[1:]:
         figs[f"durations:{action}"] = figures.duration_histogram_figure(results, fig_dir / f"{action}_durations.png", action=action)
+        bar.update(1)
     figs["timeline"] = figures.timeline_figure(results.timeline, fig_dir / "timeline.png")
+    bar.update(1)
     rel = {k: (p.relative_to(run_dir) if p is not None else None) for k, p in figs.items()}
 
     if config is not None:
@@ -296,6 +311,7 @@ def write_report(results: RunResults, run_dir: str | Path, *, config: Any = None
     write_json_atomic(run_dir / "versions.json", results.meta.get("versions") or {**versions(), "recorded": "at report time"})
     report = run_dir / "report.md"
     write_text_atomic(report, render_markdown(results, title=title, figure_paths=rel, config_summary=config_summary))
+    bar.update(1)
     return report
 
 

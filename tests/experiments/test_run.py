@@ -53,7 +53,8 @@ def test_smoke_run_end_to_end(tmp_path):
     proc = dyad(*args, cwd=tmp_path)
     wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr[-4000:]
-    for bar in ("train+evaluate (algorithm x fold)", "behaviour policy (folds)", "ground truth (algorithm x fold)"):
+    for bar in ("features (channel-minutes)", "dataset (tuples: build or cache read)", "train+evaluate (algorithm x fold)",
+                "behaviour policy (folds)", "ground truth (algorithm x fold)", "report (data, tables, figures)"):
         assert bar in proc.stderr, bar  # a progress bar per stage
     report = (run / "report.md").read_text()
     for needle in ("Table 1", "Table 2", "Table 3", "0.0571 ± 0.0097", "23.15", "198.45", "ground truth",
@@ -70,7 +71,9 @@ def test_smoke_run_end_to_end(tmp_path):
         assert all(math.isfinite(v) for v in values), (table, values)
     for fig in ("bellman_residual_vs_epoch", "laugh_durations", "timeline"):
         assert (run / "figures" / f"{fig}.png").stat().st_size > 10_000
-    assert json.loads((run / "versions.json").read_text())["packages"]["torchrl"]
+    versions = json.loads((run / "versions.json").read_text())
+    assert versions["packages"]["torchrl"] and versions == results.meta["versions"]  # recorded at job start
+    assert "V on the truth's windows" in report and "ground-truth fold(s) only" in report
     assert (run / "config.yaml").is_file() and (run / DONE_FILE).is_file()
     assert json.loads((run / DONE_FILE).read_text())["overrides"] == list(args[1:-1])
     fold_file = json.loads((run / "folds" / "batch_dqn" / "fold_0.json").read_text())
