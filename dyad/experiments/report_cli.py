@@ -115,6 +115,10 @@ ROW_METRICS: tuple[tuple[str, str], ...] = (
     ("ope_value", ope_metric(PAPER_ESTIMATOR)),
     ("behaviour_value", ope_metric("behaviour")),
     ("ground_truth", truth_metric()),
+    # the estimate recomputed on exactly the truth's sampled windows (only these compare with it)
+    ("ope_value_on_truth_windows", f"ground_truth.ope.{PAPER_ESTIMATOR}.value"),
+    ("behaviour_value_on_truth_windows", "ground_truth.ope.behaviour.value"),
+    ("ope_bias_on_truth_windows", ope_metric(PAPER_ESTIMATOR, "bias")),
 )
 
 
@@ -237,8 +241,13 @@ def aggregate(root: Path) -> Path:
                                                 "rows": table_rows, "comparisons": comps})
 
     lines = [f"# dyad sweep report: {root}", "", f"{len(jobs)} jobs; rows grouped by the swept keys "
-             f"{factors or '(none)'} and the algorithm trained; mean ± std over (seed, fold) units (n).", ""]
-    show = [c for c in ("bellman_residual", "ope_value", "ground_truth", "behaviour_value") if c in metric_cols]
+             f"{factors or '(none)'} and the algorithm trained; mean ± std over (seed, fold) units (n).",
+             "", "`ope_value` / `behaviour_value`: over all OPE windows of every test fold. `ground_truth` is on a "
+             "sample of windows of the ground-truth folds only: compare it with `*_on_truth_windows` (the same "
+             "estimator on exactly those windows; `ope_bias_on_truth_windows` = that minus the truth), over the "
+             "units that have a truth (n).", ""]
+    show = [c for c in ("bellman_residual", "ope_value", "behaviour_value", "ope_value_on_truth_windows",
+                        "behaviour_value_on_truth_windows", "ground_truth", "ope_bias_on_truth_windows") if c in metric_cols]
     show += [c for c in metric_cols if c.endswith(("_mean", "_kl")) and c not in show]
     header = [*factors, "algorithm", *show]
     body = []

@@ -98,3 +98,16 @@ def test_cli_report_rewrites_job_and_rejects_empty_dir(tmp_path, capsys):
     assert dyad_main(["report", str(tmp_path / "empty")]) == 1
     captured = capsys.readouterr()
     assert "no results.json" in captured.err and "no results.json" not in captured.out
+
+
+def test_aggregate_puts_the_truth_beside_the_estimate_on_its_windows(tmp_path):
+    _fake_sweep(tmp_path)
+    aggregate(tmp_path)
+    rows = list(csv.DictReader((tmp_path / "aggregate.csv").open()))
+    r = next(x for x in rows if x["policy"] == "symmetric" and x["algorithm"] == "batch_dqn")
+    assert float(r["ope_value_on_truth_windows_mean"]) == pytest.approx(24.4)   # conftest: 24.4 + i, i = 0
+    assert float(r["ope_bias_on_truth_windows_mean"]) == pytest.approx(-0.1)
+    b = next(x for x in rows if x["policy"] == "symmetric" and x["algorithm"] == "behaviour")
+    assert float(b["behaviour_value_on_truth_windows_mean"]) == pytest.approx(23.5)
+    text = (tmp_path / "aggregate.md").read_text()
+    assert "ope_value_on_truth_windows" in text and "sample of windows of the ground-truth folds only" in text
