@@ -42,17 +42,44 @@ def test_laugh_duration_distribution_matches_the_paper() -> None:
     assert d.seconds(1 - 1e-12) == pytest.approx(PAPER["laugh_max_s"])
 
 
-def test_corpus_laughs_have_human_mean_std_and_bounded_max(hour) -> None:
-    # Behaviour laugh durations come from a corpus-wide stratified quantile sequence, so even
-    # the ~250 laughs of one hour meet the paper's mean and std within 15 %. The maximum is an
-    # order statistic (~6 s expected at this size); it is capped at the paper's 9.17 s here and
-    # checked within 15 % of it at paper scale (below).
-    _, recs, fig = hour
+def test_corpus_laughs_follow_the_calibrated_distribution(hour) -> None:
+    # Default (``laugh.duration_sampling="frame"``): each behaviour laugh's duration is the onset
+    # frame's own draw (common random numbers). At 1 h (~200 laughs) these are independent
+    # draws: the std's sampling error is ~13 %, so the moments are not pinned within 15 % here
+    # (seed 0: mean 1.04 s, std 1.13 s); the 10 h slow test checks them within 15 %. Here: the
+    # durations are drawn from the calibrated clipped log-normal (Kolmogorov-Smirnov), the mean
+    # is within 15 % and the std within 30 % (about 2.3 standard errors).
+    from scipy import stats
+
+    cfg, recs, fig = hour
     dur = laugh_durations(recs)
     assert fig["n_laughs"] == len(dur) > 150
+    d = LaughDurations(cfg.laugh)
+    lo, hi = cfg.laugh.duration_min_s, cfg.laugh.duration_max_s
+
+    def cdf(x):
+        c = stats.norm.cdf((np.log(np.maximum(x, 1e-12)) - d.mu) / d.sigma)
+        return np.where(x < lo, 0.0, np.where(x >= hi, 1.0, c))
+
+    full = dur[dur < hi]  # a laugh cut by the dialog end is shorter than drawn: few, ignored by KS
+    assert stats.kstest(full, cdf).pvalue > 0.01
     assert fig["laugh_mean_s"] == pytest.approx(PAPER["laugh_mean_s"], rel=0.15)
-    assert fig["laugh_std_s"] == pytest.approx(PAPER["laugh_std_s"], rel=0.15)
+    assert fig["laugh_std_s"] == pytest.approx(PAPER["laugh_std_s"], rel=0.30)
     assert 3.0 < fig["laugh_max_s"] <= PAPER["laugh_max_s"] + 0.025
+
+
+def test_stratified_laughs_meet_mean_and_std_at_one_hour() -> None:
+    # ``duration_sampling="stratified"``: the k-th laugh of a speaker takes the k-th point of a
+    # corpus-wide golden-ratio sequence, so even ~200 laughs meet the paper's mean and std
+    # within 15 % (at the price of common random numbers for durations).
+    import dataclasses
+
+    cfg = SimConfig()
+    cfg = dataclasses.replace(cfg, laugh=dataclasses.replace(cfg.laugh, duration_sampling="stratified"))
+    dur = laugh_durations(record_corpus(cfg))
+    assert len(dur) > 150
+    assert dur.mean() == pytest.approx(PAPER["laugh_mean_s"], rel=0.15)
+    assert dur.std() == pytest.approx(PAPER["laugh_std_s"], rel=0.15)
 
 
 @pytest.mark.slow  # about 25 s of one core
