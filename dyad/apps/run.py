@@ -7,6 +7,11 @@ Examples::
     dyad run action_space=multi policy=asymmetric
     dyad run -m algorithm=batch_dqn,nfq policy=symmetric,asymmetric seed=0,1,2
     dyad run -m hydra/launcher=joblib seed=0,1  # local parallel jobs
+    dyad run experiment=paper prepare_only=true # build the caches only (PREPARED.json), no results
+
+Exit codes: 2 invalid config (checked before any heavy import, ``corpus.root`` included),
+3 a refused rerun into a finished job's directory, 4 bad input data (dyad's ``CorpusError`` /
+``MdpError``, printed as one line without a traceback).
 """
 
 from __future__ import annotations

@@ -17,7 +17,8 @@ Stages, each with its progress bar and its wall time recorded in the report:
 5. **report**: ``report.md``, figures, CSV/JSON, config, versions; then ``DONE.json``.
 
 A directory holding ``DONE.json`` is a finished job: rerunning into it raises
-:class:`JobExists` unless ``overwrite=true``.
+:class:`JobExists` unless ``overwrite=true``. With ``prepare_only=true`` the job stops after
+stage 2 and each requested fold's behaviour index (:func:`prepare_caches`, ``PREPARED.json``).
 """
 
 from __future__ import annotations
