@@ -4,7 +4,9 @@ Human-like and imperfect, as the issue asks: a speaker laughs at some of the par
 laughable cues (probability ``p_laugh_at_cue`` times its engagement factor, after a delay
 uniform in ``[0, laugh_delay_max_s]``; such a laugh may run into the speaker's own next turn),
 sometimes at arbitrary moments while not speaking (``random_laugh_rate_hz``), with durations from
-:class:`LaughDurations` at stratified quantiles (:meth:`BehaviourPolicy.laugh_quantile`). Nods, smiles and shakes are hazards while the partner speaks (or
+:class:`LaughDurations` at the onset frame's own quantile (``laugh.duration_sampling="frame"``,
+the default: common random numbers hold for durations) or at stratified quantiles
+(``"stratified"``, :meth:`BehaviourPolicy.laugh_quantile`). Nods, smiles and shakes are hazards while the partner speaks (or
 just stopped). The policy only *proposes*; an agent's actions can override any controlled
 backchannel frame by frame (``DyadModel.step``), and the proposal state keeps evolving on
 the same random numbers either way, so replaying the recorded actions reproduces the

@@ -274,6 +274,7 @@ class DyadModel:
         )
         self.behaviour = BehaviourPolicy(cfg)
         #: per speaker, (offset, stride, slot) of the stratified laugh-duration quantiles
+        #: (used only with ``laugh.duration_sampling="stratified"``)
         #: (``BehaviourPolicy.laugh_quantile``): the corpus's laughs interleave in one sequence
         self.laugh_order = tuple(
             (float(FrameStream(seed, 0, 0, Stream.LAUGH_ORDER, 4).block(0, 1)[0, 0]),
