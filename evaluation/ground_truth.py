@@ -30,10 +30,15 @@ restored after frame f for each rollout), and the evaluation policy's action dra
 uniforms keyed by (seed, window, rollout, step) only, so every policy evaluated on the window
 sample shares them (common random numbers).
 
-Standard errors: the truth is the value *on the sampled window set* (estimators are compared
-with it on exactly those windows), so its error is Monte Carlo only: ``value_se`` from the
-within-window spread of the ``n_rollouts`` rollouts. ``value_se_windows`` (between-window
-SE) says how far the sample's value may be from the value over all of the fold's windows.
+Two truths are reported. ``value`` is the value *on the sampled window set* (estimators are
+recomputed on exactly those windows), so its error is Monte Carlo only: ``value_se`` from the
+within-window spread of the ``n_rollouts`` rollouts. ``value_full`` is the value over *all*
+of the fold's OPE windows (what the reported full-fold estimates target), by control variate:
+the recorded return is the behaviour policy's exact truth on every window, so
+``value_full = mean_all G + mean_sample (V_w - G_w)`` (:func:`control_variate_value`), with
+``value_full_se`` from the between-window spread of that difference plus Monte Carlo. The
+sample is stratified by (dialog, agent) with equal inclusion probabilities
+(:func:`sample_windows`).
 """
 
 from __future__ import annotations
@@ -53,7 +58,7 @@ from evaluation.config import GroundTruthConfig
 from evaluation.ope import Windows, _discounts
 
 __all__ = [
-    "sample_windows", "rollout_rewards", "ground_truth_value", "estimator_errors", "OwnActionState",
+    "sample_windows", "window_returns", "control_variate_value", "rollout_rewards", "ground_truth_value", "estimator_errors", "OwnActionState",
     "evaluation_policy_draws",
 ]
 
@@ -61,13 +66,113 @@ FOLLOW_BEHAVIOUR = -1
 _ID_KEYS = (schema.AGENT, schema.SPEAKER, schema.ROLE, schema.DIALOG, schema.SESSION, schema.EPISODE)
 
 
-def sample_windows(windows: Windows, n: int | None, seed: int) -> np.ndarray:
-    """Sorted positions (into ``windows.starts``) of a uniform sample of ``n`` windows
-    without replacement (all windows if ``n`` is None or >= their number)."""
+def sample_windows(windows: Windows, n: int | None, seed: int, strata: np.ndarray | None = None) -> np.ndarray:
+    """Sorted positions (into ``windows.starts``) of a sample of ``n`` windows without
+    replacement, stratified by ``strata`` (all windows if ``n`` is None or >= their number).
+
+    Every window has the same inclusion probability ``n / N``, so the plain mean over the
+    sample is an unbiased estimate of the mean over all N windows. Stratum h (e.g. one
+    (dialog, agent) pair) gets ``n_h`` = floor or ceil of its proportional share ``n N_h / N``
+    (randomised rounding with a fixed total: one uniform offset, ``n`` equally spaced points
+    over the strata's cumulative shares, so ``E[n_h] = n N_h / N`` exactly), and its
+    ``n_h`` windows are drawn uniformly without replacement. With fewer windows than strata
+    this spreads the sample over distinct strata instead of letting a few dialogs dominate.
+
+    Args:
+        windows: the OPE windows.
+        n: sample size (None = all).
+        seed: generator seed.
+        strata: ``[n_windows]`` stratum label of every window; None = one stratum (a uniform
+            sample).
+
+    Examples:
+        >>> from evaluation.ope import make_windows
+        >>> w = make_windows(torch.zeros(30, dtype=torch.long), torch.arange(30), 5)
+        >>> sample_windows(w, 4, 0, strata=np.repeat([0, 1], 13)).size
+        4
+    """
     nw = windows.n_windows
     if n is None or n >= nw:
         return np.arange(nw)
-    return np.sort(np.random.default_rng(seed).choice(nw, size=n, replace=False))
+    rng = np.random.default_rng(seed)
+    if strata is None:
+        return np.sort(rng.choice(nw, size=n, replace=False))
+    strata = np.asarray(strata).reshape(-1)
+    if strata.size != nw:
+        raise ValueError(f"sample_windows: {strata.size} stratum labels for {nw} windows")
+    labels, inverse = np.unique(strata, return_inverse=True)
+    sizes = np.bincount(inverse, minlength=labels.size)
+    edges = np.concatenate([[0.0], np.cumsum(sizes) * (n / nw)])
+    points = rng.random() + np.arange(n)
+    alloc = np.histogram(points, bins=edges)[0] if labels.size > 1 else np.array([n])
+    alloc = np.minimum(alloc, sizes)  # n_h <= ceil(n N_h / N) <= N_h already; a guard against rounding
+    picked = []
+    for h in range(labels.size):
+        if alloc[h]:
+            members = np.flatnonzero(inverse == h)
+            picked.append(rng.choice(members, size=int(alloc[h]), replace=False))
+    return np.sort(np.concatenate(picked)) if picked else np.zeros(0, dtype=np.int64)
+
+
+def window_returns(rewards_sorted: torch.Tensor, windows: Windows, gamma: float, *, chunk: int = 4096) -> np.ndarray:
+    """``[n_windows]`` discounted return ``sum_t gamma^t r_t`` of every window (float64),
+    from rewards already in ``windows.order``, in chunks of windows (never ``[N, T]`` at once)."""
+    T = windows.horizon
+    r = torch.as_tensor(rewards_sorted).reshape(-1).double()
+    disc = _discounts(T, gamma)
+    view = r.unfold(0, T, 1) if r.numel() >= T else r.new_zeros((0, T))
+    out = torch.empty(windows.n_windows, dtype=torch.float64)
+    for i in range(0, windows.n_windows, chunk):
+        out[i : i + chunk] = view[windows.starts[i : i + chunk]] @ disc
+    return out.numpy()
+
+
+def control_variate_value(
+    sample_values: np.ndarray,
+    sample_recorded: np.ndarray,
+    recorded_all_mean: float,
+    n_total: int,
+    mc_var: float = 0.0,
+) -> tuple[float, float]:
+    """The mean over **all** ``n_total`` windows of a policy's true value, from its truth on a
+    sample, with the recorded (behaviour) return as a control variate.
+
+    The recorded return ``G_w`` is known exactly on every window, so
+    ``V(all) = mean_all G + mean_all (V_w - G_w)``, and only the difference ``d_w = V_w - G_w``
+    has to be estimated from the sample (an equal-probability sample, :func:`sample_windows`):
+    ``V_hat = mean_all G + mean_sample d``. Its variance is that of ``mean_sample d``: with
+    ``f = n / N``, ``s_d^2`` the sample variance of the (Monte-Carlo) ``d_w`` and ``mc_var`` the
+    mean Monte-Carlo variance of one ``d_w`` (``mean_j s_j^2 / R``; 0 for an exact truth),
+    ``SE^2 = (1 - f) s_d^2 / n + f mc_var / n`` (between-window part with the finite-population
+    correction, plus the Monte-Carlo part the correction does not remove; at ``n = N`` only
+    the Monte-Carlo SE is left). When ``V_w`` and ``G_w`` move together across windows (they
+    do: both follow the partner's engagement), ``s_d`` is far smaller than the spread of
+    ``V_w`` itself, which is the point of the control variate.
+
+    Args:
+        sample_values: ``[n]`` the policy's (Monte-Carlo mean) true value per sampled window.
+        sample_recorded: ``[n]`` the recorded discounted returns of the same windows.
+        recorded_all_mean: mean recorded return over all ``n_total`` windows.
+        n_total: N, the number of windows the sample was drawn from.
+        mc_var: Monte-Carlo variance of one sampled ``V_w`` (averaged over the sample).
+
+    Returns:
+        ``(value, se)``; ``se`` is NaN with a single sampled window out of several.
+
+    Examples:
+        >>> control_variate_value(np.array([3.0, 5.0]), np.array([1.0, 2.0]), 1.5, 2)
+        (4.0, 0.0)
+    """
+    d = np.asarray(sample_values, dtype=np.float64) - np.asarray(sample_recorded, dtype=np.float64)
+    n = d.size
+    if n == 0:
+        raise ValueError("control_variate_value: empty sample")
+    f = n / float(n_total)
+    value = float(recorded_all_mean + d.mean())
+    if n == 1 and n_total > 1:
+        return value, float("nan")
+    s2 = float(d.var(ddof=1)) if n > 1 else 0.0
+    return value, math.sqrt(max(0.0, (1.0 - f) * s2 / n + f * float(mc_var) / n))
 
 
 def rollout_rewards(
@@ -294,7 +399,8 @@ def ground_truth_value(
     mdp_cfg: Any = None,
 ) -> dict[str, Any]:
     """True values, by simulator rollouts, of the evaluation policy, the greedy policy and the
-    behaviour policy on a uniform sample of the OPE windows (the same sample for every policy).
+    behaviour policy on a sample of the OPE windows stratified by (dialog, agent) (the same
+    sample for every policy), and by control variate over all of them.
 
     The truth is defined on the sampled window set: ``value`` is the mean over those windows
     of each window's expected discounted return under the evaluation policy, and ``value_se``
@@ -324,7 +430,10 @@ def ground_truth_value(
             (:class:`OwnActionState`) and appended to the streamed partner features.
 
     Returns:
-        Scalars: ``value``, ``value_se`` (Monte-Carlo SE; ``se`` and ``se_mc`` are the same
+        Scalars: ``value_full`` and ``value_full_se`` (the evaluation policy's value over all
+        of the fold's windows by control variate, :func:`control_variate_value`; likewise
+        ``greedy_value_full``/``_se``; ``behaviour_value_full`` = the mean recorded return of
+        all windows), ``value``, ``value_se`` (Monte-Carlo SE; ``se`` and ``se_mc`` are the same
         number under their older names), ``value_se_windows``, ``relative_se``, ``se_ok``
         (1.0 if ``value_se <= cfg.max_relative_se * |value|``), ``greedy_value``,
         ``behaviour_value`` (recorded returns of the same windows), ``gain`` = greedy minus
@@ -352,10 +461,13 @@ def ground_truth_value(
     disc = _discounts(T, gamma).numpy()
     warm = int(round(cfg.warmup_s / hop_s))
     tail = int(round(cfg.tail_s / hop_s))
-    pick = sample_windows(windows, cfg.n_windows, cfg.seed)
     order = windows.order
-    rew_sorted = torch.as_tensor(test_td.get(schema.REWARD)).reshape(-1).double()[order].numpy()
+    rew_sorted_t = torch.as_tensor(test_td.get(schema.REWARD)).reshape(-1).double()[order]
+    rew_sorted = rew_sorted_t.numpy()
     ids_all = {k: torch.as_tensor(test_td.get(k)).reshape(-1) for k in _ID_KEYS if k in test_td.keys()}
+    pick = sample_windows(windows, cfg.n_windows, cfg.seed, strata=_window_strata(ids_all, windows))
+    # the behaviour policy's truth on *every* window is its recorded return: the control variate
+    recorded_all = window_returns(rew_sorted_t, windows, gamma)
     frames = torch.as_tensor(test_td.get(schema.FRAME)).reshape(-1)
     partners: dict[int, Any] = {}
     extractor = StreamingExtractor(feature_cfg)
@@ -432,6 +544,10 @@ def ground_truth_value(
             return 0.0
         return float(x.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
 
+    mc_var = float(ev.var(1, ddof=1).mean()) / R if R > 1 else 0.0
+    behaviour_full = float(recorded_all.mean())
+    value_full, value_full_se = control_variate_value(means, behaviour_rec, behaviour_full, windows.n_windows, mc_var)
+    greedy_full, greedy_full_se = control_variate_value(greedy, behaviour_rec, behaviour_full, windows.n_windows, 0.0)
     rel = se_mc / abs(value) if value != 0 and math.isfinite(se_mc) else float("nan")
     se_ok = bool(math.isfinite(rel) and rel <= cfg.max_relative_se)
     if not se_ok:
@@ -452,6 +568,11 @@ def ground_truth_value(
         "relative_se": rel,
         "max_relative_se": float(cfg.max_relative_se),
         "se_ok": float(se_ok),
+        "value_full": value_full,
+        "value_full_se": value_full_se,
+        "behaviour_value_full": behaviour_full,
+        "greedy_value_full": greedy_full,
+        "greedy_value_full_se": greedy_full_se,
         "greedy_value": float(greedy.mean()),
         "greedy_se": between(greedy),
         "behaviour_value": float(behaviour_rec.mean()),
@@ -473,6 +594,19 @@ def ground_truth_value(
         "window_greedy": greedy.tolist(),
         "window_behaviour": behaviour_rec.tolist(),
     }
+
+
+def _window_strata(ids_all: Mapping[str, torch.Tensor], windows: Windows) -> np.ndarray | None:
+    """Stratum of every window for the truth's sample: its (dialog, agent) pair (else its
+    episode, which is one (dialog, agent) trajectory; None without either)."""
+    first = windows.order[windows.starts]
+    if schema.DIALOG in ids_all and schema.AGENT in ids_all:
+        d = ids_all[schema.DIALOG][first].long().numpy()
+        a = ids_all[schema.AGENT][first].long().numpy()
+        return d * (int(a.max()) + 1 if a.size else 1) + a
+    if schema.EPISODE in ids_all:
+        return ids_all[schema.EPISODE][first].long().numpy()
+    return None
 
 
 def _own_action_columns(test_td: TensorDictBase, n_features: int, mdp_cfg: Any) -> np.ndarray | None:

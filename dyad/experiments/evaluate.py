@@ -49,6 +49,9 @@ def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any]
     ``ground_truth.ope.<estimator>.value`` and ``ope.<estimator>.bias`` / ``.rmse`` are its
     errors against the truth on the same windows. Without them (older callers) the errors
     compare the full-fold estimate with the sampled truth (window sampling included).
+    With ``gt["value_full"]`` (the control-variate truth over all windows), every full-fold
+    estimate's error against it is ``ope.<estimator>.error_full`` (± ``error_full_se``,
+    :func:`full_fold_errors`).
     """
     for k, v in gt.items():
         if isinstance(v, (int, float)) and not isinstance(v, bool):
@@ -70,6 +73,33 @@ def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any]
     for est, err in errors.items():
         for stat, v in err.items():
             fr.metrics[f"ope.{est}.{stat}"] = float(v)
+    for est, err in full_fold_errors(gt, result).items():
+        for stat, v in err.items():
+            fr.metrics[f"ope.{est}.{stat}"] = float(v)
+
+
+def full_fold_errors(gt: dict[str, Any], result: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """Every reported (full-fold) estimate minus the full-fold truth ``gt["value_full"]``.
+
+    ``{est: {"error_full": V_hat(all windows) - value_full, "error_full_se": value_full_se}}``:
+    the SE is the truth's (control variate) SE, i.e. how precisely this one error is measured;
+    it is one fold's single-sample error, not the estimator's bias (average several folds or
+    seeds for that). The behaviour estimator's full-fold truth is ``behaviour_value_full``
+    (exact: SE 0). Empty without ``value_full``.
+    """
+    truth = gt.get("value_full")
+    if not isinstance(truth, (int, float)) or not math.isfinite(float(truth)):
+        return {}
+    se = float(gt.get("value_full_se", float("nan")))
+    out: dict[str, dict[str, float]] = {}
+    for est, block in (result.get("ope") or {}).items():
+        if not isinstance(block, dict) or not isinstance(block.get("value"), (int, float)):
+            continue
+        if est == "behaviour" and isinstance(gt.get("behaviour_value_full"), (int, float)):
+            out[est] = {"error_full": float(block["value"]) - float(gt["behaviour_value_full"]), "error_full_se": 0.0}
+        else:
+            out[est] = {"error_full": float(block["value"]) - float(truth), "error_full_se": se}
+    return out
 
 
 def behaviour_metrics(policy_metrics: dict[str, float], behaviour_report: dict[str, Any] | None) -> dict[str, float]:
@@ -119,4 +149,4 @@ def greedy_actions(eval_td: TensorDictBase) -> Tensor:
     return eval_td.get(schema.EVAL_POLICY_ACTION).reshape(-1)
 
 
-__all__ = ["file_policy_result", "file_ground_truth", "behaviour_metrics", "human_durations", "greedy_actions", "BEHAVIOUR_PREFIX"]
+__all__ = ["file_policy_result", "file_ground_truth", "full_fold_errors", "behaviour_metrics", "human_durations", "greedy_actions", "BEHAVIOUR_PREFIX"]

@@ -390,3 +390,87 @@ def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
     assert gt["oracle"]["behaviour_value"] == gt["always"]["behaviour_value"] == gt["never"]["behaviour_value"]
     assert not np.allclose(gt["always"]["window_greedy"], gt["never"]["window_greedy"])
     assert gains["oracle"] > gains["never"] and gains["always"] > gains["never"] and gains["never"] < 0
+
+
+# --- the full-fold truth by control variate -------------------------------------------------
+def test_control_variate_value_is_unbiased_with_the_right_se():
+    """Synthetic fold with a known per-window truth V_w and recorded return G_w (correlated,
+    20 strata): over many stratified samples the estimate's mean is the exact all-window mean
+    and its spread matches the reported SE; at n = N it is exact with SE 0."""
+    from evaluation.ground_truth import control_variate_value
+
+    rng = np.random.default_rng(0)
+    N, n, reps = 600, 12, 3000
+    strata = np.repeat(np.arange(20), N // 20)
+    G = 20 + 5 * rng.standard_normal(N) + 2 * strata / 20
+    V = G + 1.5 + 0.8 * rng.standard_normal(N)  # the truth follows the recording, plus a window-level difference
+    exact = float(V.mean())
+    w = make_windows(torch.zeros(N + 9, dtype=torch.long), torch.arange(N + 9), 10)
+    assert w.n_windows == N
+    est, ses = np.empty(reps), np.empty(reps)
+    for i in range(reps):
+        pos = sample_windows(w, n, i, strata=strata)
+        assert len(pos) == n and len(set(pos.tolist())) == n
+        est[i], ses[i] = control_variate_value(V[pos], G[pos], float(G.mean()), N)
+    # unbiased: the mean of the estimates within 4 Monte-Carlo SEs of the exact value
+    assert abs(est.mean() - exact) < 4 * est.std() / math.sqrt(reps), (est.mean(), exact)
+    # the SE is right: the spread of the estimates over samples vs the mean reported SE
+    ratio = est.std() / math.sqrt((ses**2).mean())
+    assert 0.85 < ratio < 1.15, ratio
+    # the control variate is the point: the plain sample mean of V is far noisier
+    plain = np.array([V[sample_windows(w, n, i, strata=strata)].mean() for i in range(300)])
+    assert plain.std() > 3 * est.std()
+    v_all, se_all = control_variate_value(V, G, float(G.mean()), N)
+    assert v_all == pytest.approx(exact, rel=1e-12) and se_all == 0.0
+    # Monte-Carlo noise of the truth is kept at n = N: SE = sqrt(mc_var / N)
+    assert control_variate_value(V, G, float(G.mean()), N, mc_var=4.0)[1] == pytest.approx(math.sqrt(4.0 / N))
+
+
+def test_sample_windows_is_stratified_with_equal_inclusion_probabilities():
+    w = make_windows(torch.zeros(109, dtype=torch.long), torch.arange(109), 10)  # 100 windows
+    strata = np.repeat([0, 1, 2, 3], [10, 20, 30, 40])
+    hits = np.zeros(100)
+    for seed in range(4000):
+        pos = sample_windows(w, 5, seed, strata=strata)
+        hits[pos] += 1
+        per = np.bincount(strata[pos], minlength=4)
+        assert (np.abs(per - 5 * np.array([0.1, 0.2, 0.3, 0.4])) < 1).all(), per  # floor or ceil of the share
+    np.testing.assert_allclose(hits / 4000, 0.05, atol=0.012)  # every window: inclusion probability n / N
+    many = np.arange(100)  # more strata than the sample: distinct strata
+    assert len(set(many[sample_windows(w, 7, 1, strata=many)].tolist())) == 7
+
+
+def test_ground_truth_full_fold_value_by_control_variate(monkeypatch):
+    """On the action-reward partner with a deterministic policy the per-window truth is known
+    exactly (reward 1 on the frames the policy laughs), so the all-window truth is exact: with
+    every window the control variate gives it with SE 0; with samples it is unbiased."""
+    from evaluation.ground_truth import ground_truth_value
+    from evaluation.ope import gather_windows
+    from dyad.mdp import schema
+
+    T, gamma = 10, 0.9
+    td, w, make, _ = _action_reward_setup(monkeypatch, T=T)
+    # laugh on even frames: the decision at step k (frame f + k) runs in frame f + k + 1, whose reward is r[k]
+    half = lambda t: torch.stack([torch.zeros(t.batch_size[0]), (t.get("frame") % 2 == 0).float() - 0.5], 1)  # noqa: E731
+    disc = gamma ** np.arange(T)
+    frames_sorted = td.get(schema.FRAME).reshape(-1)[w.order].numpy()
+    starts = frames_sorted[w.starts.numpy()]
+    exact = np.array([disc @ (((f + np.arange(T)) % 2) == 0) for f in starts])
+    rec = (gather_windows(td.get(schema.REWARD).reshape(-1).double()[w.order], w).numpy() * disc).sum(1)
+    kw = dict(gamma=gamma, greedy_prob=1.0, hop_s=0.025)
+    full = ground_truth_value(half, td, w, make, GroundTruthConfig(n_windows=None, n_rollouts=2, warmup_s=0.05, tail_s=0.0), **kw)
+    assert full["n_windows"] == w.n_windows
+    np.testing.assert_allclose(full["window_values"], exact, rtol=1e-12)
+    assert full["value_full"] == pytest.approx(exact.mean(), rel=1e-12) and full["value_full_se"] == 0.0
+    assert full["behaviour_value_full"] == pytest.approx(rec.mean(), rel=1e-12)
+    assert full["greedy_value_full"] == pytest.approx(exact.mean(), rel=1e-12)
+    z = []
+    for seed in range(40):
+        g = ground_truth_value(half, td, w, make, GroundTruthConfig(n_windows=6, n_rollouts=2, seed=seed, warmup_s=0.05,
+                                                                     tail_s=0.0, replay_check_windows=0), **kw)
+        assert g["behaviour_value_full"] == pytest.approx(rec.mean(), rel=1e-12)
+        assert g["value_full_se"] > 0
+        z.append((g["value_full"] - exact.mean()) / g["value_full_se"])
+    z = np.asarray(z)
+    assert abs(z.mean()) < 4 / math.sqrt(len(z)) * max(1.0, z.std()), z.mean()  # unbiased
+    assert 0.5 < z.std() < 1.6, z.std()  # and the SE is the right size
