@@ -315,6 +315,9 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
                     beh.metrics[key] = first.metrics[key]
             if "ground_truth.ope.behaviour.value" in beh.metrics:
                 beh.metrics["ope.behaviour.bias"] = beh.metrics["ground_truth.ope.behaviour.value"] - beh.metrics["ground_truth.value"]
+            if "ground_truth.behaviour_value_full" in first.metrics:  # over all windows: the recorded return, exact
+                beh.metrics["ground_truth.value_full"] = first.metrics["ground_truth.behaviour_value_full"]
+                beh.metrics["ground_truth.value_full_se"] = 0.0
         results.add(beh)
         if k == timeline_fold:
             tl_path = fold_dir / f"timeline_fold_{k}.json"

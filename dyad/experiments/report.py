@@ -136,6 +136,17 @@ def render_markdown(results: RunResults, *, title: str = "dyad run report", figu
 
 
 
+#: Table 2's note on the full-fold truth columns.
+FULL_TRUTH_CAPTION = (
+    "True V, all windows: the simulator's value of the policy over **all** OPE windows of the ground-truth folds "
+    "(the windows the reported V is computed over), by control variate: the recorded return is the behaviour "
+    "policy's exact truth on every window, so true V = mean recorded return of all windows + mean over the sampled "
+    "windows of (policy's true window value - recorded return); ± its SE (between-window spread of that difference "
+    "over the sample, finite-population corrected, plus Monte Carlo). Error, all windows = the all-window V of the "
+    "same folds minus it: one fold's error per fold (a single sample, not a bias, unless several folds or seeds "
+    "are averaged). The behaviour row's all-window truth is its recorded return (SE 0).")
+
+
 def truth_caption(cov: dict[str, Any], horizon: Any, unit: str = "folds") -> str:
     """Table 2's ground-truth note: which folds and how many windows the truth covers."""
     folds = cov["folds"]
@@ -185,13 +196,21 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
               "The behaviour row is the logged policy's own mean discounted window return.", ""]
     has_truth = any(r["truth_folds"] for r in rows)
     cov = tables.truth_coverage(results) if has_truth else None
+    has_full = has_truth and any(math.isfinite(r.get("ground_truth_full", float("nan"))) for r in rows)
     header = ["Technique", unit, "V, all windows (this run)", "95 % CI", "V (paper)"]
+    if has_full:
+        header += ["V, all windows of the truth folds", "true V, all windows ± SE", "error, all windows"]
     if has_truth:
         header += ["V on the truth's windows", "ground truth ± MC SE", "bias on the truth's windows"]
     body = []
     for r in rows:
         cells = [r["technique"], str(r["folds"]), pm(r["value"], r["value_std"]),
                  f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]" if math.isfinite(r["ci_low"]) else "–", fmt(r["paper_value"])]
+        if has_full:
+            cells += [fmt(r["value_on_truth_folds"]),
+                      (f"{fmt(r['ground_truth_full'])} ± {fmt(r['ground_truth_full_se'])}"
+                       if math.isfinite(r["ground_truth_full_se"]) else fmt(r["ground_truth_full"])),
+                      fmt(r["error_full"])]
         if has_truth:
             cells += [fmt(r["value_on_truth_windows"]),
                       (f"{fmt(r['ground_truth'])} ± {fmt(r['ground_truth_se'])}" if math.isfinite(r["ground_truth_se"])
@@ -199,6 +218,8 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
                       fmt(r["bias_on_truth_windows"])]
         body.append(cells)
     lines.append(markdown_table(header, body))
+    if has_full:
+        lines += ["", FULL_TRUTH_CAPTION]
     if cov is not None:
         lines += ["", truth_caption(cov, t, unit)]
     dialogs = [f.metrics.get("ope.n_dialogs") for a in results.algorithms() for f in results.of(a)]
@@ -209,15 +230,20 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
     lines.append("")
     ecols, erows = tables.estimator_table(results, OPE_ESTIMATORS)
     if erows:
-        lines += [f"{h}# All estimators", "", "V and CI over all windows of every test fold. On the ground truth's own "
+        lines += [f"{h}# All estimators", "", "V and CI over all windows of every test fold. Error, all windows: that "
+                  "V minus the full-fold truth (control variate, see Table 2) on the ground-truth folds, ± the truth's SE. "
+                  "On the ground truth's own "
                   "sampled windows only (the folds that have a truth, `ground_truth_folds`): the estimate recomputed there, "
                   "its bias against the truth (mean of the per-fold biases) and its RMSE (mean of the per-fold paired "
                   "dialog-bootstrap RMSEs). Per-decision and ordinary IS are unnormalised: over long windows their weights "
                   "explode, which is why the paper uses step-wise WIS.", "", markdown_table(
-            ["Technique", "estimator", "V, all windows", "95 % CI", "truth folds", "V on the truth's windows",
-             "bias vs truth", "RMSE vs truth"],
+            ["Technique", "estimator", "V, all windows", "95 % CI", "truth folds", "error, all windows ± SE",
+             "V on the truth's windows", "bias vs truth", "RMSE vs truth"],
             [[r["technique"], r["estimator"], pm(r["value"], r["value_std"]), f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]",
-              str(r["truth_folds"]), fmt(r["value_on_truth_windows"]), fmt(r["bias"]), fmt(r["rmse"])] for r in erows]), ""]
+              str(r["truth_folds"]),
+              (f"{fmt(r['error_full'])} ± {fmt(r['error_full_se'])}" if math.isfinite(r["error_full_se"])
+               else fmt(r["error_full"])),
+              fmt(r["value_on_truth_windows"]), fmt(r["bias"]), fmt(r["rmse"])] for r in erows]), ""]
 
     for action in meta.get("action_names", ["none", "laugh"])[1:]:
         ncols, nrows = tables.naturalness_table(results, action)
@@ -323,7 +349,9 @@ def table_numbers(results: RunResults) -> dict[str, list[float]]:
     - ``ground_truth``: when the results have ground-truth folds (simulated corpus,
       ``meta["ground_truth_folds"]`` non-empty), the true value of every row, behaviour
       included, and the SE of every trained algorithm; beside them the estimate recomputed on
-      the truth's windows and its bias there, of every row;
+      the truth's windows and its bias there, of every row; and, when the folds carry
+      ``ground_truth.value_full``, the full-fold truth of every row and its SE for every
+      trained algorithm;
     - ``naturalness.<type>``, for **every** backchannel type of the action space: the human's
       mean duration, and for every trained algorithm its KL against the human and, when it
       produced segments of that type, its mean duration.
@@ -343,6 +371,10 @@ def table_numbers(results: RunResults) -> dict[str, list[float]]:
                               [by[a]["ground_truth_se"] if a in by else float("nan") for a in algos] + \
                               [by[a]["value_on_truth_windows"] if a in by else float("nan") for a in [BEHAVIOUR, *algos]] + \
                               [by[a]["bias_on_truth_windows"] if a in by else float("nan") for a in [BEHAVIOUR, *algos]]
+        if any(math.isfinite(r.get("ground_truth_full", float("nan"))) for r in rows):
+            # the full-fold (control variate) truth of every row and its SE for every trained algorithm
+            out["ground_truth"] += [by[a]["ground_truth_full"] if a in by else float("nan") for a in [BEHAVIOUR, *algos]] + \
+                                   [by[a]["ground_truth_full_se"] if a in by else float("nan") for a in algos]
     for action in results.meta.get("action_names", ["none", "laugh"])[1:]:
         _, rows = tables.naturalness_table(results, action)
         by = {r["algorithm"]: r for r in rows}

@@ -116,12 +116,19 @@ def truth_coverage(results: RunResults) -> dict[str, Any]:
 def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Columns, Rows]:
     """Table 2: OPE estimate of V (mean over folds) with its CI and, on simulated data, the truth.
 
-    Two sets of numbers, on different windows, kept apart:
+    Three sets of numbers, kept apart:
 
     - ``value`` (± ``value_std``, CI): the estimate over **all** OPE windows of every test
       fold, the paper's number. The CI columns average the per-fold 95 % bootstrap bounds;
       ``value_std`` is the spread across folds. The behaviour row is the logged policy's own
       value (mean discounted window return).
+    - ``ground_truth_full`` (± ``ground_truth_full_se``): the simulator's value over **all** OPE
+      windows of the ground-truth folds, by control variate (``ground_truth.value_full``: the
+      recorded return is the behaviour's exact truth on every window, and only the policy's
+      difference to it is estimated on the sampled windows); beside it ``value_on_truth_folds``
+      (the all-window estimate on the same folds) and ``error_full`` = that minus the
+      full-fold truth (one error per fold, averaged: a single-sample error, not a bias, unless
+      several folds or seeds are averaged). This validates the reported number itself.
     - ``ground_truth`` (± ``ground_truth_se``, the Monte-Carlo SE) and, beside it,
       ``value_on_truth_windows``: the same estimator recomputed on exactly the truth's sampled
       windows (``ground_truth.ope.<est>.value``), with ``bias_on_truth_windows`` = estimate
@@ -130,7 +137,8 @@ def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Co
       of sampled windows summed over them. Only these are comparable with each other.
     """
     cols = ["technique", "algorithm", "folds", "value", "value_std", "ci_low", "ci_high", "truth_folds", "truth_windows",
-            "value_on_truth_windows", "ground_truth", "ground_truth_se", "bias_on_truth_windows", "paper_value"]
+            "value_on_truth_folds", "ground_truth_full", "ground_truth_full_se", "error_full", "value_on_truth_windows",
+            "ground_truth", "ground_truth_se", "bias_on_truth_windows", "paper_value"]
     rows: Rows = []
     for algo in [BEHAVIOUR, *results.algorithms()]:
         est = "behaviour" if algo == BEHAVIOUR else estimator
@@ -152,10 +160,22 @@ def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Co
             errs = [f.metrics.get(ope_metric(est, "bias"), float("nan")) for f in truth_folds]
         bias, _, _ = mean_std(errs)
         n_windows = [f.metrics.get(truth_metric("n_windows"), float("nan")) for f in truth_folds]
+        # the full-fold truth (control variate) and the all-window estimate on the same folds
+        full = [f for f in truth_folds if math.isfinite(f.metrics.get(truth_metric("value_full"), float("nan")))]
+        v_full, _, n_full = mean_std([f.metrics[truth_metric("value_full")] for f in full])
+        se_full = _pooled_se([f.metrics.get(truth_metric("value_full_se"), float("nan")) for f in full])
+        v_on_folds, _, _ = mean_std([f.metrics.get(ope_metric(est), float("nan")) for f in full])
+        err_full, _, _ = mean_std([f.metrics.get(ope_metric(est), float("nan")) - f.metrics[truth_metric("value_full")]
+                                   for f in full])
+        full_ok = n_full == len(truth_folds) and n_full > 0
         rows.append(
             {"technique": display(algo), "algorithm": algo, "folds": n, "value": m, "value_std": s, "ci_low": lo,
              "ci_high": hi, "truth_folds": len(truth_folds),
              "truth_windows": float(sum(n_windows)) if n_windows and all(math.isfinite(x) for x in n_windows) else float("nan"),
+             "value_on_truth_folds": v_on_folds if full_ok else float("nan"),
+             "ground_truth_full": v_full if full_ok else float("nan"),
+             "ground_truth_full_se": se_full if full_ok else float("nan"),
+             "error_full": err_full if full_ok else float("nan"),
              "value_on_truth_windows": v_truth if n_on == len(truth_folds) else float("nan"),
              "ground_truth": gt, "ground_truth_se": se,
              "bias_on_truth_windows": bias if n_on == len(truth_folds) else float("nan"),
@@ -165,7 +185,13 @@ def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Co
 
 
 def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Columns, Rows]:
-    """Every OPE estimator per algorithm: V over all windows, and its error on the truth's windows.
+    """Every OPE estimator per algorithm: V over all windows, its error against the full-fold
+    truth, and its error on the truth's windows.
+
+    ``error_full`` (± ``error_full_se``) = mean over the ground-truth folds of the per-fold
+    ``ope.<est>.error_full`` (all-window estimate minus the control-variate full-fold truth
+    ``ground_truth.value_full``; one sample per fold, so a single-sample error unless several
+    folds or seeds are averaged); ``ground_truth_full`` is that truth.
 
     ``value`` (± std, CI) is over all windows of every test fold. ``value_on_truth_windows``,
     ``bias`` and ``rmse`` are on the ground truth's own sampled windows, over the folds that
@@ -176,7 +202,8 @@ def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Col
     error into the estimator's error.
     """
     cols = ["technique", "algorithm", "estimator", "value", "value_std", "ci_low", "ci_high", "truth_folds",
-            "value_on_truth_windows", "bias", "rmse"]
+            "ground_truth_full", "ground_truth_full_se", "error_full", "error_full_se", "value_on_truth_windows", "bias",
+            "rmse"]
     rows: Rows = []
     for algo in results.algorithms():
         for est in estimators:
@@ -191,9 +218,17 @@ def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Col
             bias, _, n_b = mean_std([f.metrics[ope_metric(est, "bias")] for f in matched])
             rmse, _, _ = mean_std([f.metrics.get(ope_metric(est, "rmse"), float("nan")) for f in matched])
             v_truth, _, _ = mean_std([f.metrics.get(truth_metric_on_windows(est), float("nan")) for f in matched])
+            full = [f for f in results.of(algo) if math.isfinite(f.metrics.get(ope_metric(est, "error_full"), float("nan")))]
+            err_full, _, _ = mean_std([f.metrics[ope_metric(est, "error_full")] for f in full])
+            err_full_se = _pooled_se([f.metrics.get(ope_metric(est, "error_full_se"), float("nan")) for f in full])
+            if est == "behaviour":  # its full-fold truth is the recorded return itself
+                v_full = mean_std([f.metrics.get(truth_metric("behaviour_value_full"), float("nan")) for f in full])[0]
+            else:
+                v_full = mean_std([f.metrics.get(truth_metric("value_full"), float("nan")) for f in full])[0]
             rows.append({"technique": display(algo), "algorithm": algo, "estimator": est, "value": m, "value_std": s,
-                         "ci_low": lo, "ci_high": hi, "truth_folds": n_b, "value_on_truth_windows": v_truth,
-                         "bias": bias, "rmse": rmse})
+                         "ci_low": lo, "ci_high": hi, "truth_folds": n_b, "ground_truth_full": v_full,
+                         "ground_truth_full_se": err_full_se, "error_full": err_full, "error_full_se": err_full_se,
+                         "value_on_truth_windows": v_truth, "bias": bias, "rmse": rmse})
     return cols, rows
 
 

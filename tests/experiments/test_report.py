@@ -126,6 +126,41 @@ def test_table2_puts_the_truth_beside_the_estimate_on_the_same_windows(tmp_path,
     assert len(nums["ground_truth"]) == 4 + 3 + 4 + 4 and all(math.isfinite(x) for x in nums["ground_truth"])
 
 
+def test_table2_and_estimator_table_show_the_full_fold_truth(tmp_path, fake_results):
+    """The control-variate truth over all windows of fold 0 sits beside the all-window V of the
+    same fold (with its SE), and the error is that V minus it; the captions say what it is."""
+    from dyad.experiments.results import BEHAVIOUR, ope_metric, truth_metric
+    from dyad.experiments.tables import estimator_table
+
+    r = _truth_on_fold_0(fake_results)
+    for algo in [BEHAVIOUR, *r.algorithms()]:
+        f = next(x for x in r.of(algo) if x.fold == 0)
+        f.metrics[truth_metric("value_full")] = 22.0
+        f.metrics[truth_metric("value_full_se")] = 0.0 if algo == BEHAVIOUR else 0.4
+        if algo != BEHAVIOUR:
+            f.metrics[ope_metric("step_wis", "error_full")] = f.metrics[ope_metric("step_wis")] - 22.0
+            f.metrics[ope_metric("step_wis", "error_full_se")] = 0.4
+    _, rows = ope_table(r)
+    by = {x["algorithm"]: x for x in rows}
+    for algo in ("nfq", "batch_dqn", BEHAVIOUR):
+        row, est = by[algo], "behaviour" if algo == BEHAVIOUR else "step_wis"
+        f0 = next(x for x in r.of(algo) if x.fold == 0)
+        assert row["ground_truth_full"] == 22.0 and row["value_on_truth_folds"] == f0.metrics[ope_metric(est)]
+        assert math.isclose(row["error_full"], f0.metrics[ope_metric(est)] - 22.0)
+        assert row["ground_truth_full_se"] == (0.0 if algo == BEHAVIOUR else 0.4)
+    text = write_report(r, tmp_path).read_text()
+    table2 = text[text.index("Table 2"):text.index("All estimators")]
+    assert "true V, all windows ± SE" in table2 and "by control variate" in table2 and "22.00 ± 0.4000" in table2
+    _, erows = estimator_table(r, ("step_wis",))
+    for e in erows:
+        f0 = next(x for x in r.of(e["algorithm"]) if x.fold == 0)
+        assert e["error_full"] == f0.metrics[ope_metric("step_wis")] - 22.0 and e["error_full_se"] == 0.4
+        assert e["ground_truth_full"] == 22.0
+    assert "error, all windows ± SE" in text[text.index("All estimators"):]
+    nums = table_numbers(RunResults.load(tmp_path / "results.json"))
+    assert len(nums["ground_truth"]) == 4 + 3 + 4 + 4 + 4 + 3 and all(math.isfinite(x) for x in nums["ground_truth"])
+
+
 def test_estimator_table_has_no_bias_without_matched_windows(fake_results):
     """Without per-fold errors on the truth's windows no bias is made up from mismatched windows."""
     from dyad.experiments.tables import estimator_table
