@@ -367,7 +367,13 @@ class NearestNeighbourBehaviour:
         self.std = np.maximum(x.std(0, dtype=np.float64), c.std_floor).astype(np.float32)
         self.train_actions = torch.from_numpy(np.ascontiguousarray(a))
         counts = np.bincount(a, minlength=n_actions).astype(np.float64)
-        self.constant_probs = torch.from_numpy((counts + c.smoothing) / (len(a) + c.smoothing * n_actions))
+        # the baseline gets the same smoothing *and* min_prob floor as pi_b, so the log-likelihood
+        # gain compares the state's information only, not two different regularisations
+        const = torch.from_numpy((counts + c.smoothing) / (len(a) + c.smoothing * n_actions))
+        if c.min_prob > 0:
+            const = const.clamp(min=c.min_prob)
+            const = const / const.sum()
+        self.constant_probs = const
         xs = self._standardise(x)
         self._train_std = xs
         self.projection = None

@@ -16,8 +16,6 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -26,6 +24,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 
+from dyad.atomic import write_text_atomic
 from dyad.mdp import schema
 from evaluation.behaviour import NearestNeighbourBehaviour
 from evaluation.bellman import QFunction, bellman_errors
@@ -117,6 +116,7 @@ def evaluate_policy(
     action_names: Sequence[str],
     hop_s: float = 0.025,
     action_space: Any = None,
+    bellman_gamma: float | None = None,
 ) -> tuple[dict[str, Any], TensorDict]:
     """Evaluate one Q-function's policy on a prepared fold.
 
@@ -127,6 +127,11 @@ def evaluate_policy(
         action_names: action-space names (index 0 = "none").
         hop_s: frame hop (s).
         action_space: optional ``ActionSpace`` for segmenting (naturalness).
+        bellman_gamma: discount of the Bellman residual (eq. 2): the gamma the Q-function was
+            **trained** with (``AlgorithmConfig.gamma``), so the test residual measures the
+            fixed point the learner targeted and matches its training curves; None =
+            ``cfg.ope.gamma`` (the OPE discount, which may differ). Recorded as
+            ``result["bellman_gamma"]`` (metric ``bellman_residual.gamma``).
 
     Returns:
         ``(result, eval_td)``: the JSON-able result and a TensorDict [N] holding every
@@ -134,7 +139,10 @@ def evaluate_policy(
     """
     cfg = cfg or EvalConfig()
     td = ctx.test_td
-    out = bellman_errors(q_fn, td, cfg.ope.gamma, batch_size=cfg.ope.q_batch_size)
+    b_gamma = float(cfg.ope.gamma if bellman_gamma is None else bellman_gamma)
+    if not 0.0 <= b_gamma <= 1.0:
+        raise ValueError(f"bellman_gamma must be in [0, 1], got {b_gamma}")
+    out = bellman_errors(q_fn, td, b_gamma, batch_size=cfg.ope.q_batch_size)
     q = out.get(schema.EVAL_Q)
     if q.shape[1] != len(action_names):
         raise ValueError(f"q_fn returns {q.shape[1]} actions but the action space has {len(action_names)}: {list(action_names)}")
@@ -165,6 +173,7 @@ def evaluate_policy(
     result = {
         "n_test": int(td.batch_size[0]),
         "bellman_residual": float(out.get(schema.EVAL_BELLMAN_ERROR).double().mean()),
+        "bellman_gamma": b_gamma,
         "greedy_matches_logged": float((greedy == actions).double().mean()),
         "greedy_action_rate": {name: float((greedy == k).double().mean()) for k, name in enumerate(action_names)},
         # "replicates" (bootstrap values, a Tensor) stay for estimator_errors' RMSE;
@@ -305,6 +314,8 @@ def flat_metrics(policy_result: Mapping[str, Any]) -> dict[str, float]:
     """Flatten one :func:`evaluate_policy` result into ``dyad.experiments.results`` metric names
     (``bellman_residual``, ``ope.<estimator>.<stat>``, ``naturalness.<type>.<stat>``)."""
     m: dict[str, float] = {"bellman_residual": policy_result["bellman_residual"]}
+    if "bellman_gamma" in policy_result:
+        m["bellman_residual.gamma"] = float(policy_result["bellman_gamma"])
     for est in ESTIMATORS:
         for stat in ("value", "ci_low", "ci_high", "se"):
             m[f"ope.{est}.{stat}"] = float(policy_result["ope"][est][stat])
@@ -353,19 +364,6 @@ def _drop_replicates(x: Any) -> Any:
     return x
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_results(result: Mapping[str, Any], out_dir: str | Path, stem: str = "evaluation") -> tuple[Path, Path]:
     """Write ``<stem>.json`` (the whole result, NaN as null) and ``<stem>.csv``
     (``policy, metric, value`` from :func:`flat_metrics`), atomically.
@@ -381,7 +379,7 @@ def save_results(result: Mapping[str, Any], out_dir: str | Path, stem: str = "ev
     out_dir = Path(out_dir)
     doc = json.loads(json.dumps(_drop_replicates(result), default=_json_default))
     jpath, cpath = out_dir / f"{stem}.json", out_dir / f"{stem}.csv"
-    _atomic_write(jpath, json.dumps(_finite(doc), indent=1, allow_nan=False))
+    write_text_atomic(jpath, json.dumps(_finite(doc), indent=1, allow_nan=False))
     policies = result.get("policies", {"policy": result})
     buf = io.StringIO()
     w = csv.writer(buf)
@@ -389,5 +387,5 @@ def save_results(result: Mapping[str, Any], out_dir: str | Path, stem: str = "ev
     for name, pres in policies.items():
         for k, v in flat_metrics(pres).items():
             w.writerow([name, k, "" if not math.isfinite(v) else repr(v)])
-    _atomic_write(cpath, buf.getvalue())
+    write_text_atomic(cpath, buf.getvalue())
     return jpath, cpath

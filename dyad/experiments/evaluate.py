@@ -9,7 +9,9 @@ diagnostics, naturalness); this module files them into
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 from typing import Any, Sequence
 
 from tensordict import TensorDictBase
@@ -129,6 +131,61 @@ def behaviour_metrics(policy_metrics: dict[str, float], behaviour_report: dict[s
     return out
 
 
+#: Stem of the per-(algorithm, fold) evaluation document: ``folds/<algorithm>/evaluation_fold_<k>.json``.
+EVALUATION_STEM = "evaluation_fold_{fold}"
+
+
+def save_fold_evaluation(algo_dir: Path, fold: int, name: str, result: dict[str, Any], *, config_hash: str,
+                         behaviour_report: dict[str, Any] | None = None, ground_truth: dict[str, Any] | None = None,
+                         ) -> tuple[Path, Path]:
+    """Save everything one (algorithm, fold) evaluation computed but the flat metrics drop.
+
+    ``<algo_dir>/evaluation_fold_<k>.json`` (``evaluation.evaluate.save_results``, atomic; a
+    CSV of the flat metrics beside it) holds the policy's whole result under
+    ``policies.<name>`` (``diagnostics``: the full per-step ESS curve ``ess``, the final-weight
+    quantiles ``weight_quantiles`` and ``log10_weight_quantiles``; per-estimator CIs;
+    naturalness with every segment duration), the fold's behaviour-model report under
+    ``behaviour_model`` (recall, log-likelihood, the calibration reliability tables), the
+    ground truth with its per-window lists under ``ground_truth``, and the fold's config hash
+    (so a resumed job reuses it only for the same config).
+
+    Examples:
+        >>> save_fold_evaluation(run / "folds" / "nfq", 0, "nfq", result, config_hash=key,  # doctest: +SKIP
+        ...                      behaviour_report=ctx.behaviour_report)
+    """
+    from evaluation.evaluate import save_results
+
+    doc: dict[str, Any] = {"config_hash": config_hash, "fold": int(fold), "policies": {name: result}}
+    if behaviour_report is not None:
+        doc["behaviour_model"] = behaviour_report
+    if ground_truth is not None:
+        doc["ground_truth"] = ground_truth
+    return save_results(doc, algo_dir, stem=EVALUATION_STEM.format(fold=int(fold)))
+
+
+def saved_behaviour_report(fold_dir: Path, fold: int, fold_keys: dict[str, str]) -> dict[str, Any] | None:
+    """The behaviour-model report of ``fold`` saved by an earlier run of the same config.
+
+    Looks in ``<fold_dir>/<algorithm>/evaluation_fold_<k>.json`` of every algorithm of
+    ``fold_keys`` (``{algorithm: that fold's config hash}``) and returns the first
+    ``behaviour_model`` whose file was written under the matching hash (the behaviour model
+    is part of every algorithm's fold hash), else None. A resumed job whose algorithms were all
+    loaded from their fold files fits no behaviour model, so this is where its pi_b quality
+    metrics come from.
+    """
+    for name, key in fold_keys.items():
+        path = Path(fold_dir) / name / f"{EVALUATION_STEM.format(fold=int(fold))}.json"
+        if not path.is_file():
+            continue
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(doc, dict) and doc.get("config_hash") == key and isinstance(doc.get("behaviour_model"), dict):
+            return doc["behaviour_model"]
+    return None
+
+
 def human_durations(test: TensorDictBase, action_names: Sequence[str], eval_cfg: Any, *, hop_s: float,
                     action_space: Any = None) -> tuple[dict[str, list[float]], dict[str, float]]:
     """Durations and statistics of the logged (human) backchannels of a test fold."""
@@ -149,4 +206,5 @@ def greedy_actions(eval_td: TensorDictBase) -> Tensor:
     return eval_td.get(schema.EVAL_POLICY_ACTION).reshape(-1)
 
 
-__all__ = ["file_policy_result", "file_ground_truth", "full_fold_errors", "behaviour_metrics", "human_durations", "greedy_actions", "BEHAVIOUR_PREFIX"]
+__all__ = ["file_policy_result", "file_ground_truth", "full_fold_errors", "save_fold_evaluation", "saved_behaviour_report",
+           "EVALUATION_STEM", "behaviour_metrics", "human_durations", "greedy_actions", "BEHAVIOUR_PREFIX"]

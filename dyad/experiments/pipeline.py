@@ -216,7 +216,7 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         "naturalness": {k: getattr(rc.eval.naturalness, k) for k in ("bin_width_s", "max_duration_s")},
     })
     from dyad.experiments.evaluate import (behaviour_metrics, file_ground_truth, file_policy_result, greedy_actions,
-                                           human_durations)
+                                           human_durations, save_fold_evaluation, saved_behaviour_report)
 
     simulated = all((getattr(d, "metadata", {}) or {}).get("sim_state") for d in corpus.dialogs)
 
@@ -245,10 +245,12 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
             results.add(hum)
         train = ctx = None
         greedy_by_algo: dict[str, torch.Tensor] = {}
+        fold_keys: dict[str, str] = {}
         for name, algo_cfg in algos.items():
             saved = fold_dir / name / f"fold_{k}.json"
             ckpt = run_dir / CHECKPOINT_DIR / name / f"fold_{k}"
             fold_key = fold_config_hash(rc, algo_cfg, k, dataset_hash=dataset_hash, ground_truth=k in gt_folds)
+            fold_keys[name] = fold_key
             done = load_fold_result(saved, fold_key, ckpt)
             if done is not None:  # finished by an earlier, interrupted run of this job with this config
                 results.add(done)
@@ -282,9 +284,12 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
 
                 fr = FoldResult(algorithm=name, fold=k, test_session=fold.test_session, seed=rc.seed)
                 fr.history = [_history_row(h) for h in res.history]
+                # eq. 2 with the gamma the network was trained with (Table 1), not the OPE discount
                 result, eval_td = evaluate_policy(res.qnet.q_values, ctx, eval_cfg, action_names=action_names,
-                                                  hop_s=hop_s, action_space=action_space)
+                                                  hop_s=hop_s, action_space=action_space,
+                                                  bellman_gamma=float(algo_cfg.gamma))
                 file_policy_result(fr, result)
+            gt = None
             if k in gt_folds:
                 with stage(timings, f"ground truth {name}"):
                     gt = _ground_truth(rc, res.qnet, test, ctx, corpus, ds, norm, action_names, hop_s)
@@ -295,6 +300,10 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
             fr.seconds = time.perf_counter() - t0
             fr.config_hash = fold_key
             greedy_by_algo[name] = greedy_actions(eval_td)
+            # diagnostics the flat metrics drop (full ESS curve, weight quantiles, pi_b reliability
+            # tables, per-window truth); written before the fold file, so a fold file never has an older one
+            save_fold_evaluation(fold_dir / name, k, name, result, config_hash=fold_key,
+                                 behaviour_report=ctx.behaviour_report, ground_truth=gt or None)
             write_json_atomic(saved, fr.to_dict())
             results.add(fr)
             bar.update(1)
@@ -303,7 +312,9 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
             beh_bar.update(1)  # every algorithm of this fold was already done
         first = next((f for f in results.of(next(iter(algos))) if f.fold == k), None)
         beh = FoldResult(algorithm=BEHAVIOUR, fold=k, test_session=fold.test_session, seed=rc.seed)
-        beh.metrics = behaviour_metrics(first.metrics if first else {}, ctx.behaviour_report if ctx else None)
+        # every algorithm loaded from its fold file (a resumed job): the pi_b report saved with them
+        beh_report = ctx.behaviour_report if ctx is not None else saved_behaviour_report(fold_dir, k, fold_keys)
+        beh.metrics = behaviour_metrics(first.metrics if first else {}, beh_report)
         for stat in ("bias", "rmse"):  # the policy's ope.behaviour.<stat> is against the *policy's* truth
             beh.metrics.pop(f"ope.behaviour.{stat}", None)
         if first is not None and "ground_truth.behaviour_value" in first.metrics:

@@ -79,6 +79,22 @@ def test_constant_state_gives_no_gain():
     assert nn.log_likelihood(_td(xt, at))["loglik_gain"] < 0.05
 
 
+def test_constant_rate_baseline_gets_the_same_min_prob_floor():
+    """A rare action: pi_b is floored at min_prob, and so is the constant-rate baseline (the
+    log-likelihood gain must not reward pi_b for a floor the baseline lacks)."""
+    rng = np.random.default_rng(4)
+    x = rng.standard_normal((2000, 3))
+    a = np.zeros(2000, dtype=np.int64)
+    a[:2] = 1  # 2 of 2000 frames: smoothed rate (2 + 0.01) / (2000 + 0.02) ~ 0.001 < min_prob
+    cfg = BehaviourConfig(k=10, smoothing=0.01, min_prob=0.05)
+    nn = NearestNeighbourBehaviour(cfg).fit(_td(x, a), 2)
+    const = nn.constant_probs
+    assert float(const.sum()) == pytest.approx(1.0)
+    assert float(const[1]) == pytest.approx(0.05 / (0.05 + float((2000 - 2 + 0.01) / 2000.02)), rel=1e-9)
+    assert float(const.min()) >= 0.047  # floored (then renormalised), as pi_b is
+    assert float(nn.probs(_td(x[:50], a[:50])).min()) >= 0.047
+
+
 def test_fit_rejects_bad_input():
     x, a, _ = _clustered(50, 0)
     with pytest.raises(ValueError, match="exceeds"):
@@ -306,8 +322,9 @@ def _smoke_corpus_fold(cache_dir):
 
 @pytest.mark.slow
 def test_configured_pynndescent_index_recall_on_real_states(tmp_path):
-    # The shipped defaults (projection, re-ranking, graph parameters), only exact_threshold
-    # lowered so that pynndescent serves; recall is against exact search in the full space.
+    # The shipped defaults (graph parameters; projection and re-ranking are off by default),
+    # only exact_threshold lowered so that pynndescent serves; recall is against exact search
+    # in the full space.
     train, test = _smoke_corpus_fold(tmp_path / "cache")
     cfg = BehaviourConfig(exact_threshold=1000, cache_dir=str(tmp_path / "index"))
     nn = NearestNeighbourBehaviour(cfg).fit(train, 2)

@@ -122,3 +122,59 @@ def test_on_a_real_memmapped_dataset_fold(tmp_path):
     assert p["windows"]["n_windows"] == want
     assert all(math.isfinite(p["ope"][e]["value"]) for e in ESTIMATORS)
     save_results(res, tmp_path / "run")
+
+
+def test_bellman_residual_uses_the_training_gamma_when_given():
+    """The Bellman residual is eq. 2 with the gamma the network was trained with, not the OPE
+    discount (Table 1 must not mix them); it is recorded with the result."""
+    from evaluation.bellman import bellman_residual
+
+    train, test = tiny_fold(4, seed=1), tiny_fold(2, seed=2, dialog_offset=10)
+    cfg = _cfg()  # ope.gamma = 0.95
+    ctx = prepare_fold(train, test, 2, cfg)
+    default, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES)
+    trained, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, bellman_gamma=0.5)
+    assert default["bellman_gamma"] == 0.95 and trained["bellman_gamma"] == 0.5
+    assert default["bellman_residual"] == pytest.approx(bellman_residual(feature0_q, test, 0.95), rel=1e-12)
+    assert trained["bellman_residual"] == pytest.approx(bellman_residual(feature0_q, test, 0.5), rel=1e-12)
+    assert abs(trained["bellman_residual"] - default["bellman_residual"]) > 1e-3
+    # the OPE numbers keep the OPE discount
+    assert trained["ope"]["step_wis"]["value"] == default["ope"]["step_wis"]["value"]
+    assert flat_metrics(trained)["bellman_residual.gamma"] == 0.5
+    with pytest.raises(ValueError, match="bellman_gamma"):
+        evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, bellman_gamma=1.5)
+
+
+def test_fold_evaluation_file_keeps_the_diagnostics_and_the_behaviour_report(tmp_path):
+    """folds/<algo>/evaluation_fold_<k>.json holds what the flat metrics drop (the whole ESS
+    curve, the weight quantiles, pi_b's reliability tables, the per-window truth), and a resumed
+    job gets the same behaviour_model.* metrics back from it (only under the same config hash)."""
+    from dyad.experiments.evaluate import behaviour_metrics, save_fold_evaluation, saved_behaviour_report
+
+    cfg = EvalConfig(behaviour=BehaviourConfig(k=15), ope=OPEConfig(horizon=20, gamma=0.95),
+                     bootstrap=BootstrapConfig(n_resamples=50))
+    ctx = prepare_fold(tiny_fold(4, seed=1), tiny_fold(2, seed=2, dialog_offset=10), 2, cfg)
+    res, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES)
+    gt = {"value": 1.0, "window_values": [0.5, 1.5]}
+    jpath, cpath = save_fold_evaluation(tmp_path / "folds" / "nfq", 3, "nfq", res, config_hash="abc",
+                                        behaviour_report=ctx.behaviour_report, ground_truth=gt)
+    assert jpath == tmp_path / "folds" / "nfq" / "evaluation_fold_3.json" and cpath.is_file()
+    doc = json.loads(jpath.read_text())
+    assert doc["config_hash"] == "abc" and doc["fold"] == 3
+    d = doc["policies"]["nfq"]["diagnostics"]
+    assert d["ess"] == pytest.approx(res["diagnostics"]["ess"]) and len(d["ess"]) == 20  # the whole per-step curve
+    assert d["log10_weight_quantiles"] == pytest.approx(res["diagnostics"]["log10_weight_quantiles"])
+    assert len(d["relative_weight_quantiles"]) == len(cfg.ope.weight_quantiles)
+    cal = doc["behaviour_model"]["calibration"]
+    assert set(cal) == {"0", "1"} and len(cal["1"]["bins"]) == cfg.behaviour.calibration_bins
+    assert sum(b["count"] for b in cal["1"]["bins"]) == ctx.test_td.batch_size[0]
+    assert doc["ground_truth"]["window_values"] == [0.5, 1.5]
+    assert "replicates" not in json.dumps(doc)
+    # resume: the report comes back from the file of a matching config only
+    fold_dir = tmp_path / "folds"
+    got = saved_behaviour_report(fold_dir, 3, {"batch_dqn": "zzz", "nfq": "abc"})
+    assert got is not None
+    want = behaviour_metrics({}, ctx.behaviour_report)
+    assert "behaviour_model.calibration.ece" in want and behaviour_metrics({}, got) == pytest.approx(want)
+    assert saved_behaviour_report(fold_dir, 3, {"nfq": "other config"}) is None
+    assert saved_behaviour_report(fold_dir, 4, {"nfq": "abc"}) is None

@@ -92,6 +92,23 @@ def test_smoke_run_end_to_end(tmp_path):
     again = _numbers(run)
     first = {k: v for k, v in _numbers_from_bytes(before).items() if k[0] in ("batch_dqn",) and k[1] == "0"}
     assert first and all(again[k] == pytest.approx(v, rel=1e-9, abs=1e-12, nan_ok=True) for k, v in first.items())
+    # the per-fold evaluation document keeps what the flat metrics drop
+    doc = json.loads((run / "folds" / "batch_dqn" / "evaluation_fold_0.json").read_text())
+    assert len(doc["policies"]["batch_dqn"]["diagnostics"]["ess"]) == results.meta["ope_horizon"]
+    assert doc["behaviour_model"]["calibration"] and doc["ground_truth"]["window_values"]
+    assert again[("batch_dqn", "0", "bellman_residual.gamma")] == 0.99  # the training gamma
+    truth = again[("batch_dqn", "0", "ground_truth.value_full")]
+    assert math.isfinite(truth) and math.isfinite(again[("batch_dqn", "0", "ground_truth.value_full_se")])
+    assert again[("batch_dqn", "0", "ope.step_wis.error_full")] == pytest.approx(
+        again[("batch_dqn", "0", "ope.step_wis.value")] - truth)
+
+    # Resumed with every fold already done: the behaviour row keeps its pi_b quality metrics.
+    (run / DONE_FILE).unlink()
+    proc = dyad(*args, "folds=[0]", "train_baselines=false", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    resumed = _numbers(run)
+    ece = ("behaviour", "0", "behaviour_model.calibration.ece")
+    assert math.isfinite(resumed[ece]) and resumed[ece] == again[ece]
 
 
 def _numbers_from_bytes(blob: bytes) -> dict[tuple[str, str, str], float]:
