@@ -160,12 +160,15 @@ class NaturalnessConfig:
 class GroundTruthConfig:
     """True value of the evaluation policy on the simulated partner (beyond the paper).
 
-    The truth is computed on a uniform sample of the OPE windows, and every estimator is also
-    computed on exactly that sample to measure its bias and RMSE (window sampling cancels).
+    The truth is computed on a sample of the OPE windows stratified by (dialog, agent) with
+    equal inclusion probabilities; from it, by control variate with the recorded returns, the
+    value over all of the fold's windows (``value_full``, what the reported estimates target).
+    Every estimator is also computed on exactly that sample (same-window bias and RMSE).
 
     Attributes:
         n_windows: number of OPE window starts to roll out (sampled without replacement,
-            uniformly over all OPE windows); None = every window.
+            stratified by (dialog, agent), every window with probability n / N); None = every
+            window.
         n_rollouts: Monte-Carlo rollouts per window start of the 0.9-greedy evaluation policy
             (the greedy policy needs one: the simulator's noise is common-random-number keyed).
             At least 2 for the Monte-Carlo SE to be estimated.
