@@ -31,6 +31,7 @@ import copy
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import dispatch
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 from torchrl.objectives.utils import distance_loss
@@ -111,8 +112,13 @@ class DirectDQNLoss(DQNLoss):
         keys = tensordict.keys(True)
         return not any(key in keys for key in special)
 
+    @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """The DQN loss of a minibatch (the same numbers as ``DQNLoss.forward``).
+
+        ``@dispatch`` (as on ``DQNLoss.forward``) also accepts the input as keyword tensors,
+        ``loss(observation=..., action=..., next_observation=..., next_reward=...,
+        next_done=..., next_terminated=...)``, and then returns the loss tensor.
 
         Writes ``td_error`` (the per-sample squared TD error, ``[B, 1]``) into ``tensordict``,
         as ``DQNLoss`` does; nothing else of the input is modified.

@@ -344,3 +344,19 @@ def test_replay_sample_into_a_preallocated_batch_equals_a_fresh_sample():
         assert reused is out
         for key in fresh.keys(True, True):
             assert torch.equal(fresh.get(key), reused.get(key)), key
+
+
+def test_direct_dqn_loss_accepts_keyword_tensors_like_dqn_loss():
+    """``@dispatch``: ``loss(observation=..., next_reward=...)`` works as on torchrl's DQNLoss."""
+    from torchrl.objectives import DQNLoss
+    loss = _direct_loss(False)
+    td = _dqn_pair_input()
+    kwargs = {"_".join(k) if isinstance(k, tuple) else k: td.get(k)
+              for k in loss.in_keys}
+    assert "next_reward" in kwargs and "observation" in kwargs
+    by_keywords = loss(**kwargs)
+    assert isinstance(by_keywords, torch.Tensor)
+    assert torch.equal(by_keywords, loss(td.clone())["loss"])
+    assert torch.equal(by_keywords, DQNLoss.forward(loss, **kwargs))
+    with pytest.raises(Exception):               # a missing input is still an error
+        loss(**{k: v for k, v in kwargs.items() if k != "next_reward"})
