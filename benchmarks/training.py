@@ -2,8 +2,9 @@
 
 The paper's network (209-100-25-2, ReLU), batch 256, 1 or 2 threads, for batch-DQN, offline
 DQN and NFQ. Each plain loop does the identical update on the same data (same initial weights, same
-loss, same optimizer; for offline DQN and NFQ even the same minibatches, so the final weights
-are compared too). Timings are end-to-end wall clock of ``train()`` (setup, sampling, loss,
+loss, same optimizer, the same minibatches; for batch-DQN the same filter draws, the same
+index_select ring buffer and the same buffer samples), so the final weights are compared and
+the script fails if they differ by more than ``WEIGHT_TOL``. Timings are end-to-end wall clock of ``train()`` (setup, sampling, loss,
 optimizer, target refresh, one final evaluation on 1024 tuples) against the plain loop's wall
 clock; the two alternate, and the median over repeats is reported, with the ratio of the
 medians and the median of the per-repeat ratios (each ``train()`` timing against the plain timing
@@ -36,6 +37,9 @@ from algorithms import algorithm_preset, train  # noqa: E402
 from algorithms.networks import make_mlp  # noqa: E402
 
 F, A, BATCH, GAMMA = 209, 2, 256, 0.99
+#: max |w_train - w_plain| accepted at the end of a timing run (both are float32 CPU runs of the
+#: same operations; measured 0.0)
+WEIGHT_TOL = 1e-5
 
 
 def make_data(n: int, seed: int = 0) -> TensorDict:
@@ -55,7 +59,10 @@ def make_data(n: int, seed: int = 0) -> TensorDict:
 
 def config(name: str, steps: int, n: int, **kw):
     steps_per_epoch = math.ceil(n / BATCH)
-    assert steps % steps_per_epoch == 0, "steps must be whole epochs"
+    if steps % steps_per_epoch:
+        raise SystemExit(f"--steps {steps} must be a multiple of the epoch length "
+                         f"ceil(n / batch) = ceil({n} / {BATCH}) = {steps_per_epoch} steps "
+                         f"(e.g. --steps {max(1, round(steps / steps_per_epoch)) * steps_per_epoch})")
     return algorithm_preset(name, epochs=steps // steps_per_epoch, batch_size=BATCH, gamma=GAMMA,
                             progress=False, logger="none", eval_every_steps=10**9,
                             residual_max_samples=1024, checkpoint_every_steps=10**9, **kw)
@@ -131,6 +138,7 @@ def plain_batch_dqn(td, steps, seed, capacity=50_000, target_update_interval=100
     rb_rng = torch.Generator().manual_seed(seed + 7919)
     buf = [torch.empty(capacity, F), torch.empty(capacity, dtype=torch.long), torch.empty(capacity, F),
            torch.empty(capacity), torch.empty(capacity, dtype=torch.bool)]
+    sample = [torch.empty((BATCH, *b.shape[1:]), dtype=b.dtype) for b in buf]
     size = cursor = 0
     decay = round(eps_decay_fraction * steps)
     updates = 0
@@ -141,15 +149,21 @@ def plain_batch_dqn(td, steps, seed, capacity=50_000, target_update_interval=100
             greedy = net(obs[idx]).argmax(-1)
         keep = idx[(torch.rand(BATCH, generator=rb_rng) < eps) | (greedy == act[idx])]
         k = keep.numel()
-        pos = (cursor + torch.arange(k)) % capacity
+        # the ring write without allocating temporaries: gather straight into the (at most two)
+        # contiguous slices of the ring, as algorithms.losses.PolicyFilteredReplay does
+        first = min(k, capacity - cursor)
         for dst, src in zip(buf, (obs, act, nobs, rew, term)):
-            dst[pos] = src[keep]
+            torch.index_select(src, 0, keep[:first], out=dst[cursor:cursor + first])
+            if first < k:
+                torch.index_select(src, 0, keep[first:], out=dst[:k - first])
         cursor = (cursor + k) % capacity
         size = min(size + k, capacity)
         if size < BATCH:
             continue
         j = torch.randint(size, (BATCH,), generator=rb_rng)
-        o, a, no, r, t = (b[j] for b in buf)
+        for dst, src in zip(sample, buf):
+            torch.index_select(src, 0, j, out=dst)
+        o, a, no, r, t = sample
         q = net(o).gather(-1, a.unsqueeze(-1)).squeeze(-1)
         with torch.no_grad():
             y = r + GAMMA * (~t).float() * target(no).max(-1).values
@@ -196,7 +210,7 @@ def main() -> None:
               f"{'paired':>7} {'max |dw|':>10}")
         for name in args.algorithms.split(","):
             cfg = config(name, args.steps, args.n)
-            ours, plain, diff = [], [], float("nan")
+            ours, plain = [], []
             # the plain loop gets the preset's NFQ iteration length (the same update)
             extra = {"iteration_epochs": cfg.iteration_epochs} if name == "nfq" else {}
             train(td, cfg, n_actions=A)                           # warm-up (allocator, lazy inits)
@@ -208,8 +222,12 @@ def main() -> None:
                 t = time.perf_counter()
                 net = PLAIN[name](td, args.steps, 0, **extra)
                 plain.append(args.steps / (time.perf_counter() - t))
-            if name in ("dqn", "nfq"):                           # same minibatches: same weights
-                diff = max_weight_diff(res.qnet.net.nets[0], net)
+            # same initial weights, same minibatches (and for batch-DQN the same filter draws
+            # and buffer samples): the same update, so the same final weights
+            diff = max_weight_diff(res.qnet.net.nets[0], net)
+            if not diff <= WEIGHT_TOL:
+                raise SystemExit(f"{name}: train() and the plain loop end {diff:.3e} apart "
+                                 f"(> {WEIGHT_TOL}): they no longer do the identical update")
             mo, mp = statistics.median(ours), statistics.median(plain)
             # each train() timing next to the plain one right after it: robust to load drifts
             paired = statistics.median(o / p for o, p in zip(ours, plain))
