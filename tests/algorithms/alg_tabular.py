@@ -111,3 +111,45 @@ def two_goal_line_mdp(n_states: int = 5, near_reward: float = 0.7, far_reward: f
     R[0, 0] = near_reward
     R[S - 1, 1] = far_reward
     return P, R
+
+
+def cql_fixed_point(td: TensorDict, n_states: int, n_actions: int, gamma: float, alpha: float,
+                    steps: int = 20_000, lr: float = 0.5) -> np.ndarray:
+    """The tabular fixed point of discrete CQL as the training loop optimises it, on ``td``.
+
+    The loss is ``loss_qvalue + alpha * loss_cql`` with torchrl's ``DiscreteCQLLoss``:
+    ``loss_qvalue = 0.5 * mean smooth_l1(Q(s, a), y)`` with the target
+    ``y = r + gamma * max_a' Q_target(s', a')`` and ``loss_cql = mean[logsumexp_a Q(s, a) -
+    Q(s, a_logged)]``. With a table ``Q`` and ``Q_target = Q`` at convergence, the gradient in
+    ``Q(s, a)`` of the expected loss is (``w(s, a)`` the data's frequency of ``(s, a)``,
+    ``w(s)`` of ``s``, ``pi = softmax Q(s, .)``)::
+
+        0.5 * sum_{tuples (s, a)} clip(Q(s, a) - y, -1, 1) / N + alpha * (w(s) pi(a|s) - w(s, a))
+
+    and the fixed point is where it vanishes, i.e. (inside the quadratic zone)
+    ``Q(s, a) = E[y | s, a] - 2 alpha (pi(a|s) / mu(a|s) - 1)``: the conservative term lowers
+    the actions the data rarely takes (``mu < pi``) and raises the frequent ones. Solved by
+    preconditioned gradient descent on the table (each state's step divided by ``w(s)``).
+    """
+    s = td["observation"].argmax(-1).numpy()
+    a = td["action"].numpy()
+    s2 = td["next", "observation"].argmax(-1).numpy()
+    r = td["next", "reward"].squeeze(-1).numpy().astype(np.float64)
+    alive = 1.0 - td["next", "terminated"].squeeze(-1).numpy().astype(np.float64)
+    N = len(s)
+    w = np.zeros((n_states, n_actions))
+    np.add.at(w, (s, a), 1.0 / N)
+    ws = w.sum(1, keepdims=True)
+    assert (ws > 0).all(), "every state must be covered"
+    Q = np.zeros((n_states, n_actions))
+    for _ in range(steps):
+        y = r + gamma * alive * Q[s2].max(-1)
+        g = np.zeros_like(Q)
+        np.add.at(g, (s, a), 0.5 * np.clip(Q[s, a] - y, -1.0, 1.0) / N)
+        pi = np.exp(Q - Q.max(1, keepdims=True))
+        pi /= pi.sum(1, keepdims=True)
+        g += alpha * (ws * pi - w)
+        Q -= lr * g / ws
+        if np.abs(g).max() < 1e-13:
+            break
+    return Q

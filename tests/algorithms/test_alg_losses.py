@@ -360,3 +360,29 @@ def test_direct_dqn_loss_accepts_keyword_tensors_like_dqn_loss():
     assert torch.equal(by_keywords, DQNLoss.forward(loss, **kwargs))
     with pytest.raises(Exception):               # a missing input is still an error
         loss(**{k: v for k, v in kwargs.items() if k != "next_reward"})
+
+
+def test_cql_td_target_uses_the_target_network():
+    """torchrl 0.15's DiscreteCQLLoss passes the target parameters as ``params=`` (ignored by
+    TD0Estimator) and so bootstraps from the online network; ours must use the target one:
+    with cql_alpha's term aside, ``loss_qvalue`` is exactly half DQNLoss's TD loss with the same
+    (deliberately different) target network, and it changes when the target changes."""
+    from torchrl.objectives import DQNLoss
+    torch.manual_seed(0)
+    _, actor = _actor(0)
+    cql = make_cql_loss(actor, gamma=0.9)
+    ref = DQNLoss(actor, delay_value=True, action_space="categorical", loss_function="smooth_l1")
+    ref.make_value_estimator(gamma=0.9)
+    with torch.no_grad():
+        for loss in (cql, ref):
+            for p in loss.target_value_network_params.values(True, True):
+                if p.is_floating_point():
+                    p.add_(0.5)
+    td = _dqn_pair_input()
+    half_td = cql(td.clone())["loss_qvalue"]
+    assert torch.allclose(2 * half_td, ref(td.clone())["loss"], rtol=1e-6, atol=0)
+    with torch.no_grad():
+        for p in cql.target_value_network_params.values(True, True):
+            if p.is_floating_point():
+                p.add_(0.5)
+    assert not torch.allclose(cql(td.clone())["loss_qvalue"], half_td)
