@@ -308,3 +308,34 @@ def test_default_logging_is_csv_in_the_run_dir_or_a_warned_in_memory_history(dat
     with pytest.warns(UserWarning, match="no log_dir, run_dir or ckpt_dir"):
         res = train(td, cfg, n_actions=2)
     assert len(res.history) == 2 and {p.name for p in (tmp_path / "run").iterdir()} == {"logs"}
+
+
+@pytest.mark.parametrize("name", ["dqn", "nfq"])
+def test_eval_every_steps_records_rows_at_those_steps_and_at_the_end(data, name):
+    td, test = data
+    res = train(td, _cfg(name, eval_every_steps=5), n_actions=2, eval_td=test)
+    total = 6 * math.ceil(N / 64)                                  # 6 epochs of 7 steps = 42
+    assert [row["step"] for row in res.history] == [*range(5, total + 1, 5), total]
+    assert res.history[0]["epoch"] == pytest.approx(5 / res.steps_per_epoch)
+    assert all(np.isfinite(row["test_bellman_residual"]) for row in res.history)
+
+
+def test_default_network_is_the_papers_209_100_25_n_relu_mlp():
+    from torchrl.modules import MLP
+    cfg = AlgorithmConfig(progress=False, logger="none", epochs=1, batch_size=32)
+    assert cfg.hidden == [100, 25] and cfg.activation == "relu"
+    g = torch.Generator().manual_seed(0)
+    n, n_actions = 64, 3
+    obs = torch.randn(n, 209, generator=g)
+    td = sample_tuples(*chain_mdp(5), np.full((5, 2), 0.5), n, seed=0)
+    td = td.exclude("observation", ("next", "observation"))
+    td["observation"] = obs
+    td["next", "observation"] = torch.roll(obs, -1, 0)
+    td["action"] = torch.randint(0, n_actions, (n,), generator=g)
+    res = train(td, cfg, n_actions=n_actions)
+    mlp = res.qnet.net.nets[0]
+    assert isinstance(mlp, MLP)
+    linears = [m for m in mlp.modules() if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linears] == [(209, 100), (100, 25), (25, n_actions)]
+    assert sum(isinstance(m, torch.nn.ReLU) for m in mlp.modules()) == 2
+    assert res.qnet.q_values(td[:4]).shape == (4, n_actions)
