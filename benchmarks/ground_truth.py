@@ -31,26 +31,13 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 import numpy as np
 import torch
-from tensordict import TensorDict
 
 
 def _builtin_td():
     from dyad.mdp.builtin import builtin_dialog
 
     b = builtin_dialog()
-    a = b.arrays
-    T = a.features[0].shape[0]
-    parts = []
-    for agent in (0, 1):
-        parts.append(TensorDict({
-            "observation": torch.from_numpy(a.features[1 - agent][:-1]),
-            "action": torch.from_numpy(a.actions[agent][:-1]),
-            "agent": torch.full((T - 1,), agent), "speaker": torch.full((T - 1,), agent),
-            "dialog": torch.zeros(T - 1, dtype=torch.long), "episode": torch.full((T - 1,), agent),
-            "frame": torch.arange(T - 1),
-            "next": {"reward": torch.from_numpy(a.rewards[agent][1:])[:, None]},
-        }, batch_size=[T - 1]))
-    return b, torch.cat(parts)
+    return b, b.transitions()
 
 
 def main() -> None:

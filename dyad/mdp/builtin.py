@@ -36,6 +36,19 @@ class BuiltinDialog:
     action_names: tuple[str, ...]
     feature_names: tuple[str, ...]
 
+    def transitions(self):
+        """Both agents' tuples of this dialog in the schema (agent 0's frames, then agent 1's),
+        by the offline collector's vectorised fast path: a ready test fold for evaluators.
+
+        Examples:
+            >>> td = builtin_dialog().transitions()        # doctest: +SKIP
+            >>> td.batch_size                              # doctest: +SKIP
+            torch.Size([1598])
+        """
+        from dyad.mdp.collector import OfflineCollector
+
+        return OfflineCollector([self.arrays], action_names=self.action_names).collect_dialog(0)
+
 
 def cache_root() -> Path:
     return Path(os.environ.get("DYAD_CACHE", Path.home() / ".cache" / "dyad")) / "builtin"
