@@ -20,7 +20,8 @@ shift accumulates through the bootstrap. On these data the fixed point's greedy 
 optimal on both MDPs for alpha <= 0.03 and wrong for alpha >= 0.2 on the chain (states 0 and 1
 go to the behaviour's action) and alpha >= 0.05 on the two-goal line (state 1); at the
 previous alpha = 0.1 the chain's state 0 kept only a 0.044 margin (Q* gap 0.31), which is why
-that test passed on seed 0 only. The tests use alpha = 0.01 (fixed-point margins 0.28 on the
+that test passed on seed 0 only (together with torchrl 0.15's
+CQL bootstrapping from the online network, fixed in ``algorithms/losses/cql.py``). The tests use alpha = 0.01 (fixed-point margins 0.28 on the
 chain, 0.17 on the two-goal line: most of the Q* gaps 0.31 and 0.24), check that the learned Q
 is close to the fixed point, and show the conservative shift itself at alpha = 0.3.
 """
