@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import torch
 
 from dyad.mdp.config import MdpConfig
 from dyad.mdp.dataset import build_dataset_from_arrays
@@ -38,3 +39,13 @@ def _builtin_cache(tmp_path_factory):
         os.environ.pop("DYAD_CACHE", None)
     else:
         os.environ["DYAD_CACHE"] = old
+
+
+def assert_identical(got, want) -> None:
+    """Same keys, batch size, dtypes, shapes and values (bit for bit) in two tensordicts."""
+    assert set(got.keys(True, True)) == set(want.keys(True, True))
+    assert got.batch_size == want.batch_size
+    for key in want.keys(True, True):
+        x, y = got.get(key), want.get(key)
+        assert x.dtype == y.dtype and x.shape == y.shape, key
+        assert torch.equal(x, y), key

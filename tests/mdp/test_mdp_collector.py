@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import pytest
 import torch
-from tensordict import TensorDict
 
 from dyad.mdp import schema
 from dyad.mdp.collector import OfflineCollector
 from dyad.mdp.config import MdpConfig
 from dyad.mdp.dataset import build_dataset_from_arrays
 from dyad.mdp.synthetic import synthetic_corpus_arrays
+
+from .conftest import assert_identical
 
 ACTIONS = ("none", "laugh", "smile")
 
@@ -20,21 +21,12 @@ def dialogs():
     return synthetic_corpus_arrays(3, 2, n_frames=150, n_features=5, n_actions=3, seed=7)
 
 
-def _assert_identical(a: TensorDict, b: TensorDict) -> None:
-    assert set(a.keys(True, True)) == set(b.keys(True, True))
-    assert a.batch_size == b.batch_size
-    for key in a.keys(True, True):
-        x, y = a.get(key), b.get(key)
-        assert x.dtype == y.dtype and x.shape == y.shape, key
-        assert torch.equal(x, y), key
-
-
 @pytest.mark.parametrize("own_action", [False, True])
 def test_step_path_equals_fast_path_exactly(dialogs, own_action):
     mdp = MdpConfig(own_action_state=own_action)
     fast = torch.cat(list(OfflineCollector(dialogs, action_names=ACTIONS, mdp=mdp, frames_per_batch=997)), 0)
     slow = torch.cat(list(OfflineCollector(dialogs, action_names=ACTIONS, mdp=mdp, frames_per_batch=997, fast=False)), 0)
-    _assert_identical(fast, slow)
+    assert_identical(fast, slow)
     assert fast.shape[0] == sum(d.n_transitions for d in dialogs)
 
 
@@ -52,7 +44,7 @@ def test_collector_equals_dataset(dialogs, tmp_path):
                                    cache_dir=tmp_path)
     col = OfflineCollector(dialogs, action_names=ACTIONS, frames_per_batch=10**6)
     (batch,) = list(col)
-    _assert_identical(batch, ds.td.to_tensordict())
+    assert_identical(batch, ds.td.to_tensordict())
     assert col.tables == ds.tables
 
 
@@ -101,7 +93,7 @@ def test_env_from_dataset_replays_the_dataset(dialogs, tmp_path):
                                    cache_dir=tmp_path)
     restored = [ds.dialog_arrays(d) for d in ds.tables["dialog"]]
     stepped = torch.cat(list(OfflineCollector(restored, action_names=ACTIONS, fast=False, frames_per_batch=10**6)), 0)
-    _assert_identical(stepped, ds.td.to_tensordict())
+    assert_identical(stepped, ds.td.to_tensordict())
     env = DyadParallelEnv.from_dataset(ds, sessions=[ds.sessions[1]])
     assert {d.session for d in env.dialogs} == {ds.sessions[1]} and len(env.dialogs) == 2
 
@@ -112,7 +104,7 @@ def test_collector_from_dataset_with_own_action_state(dialogs, tmp_path):
     with_own = build_dataset_from_arrays(dialogs, feature_names=[f"f{i}" for i in range(5)], action_names=ACTIONS,
                                          cache_dir=tmp_path, mdp=MdpConfig(own_action_state=True))
     (batch,) = list(OfflineCollector.from_dataset(ds, mdp=MdpConfig(own_action_state=True), frames_per_batch=10**6))
-    _assert_identical(batch, with_own.td.to_tensordict())
+    assert_identical(batch, with_own.td.to_tensordict())
 
 
 def test_torchrl_rollout_with_recorded_actions_equals_fast_path(dialogs):

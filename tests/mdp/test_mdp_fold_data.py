@@ -17,20 +17,11 @@ from dyad.mdp.folds import fit_normalizer, loso_fold, normalize_td, view
 from dyad.mdp.synthetic import synthetic_corpus_arrays
 from dyad.mdp.tuples import MdpError
 
-from .conftest import ACTIONS, FEATURE_NAMES, N_FEATURES
+from .conftest import ACTIONS, FEATURE_NAMES, N_FEATURES, assert_identical
 
 
 def _ptr(t: torch.Tensor) -> int:
     return t.untyped_storage().data_ptr()
-
-
-def _assert_identical(got, want) -> None:
-    assert set(got.keys(True, True)) == set(want.keys(True, True))
-    assert got.batch_size == want.batch_size
-    for key in want.keys(True, True):
-        x, y = got.get(key), want.get(key)
-        assert x.dtype == y.dtype and x.shape == y.shape, key
-        assert torch.equal(x, y), key
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +43,8 @@ def test_learner_rows_equal_loso_fold_rows_exactly(dataset, k, normalize):
     if normalize:
         want_train, want_test = normalize_td(fold.normalizer, want_train), normalize_td(fold.normalizer, want_test)
         assert data.normalizer.state_dict() == fold.normalizer.state_dict()
-    _assert_identical(data.train, want_train)
-    _assert_identical(data.test, want_test)
+    assert_identical(data.train, want_train)
+    assert_identical(data.test, want_test)
     assert torch.equal(data.row_index("train"), fold.train_index)
     assert torch.equal(data.row_index("test"), fold.test_index)
 
@@ -61,7 +52,7 @@ def test_learner_rows_equal_loso_fold_rows_exactly(dataset, k, normalize):
 def test_own_action_columns_reach_the_learner(own_dataset):
     data = collect_fold(own_dataset, 3, frames_per_batch=50)
     fold = loso_fold(own_dataset, 3)
-    _assert_identical(data.train, normalize_td(fold.normalizer, fold.train.to_tensordict()))
+    assert_identical(data.train, normalize_td(fold.normalizer, fold.train.to_tensordict()))
     assert schema.OWN_ACTION_STATE in data.train.keys()
 
 
@@ -128,7 +119,7 @@ def test_dataset_collector_extends_a_bare_storage(dataset):
     rows = [slice(0, 300), slice(600, 1000)]
     assert DatasetCollector(dataset, rows, frames_per_batch=128).extend(storage) == 700
     assert len(storage) == 700
-    _assert_identical(storage.get(slice(None)), torch.cat([dataset.td[r].to_tensordict() for r in rows]))
+    assert_identical(storage.get(slice(None)), torch.cat([dataset.td[r].to_tensordict() for r in rows]))
 
 
 def test_dataset_collector_feeds_a_replay_buffer(dataset):
@@ -139,7 +130,7 @@ def test_dataset_collector_feeds_a_replay_buffer(dataset):
     assert all(b is None for b in col)
     assert len(rb) == 1500
     stored = rb.storage.get(slice(None)).exclude("index")  # the buffer adds its own "index" key
-    _assert_identical(stored, dataset.td[:1500].to_tensordict())
+    assert_identical(stored, dataset.td[:1500].to_tensordict())
 
 
 def test_role_view_key_trains_one_group_only(dataset):
@@ -153,11 +144,11 @@ def test_role_view_key_trains_one_group_only(dataset):
     norm = fit_normalizer([raw_train.get(schema.OBSERVATION)])
     torch.testing.assert_close(torch.as_tensor(data.normalizer.mean), torch.as_tensor(norm.mean))
     assert data.normalizer.n_samples == len(raw_train)
-    _assert_identical(data.train, normalize_td(data.normalizer, raw_train))
-    _assert_identical(data.test, normalize_td(data.normalizer, view(fold.test, "role", "F", tables=dataset.tables)))
+    assert_identical(data.train, normalize_td(data.normalizer, raw_train))
+    assert_identical(data.test, normalize_td(data.normalizer, view(fold.test, "role", "F", tables=dataset.tables)))
     # the same through MdpConfig (mdp.view / mdp.view_key)
     again = collect_fold(dataset, 2, mdp=MdpConfig(view="role", view_key="F"))
-    _assert_identical(again.train, data.train)
+    assert_identical(again.train, data.train)
 
 
 def test_view_config_errors(dataset):
