@@ -106,7 +106,10 @@ def full_fold_errors(gt: dict[str, Any], result: dict[str, Any]) -> dict[str, di
 
 def behaviour_metrics(policy_metrics: dict[str, float], behaviour_report: dict[str, Any] | None) -> dict[str, float]:
     """The behaviour policy's row: its own OPE value (+CI) and the quality of the pi_b model."""
-    out = {k: v for k, v in policy_metrics.items() if k.startswith(BEHAVIOUR_PREFIX)}
+    # the policy's ope.behaviour.{bias,rmse} compare the behaviour estimate with the *policy's*
+    # truth; the behaviour row's own errors are against its recorded return (the pipeline)
+    policy_relative = {f"{BEHAVIOUR_PREFIX}bias", f"{BEHAVIOUR_PREFIX}rmse"}
+    out = {k: v for k, v in policy_metrics.items() if k.startswith(BEHAVIOUR_PREFIX) and k not in policy_relative}
     rep = behaviour_report or {}
     for key in ("build_seconds",):
         if isinstance(rep.get(key), (int, float)):

@@ -315,8 +315,6 @@ def run_experiment(cfg: DictConfig, run_dir: str | Path, *, algorithm_on_command
         # every algorithm loaded from its fold file (a resumed job): the pi_b report saved with them
         beh_report = ctx.behaviour_report if ctx is not None else saved_behaviour_report(fold_dir, k, fold_keys)
         beh.metrics = behaviour_metrics(first.metrics if first else {}, beh_report)
-        for stat in ("bias", "rmse"):  # the policy's ope.behaviour.<stat> is against the *policy's* truth
-            beh.metrics.pop(f"ope.behaviour.{stat}", None)
         if first is not None and "ground_truth.behaviour_value" in first.metrics:
             # the logged policy's true value on the same windows is its recorded return; beside it
             # the behaviour estimate (mean discounted logged return) on exactly those windows
