@@ -14,9 +14,10 @@ import scipy.fft as sfft
 import scipy.signal
 import scipy.sparse
 import librosa
+from numpy.lib.stride_tricks import sliding_window_view
 
 from dyad.features.config import FeatureConfig
-from dyad.features.pitch import frame_view, get_pitch_backend
+from dyad.features.pitch import FRAME_BACKENDS, frame_view, get_pitch_backend
 
 #: Column layout of the base descriptors (before deltas).
 N_PROSODY = 3  # intensity, pitch, confidence
@@ -63,13 +64,59 @@ class FrameDescriptors:
                 non-causal pyin backend, which must see the whole signal); computed here if
                 ``None``.
         """
+        if n == 0:
+            return np.empty((0, self.n_base), dtype=np.float64)
+        segment = np.asarray(segment, dtype=np.float32)
+        cfg = self.cfg
+        ext = frame_view(segment, n, cfg.win_samples + 1, cfg.hop_samples)
+        f0, conf = pitch if pitch is not None else self.pitch_fn(segment[1:], n, cfg)
+        return self._from_frames(ext, f0, conf)
+
+    def base_batch(self, segments: np.ndarray, n: int) -> np.ndarray:
+        """Base descriptors of ``n`` frames of each of ``B`` independent streams at once.
+
+        Every step is row-wise (one frame per row), so stream ``b``'s rows are exactly
+        ``base(segments[b], n)``: the frames of all streams go through one vectorised pass
+        (the point: one call instead of ``B``).
+
+        Args:
+            segments: ``(B, S)`` samples; frame ``k`` of stream ``b`` uses
+                ``segments[b, k * hop : k * hop + win + 1]``.
+            n: frames per stream.
+
+        Returns:
+            float64 ``(B, n, n_mfcc + 3)``.
+
+        Raises:
+            ValueError: a non-causal pitch backend (``pyin`` must see a whole channel).
+        """
+        if not self.causal:
+            raise ValueError(f"pitch backend {self.cfg.pitch_backend!r} looks ahead and cannot run on stream blocks")
+        segments = np.asarray(segments, dtype=np.float32)
+        n_streams = segments.shape[0]
+        if n == 0 or n_streams == 0:
+            return np.empty((n_streams, n, self.n_base), dtype=np.float64)
         cfg = self.cfg
         win, hop = cfg.win_samples, cfg.hop_samples
+        need = (n - 1) * hop + win + 1
+        if segments.shape[1] < need:
+            raise ValueError(f"segments of {segments.shape[1]} samples are too short for {n} frames (needs {need})")
+        ext = sliding_window_view(segments[:, :need], win + 1, axis=1)[:, ::hop].reshape(n_streams * n, win + 1)
+        frames_fn = FRAME_BACKENDS.get(cfg.pitch_backend)
+        if frames_fn is not None:  # a frame-wise backend (YIN): all streams' frames in one call
+            f0, conf = frames_fn(ext[:, 1:], cfg)
+        else:  # a backend that analyses a contiguous signal (Praat): one call per stream
+            parts = [self.pitch_fn(segments[b, 1:], n, cfg) for b in range(n_streams)]
+            f0 = np.concatenate([p[0] for p in parts])
+            conf = np.concatenate([p[1] for p in parts])
+        return self._from_frames(ext, f0, conf).reshape(n_streams, n, self.n_base)
+
+    def _from_frames(self, ext: np.ndarray, f0: np.ndarray, conf: np.ndarray) -> np.ndarray:
+        """Base descriptors of ``(n, win + 1)`` extended frames (pre-emphasis sample first)
+        and their pitch; every operation is row-wise, so a row never depends on its block."""
+        cfg = self.cfg
+        n = ext.shape[0]
         out = np.empty((n, self.n_base), dtype=np.float64)
-        if n == 0:
-            return out
-        segment = np.asarray(segment, dtype=np.float32)
-        ext = frame_view(segment, n, win + 1, hop)
         if cfg.remove_dc:
             ext = ext - ext[:, 1:].mean(axis=1, keepdims=True, dtype=np.float64).astype(np.float32)
         frames = ext[:, 1:]
@@ -96,7 +143,6 @@ class FrameDescriptors:
         mfcc = sfft.dct(log_mel, type=2, norm="ortho", axis=1)
         out[:, : cfg.n_mfcc] = mfcc[:, self.first_coef : self.first_coef + cfg.n_mfcc]
 
-        f0, conf = pitch if pitch is not None else self.pitch_fn(segment[1:], n, cfg)
         quiet = intensity < cfg.silence_db
         conf = np.where(quiet, 0.0, conf)
         f0 = np.where(quiet, np.nan, f0)
@@ -137,3 +183,26 @@ def with_backward_deltas(base: np.ndarray, previous: np.ndarray | None, n_mfcc: 
         first = previous[None, n_mfcc:]
     delta = np.diff(np.concatenate([first, prosody], axis=0), axis=0)
     return np.concatenate([base, delta], axis=1)
+
+
+def with_backward_deltas_batch(
+    base: np.ndarray, previous: np.ndarray, has_previous: np.ndarray, n_mfcc: int
+) -> np.ndarray:
+    """:func:`with_backward_deltas` of ``B`` streams at once (same numbers, stream by stream).
+
+    Args:
+        base: ``(B, n, n_mfcc + 3)`` base descriptors.
+        previous: ``(B, n_mfcc + 3)`` the base row before ``base[b, 0]`` (ignored where
+            ``has_previous[b]`` is false).
+        has_previous: ``(B,)`` bool; false = stream ``b`` starts a dialog with this block.
+        n_mfcc: number of MFCC columns.
+
+    Returns:
+        ``(B, n, n_mfcc + 6)``.
+    """
+    prosody = base[:, :, n_mfcc:]
+    has_previous = np.asarray(has_previous, dtype=bool)
+    first = np.where(has_previous[:, None], previous[:, n_mfcc:], prosody[:, 0])
+    first[~has_previous, 1] = np.nan  # no previous pitch: the first pitch delta is invalid
+    delta = np.diff(np.concatenate([first[:, None], prosody], axis=1), axis=1)
+    return np.concatenate([base, delta], axis=2)

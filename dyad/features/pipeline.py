@@ -4,6 +4,9 @@
 state that crosses a block boundary: the previous frame's descriptors (for the backward
 deltas) and the last ``L - 1`` descriptor rows (for the 1-s window). Batch extraction feeds it
 big blocks, the streaming extractor whatever is complete; both give the same rows.
+:class:`MultiFramePipeline` is the same state for ``B`` independent streams, advanced
+together (one vectorised pass over all their frames); stream ``b``'s rows are exactly those
+of a :class:`FramePipeline` fed ``b``'s segments.
 """
 
 from __future__ import annotations
@@ -13,8 +16,8 @@ import warnings
 import numpy as np
 
 from dyad.features.config import FeatureConfig
-from dyad.features.descriptors import FrameDescriptors, with_backward_deltas
-from dyad.features.functionals import causal_functionals
+from dyad.features.descriptors import FrameDescriptors, with_backward_deltas, with_backward_deltas_batch
+from dyad.features.functionals import N_FUNCTIONALS, causal_functionals
 
 
 def prepare_samples(samples: np.ndarray, cfg: FeatureConfig, *, where: str = "audio", offset: int = 0) -> np.ndarray:
@@ -117,4 +120,103 @@ class FramePipeline:
         if n:
             self._previous = base[-1].copy()
             self._history = rows[-(self.length - 1) :].copy() if self.length > 1 else rows[:0]
+        return out
+
+
+class MultiFramePipeline:
+    """:class:`FramePipeline` for ``B`` independent streams advanced in lockstep.
+
+    ``process(segments, n)`` takes the next ``n`` frames of every stream and returns their
+    ``(B, n, 209)`` rows. The streams may be in different states (one just started, one a
+    minute in): each carries its own previous base row and descriptor history. The
+    history is kept NaN-padded to ``L - 1`` rows (NaN = invalid, what
+    :func:`causal_functionals` pads a short history with), so the functionals of all streams
+    are one call, the streams side by side as columns.
+
+    Args:
+        cfg: the feature config (a causal pitch backend).
+        n_streams: number of fresh streams (at dialog start).
+
+    Examples:
+        >>> cfg = FeatureConfig()
+        >>> pipes = MultiFramePipeline(cfg, 3)
+        >>> seg = np.zeros((3, cfg.win_samples + 1 + 4 * cfg.hop_samples))
+        >>> pipes.process(seg, 5).shape
+        (3, 5, 209)
+    """
+
+    def __init__(self, cfg: FeatureConfig, n_streams: int = 0) -> None:
+        self.cfg = cfg
+        self.descriptors = FrameDescriptors(cfg)
+        self.length = cfg.summary_frames
+        self.n_desc = self.descriptors.n_base + 3
+        self.n_streams = int(n_streams)
+        B, nb, keep = self.n_streams, self.descriptors.n_base, max(self.length - 1, 0)
+        self._previous = np.zeros((B, nb), dtype=np.float64)
+        self._has_previous = np.zeros(B, dtype=bool)
+        self._history = np.full((B, keep, self.n_desc), np.nan, dtype=np.float64)
+        self._history_len = np.zeros(B, dtype=np.int64)
+
+    @classmethod
+    def from_pipelines(cls, pipelines: "list[FramePipeline]", cfg: FeatureConfig) -> "MultiFramePipeline":
+        """The streams of existing single-stream pipelines (their states are copied)."""
+        out = cls(cfg, len(pipelines))
+        for b, p in enumerate(pipelines):
+            out.set_state(b, p)
+        return out
+
+    def set_state(self, b: int, pipe: FramePipeline) -> None:
+        """Stream ``b`` takes the state of ``pipe`` (copied)."""
+        keep = self._history.shape[1]
+        self._has_previous[b] = pipe._previous is not None
+        self._previous[b] = pipe._previous if pipe._previous is not None else 0.0
+        hist = pipe._history[-keep:] if keep else pipe._history[:0]
+        self._history[b] = np.nan
+        if len(hist):
+            self._history[b, keep - len(hist) :] = hist
+        self._history_len[b] = len(hist)
+
+    def export(self, b: int) -> FramePipeline:
+        """A single-stream :class:`FramePipeline` in stream ``b``'s state."""
+        pipe = FramePipeline(self.cfg)
+        if self._has_previous[b]:
+            pipe._previous = self._previous[b].copy()
+        m = int(self._history_len[b])
+        if m:
+            pipe._history = self._history[b, self._history.shape[1] - m :].copy()
+        return pipe
+
+    def select(self, index: np.ndarray) -> None:
+        """Keep only the streams ``index`` (in that order)."""
+        index = np.asarray(index, dtype=np.int64)
+        self._previous = self._previous[index]
+        self._has_previous = self._has_previous[index]
+        self._history = self._history[index]
+        self._history_len = self._history_len[index]
+        self.n_streams = int(index.size)
+
+    def process(self, segments: np.ndarray, n: int) -> np.ndarray:
+        """State rows ``(B, n, 209)`` float64 of the next ``n`` frames of every stream.
+
+        Args:
+            segments: ``(B, S)`` samples; frame ``k`` of stream ``b`` uses
+                ``segments[b, k*hop : k*hop+win+1]``.
+            n: frames per stream in the block.
+        """
+        cfg, B, L = self.cfg, self.n_streams, self.length
+        D = self.n_desc
+        if n == 0 or B == 0:
+            return np.zeros((B, n, D * N_FUNCTIONALS))
+        base = self.descriptors.base_batch(segments, n)
+        desc = with_backward_deltas_batch(base, self._previous, self._has_previous, cfg.n_mfcc)
+        rows = np.concatenate([self._history, desc], axis=1)  # (B, L - 1 + n, D)
+        # streams as columns: causal_functionals treats every column on its own
+        cols = rows.transpose(1, 0, 2).reshape(rows.shape[1], B * D)
+        out = causal_functionals(cols, n, L, min_valid=cfg.min_valid_frames, empty_value=cfg.empty_value)
+        out = out.reshape(n, B, D * N_FUNCTIONALS).transpose(1, 0, 2)
+        self._previous = base[:, -1].copy()
+        self._has_previous[:] = True
+        keep = self._history.shape[1]
+        self._history = rows[:, rows.shape[1] - keep :].copy() if keep else rows[:, :0].copy()
+        self._history_len = np.minimum(self._history_len + n, keep)
         return out

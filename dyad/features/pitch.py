@@ -202,6 +202,12 @@ def pyin(segment: np.ndarray, n: int, cfg: FeatureConfig) -> tuple[np.ndarray, n
 #: Backend name -> (function, causal).
 BACKENDS: dict[str, tuple[PitchFn, bool]] = {"yin": (yin, True), "praat": (praat, True), "pyin": (pyin, False)}
 
+#: Backends whose output for a frame depends on that frame's window alone, with their
+#: ``(frames (n, win), cfg) -> (f0_hz, confidence)`` form: the streaming extractor of many
+#: streams (:class:`dyad.features.streaming.MultiStreamExtractor`) runs them on the frames of all its
+#: streams in one call. Praat analyses a contiguous signal, so it runs once per stream.
+FRAME_BACKENDS: dict[str, Callable[[np.ndarray, FeatureConfig], tuple[np.ndarray, np.ndarray]]] = {"yin": yin_frames}
+
 
 def get_pitch_backend(name: str) -> tuple[PitchFn, bool]:
     """``(function, is_causal)`` of a backend name."""
