@@ -183,6 +183,13 @@ class GroundTruthConfig:
         replay_check_windows: the first this many sampled windows are also replayed with the
             behaviour policy and compared with the recorded rewards (the restore check,
             ``behaviour_replay_max_abs_error``); None = every window.
+        batch_rollouts: how many rollouts (of any sampled windows: the greedy one and the
+            ``n_rollouts`` of each) run in lockstep, their partner channels pushed through
+            one multi-stream feature extractor and their rows through one Q-function call per
+            step. Bounds the memory: each running rollout holds its own simulated partner
+            (``make_partner`` is called up to this many times per dialog). 1 = one rollout
+            after the other (the reference path). Same numbers whatever the value for a
+            Q-function that treats rows independently (docs/evaluation.md).
     """
 
     n_windows: Optional[int] = 64
@@ -192,6 +199,7 @@ class GroundTruthConfig:
     tail_s: float = 2.0
     max_relative_se: float = 0.02
     replay_check_windows: Optional[int] = 2
+    batch_rollouts: int = 32
 
 
 @dataclass

@@ -469,66 +469,36 @@ def ground_truth_value(
     # the behaviour policy's truth on *every* window is its recorded return: the control variate
     recorded_all = window_returns(rew_sorted_t, windows, gamma)
     frames = torch.as_tensor(test_td.get(schema.FRAME)).reshape(-1)
-    partners: dict[int, Any] = {}
+    pool = _PartnerPool(make_partner)
     extractor = StreamingExtractor(feature_cfg)
     own_cols = _own_action_columns(test_td, int(extractor.n_features), mdp_cfg)
     t0 = time.perf_counter()
     n = len(pick)
-    ev = np.zeros((n, cfg.n_rollouts))
-    greedy = np.zeros(n)
     behaviour_rec = np.zeros(n)
     replay_err = 0.0
     n_checked = n if cfg.replay_check_windows is None else min(n, int(cfg.replay_check_windows))
     rk = dict(tail_frames=tail, reward_cfg=reward_cfg, hop_s=hop_s)
     if not 0.0 <= greedy_prob <= 1.0:
         raise ValueError(f"greedy_prob must be in [0, 1], got {greedy_prob}")
+    if cfg.batch_rollouts < 1:
+        raise ValueError(f"ground_truth.batch_rollouts must be >= 1, got {cfg.batch_rollouts}")
+    starts: list[_Window] = []
     for j, w in enumerate(pick):
         pos = int(windows.starts[w])
         row = int(order[pos])
         dialog, agent, start = int(ids_all[schema.DIALOG][row]), int(ids_all[schema.AGENT][row]), int(frames[row])
         ids = {k: v[row] for k, v in ids_all.items()}
-        if dialog not in partners:
-            partners[dialog] = make_partner(dialog)
-        partner = partners[dialog]
+        own0 = None if own_cols is None else own_cols[row]
+        starts.append(_Window(j, dialog, agent, start, ids, own0))
         recorded = rew_sorted[pos : pos + T]
         behaviour_rec[j] = float(disc @ recorded)
         if j < n_checked:  # restore + behaviour replay reproduces the recorded rewards (common random numbers)
-            replay, _, _ = rollout_rewards(partner, agent, start, T, None, warmup_frames=warm, **rk)
+            replay, _, _ = rollout_rewards(pool.get(dialog), agent, start, T, None, warmup_frames=warm, **rk)
             replay_err = max(replay_err, float(np.abs(replay - recorded).max()))
-        ws = _WindowStart(partner, agent, start, extractor, warm)
-
-        def q_row(obs: np.ndarray, frame: int) -> torch.Tensor:
-            return q_fn(_row_td(ids, obs, frame, observation_transform)).detach().reshape(1, -1)
-
-        def with_own(choose: Callable[[np.ndarray, int], int]) -> Callable[[np.ndarray, int], int]:
-            if own_cols is None:
-                return choose
-            return _with_own_action(choose, OwnActionState(own_cols[row], hop_s=hop_s, max_run_s=mdp_cfg.own_action_max_run_s))
-
-        def greedy_and_width(o: np.ndarray, f: int) -> tuple[int, int]:
-            q = q_row(o, f)
-            if q.shape[1] < 2:
-                raise ValueError(f"q_fn returns {q.shape[1]} action values; the evaluation policy needs >= 2")
-            if not bool(torch.isfinite(q).all()):
-                raise ValueError(f"non-finite Q-values at frame {f} of a ground-truth rollout (diverged network?)")
-            return int(q.argmax()), int(q.shape[1])
-
-        def greedy_choice(o: np.ndarray, f: int) -> int:
-            return greedy_and_width(o, f)[0]
-
-        g_r, _ = ws.rollout(T, with_own(greedy_choice), **rk)
-        greedy[j] = float(disc @ g_r)
-        for m in range(cfg.n_rollouts):
-            # policy-independent uniforms per (window, rollout, step): common random numbers
-            u = np.random.default_rng([cfg.seed, j, m]).random((T, 2))
-            step = iter(range(T))
-
-            def sample(o: np.ndarray, f: int) -> int:
-                g, width = greedy_and_width(o, f)
-                return evaluation_policy_draws(u[next(step)], g, width, greedy_prob)
-
-            e_r, _ = ws.rollout(T, with_own(sample), **rk)
-            ev[j, m] = float(disc @ e_r)
+    policy = _RolloutPolicy(q_fn, observation_transform, greedy_prob, cfg.seed, T,
+                            None if own_cols is None else mdp_cfg.own_action_max_run_s, hop_s)
+    run = _sequential_values if cfg.batch_rollouts == 1 else _lockstep_values
+    greedy, ev = run(starts, pool, extractor, policy, cfg, warm, T, disc, rk)
     seconds = time.perf_counter() - t0
     all_windows = n == windows.n_windows
     means = ev.mean(1)
@@ -594,6 +564,216 @@ def ground_truth_value(
         "window_greedy": greedy.tolist(),
         "window_behaviour": behaviour_rec.tolist(),
     }
+
+
+
+# --- the rollouts of all sampled windows: sequential (reference) and lockstep --------------------
+class _Window:
+    """One sampled window start: its position j in the sample, where it is, its ids."""
+
+    def __init__(self, j: int, dialog: int, agent: int, start: int, ids: dict[str, torch.Tensor], own0: np.ndarray | None) -> None:
+        self.j, self.dialog, self.agent, self.start, self.ids, self.own0 = j, dialog, agent, start, ids, own0
+
+
+class _PartnerPool:
+    """Simulated partners per dialog, built by ``make_partner`` once and reused: ``get(d)`` is the
+    dialog's first partner (warm-ups, behaviour replays, the sequential rollouts); ``take(d, i)``
+    the i-th of the partners of one lockstep group (each rollout running at the same time needs
+    its own simulator state, so a dialog gets up to ``batch_rollouts`` partners)."""
+
+    def __init__(self, make_partner: Callable[[int], Any]) -> None:
+        self.make = make_partner
+        self.partners: dict[int, list[Any]] = {}
+
+    def get(self, dialog: int) -> Any:
+        return self.take(dialog, 0)
+
+    def take(self, dialog: int, i: int) -> Any:
+        have = self.partners.setdefault(dialog, [])
+        while len(have) <= i:
+            have.append(self.make(dialog))
+        return have[i]
+
+    def drop(self, dialog: int) -> None:
+        self.partners.pop(dialog, None)
+
+
+class _RolloutPolicy:
+    """The greedy and the evaluation policy of the rollouts, on one row or a batch of rows.
+
+    The evaluation policy's action at step k of rollout m of window j comes from the uniforms
+    ``default_rng([seed, j, m]).random((T, 2))[k]`` (common random numbers), whatever the path."""
+
+    def __init__(self, q_fn: Callable, transform: Callable | None, greedy_prob: float, seed: int, horizon: int,
+                 own_max_run_s: float | None, hop_s: float) -> None:
+        self.q_fn, self.transform, self.greedy_prob = q_fn, transform, greedy_prob
+        self.seed, self.horizon, self.own_max_run_s, self.hop_s = seed, horizon, own_max_run_s, hop_s
+
+    def uniforms(self, j: int, m: int) -> np.ndarray:
+        return np.random.default_rng([self.seed, j, m]).random((self.horizon, 2))
+
+    def own_state(self, win: _Window) -> OwnActionState | None:
+        if win.own0 is None:
+            return None
+        return OwnActionState(win.own0, hop_s=self.hop_s, max_run_s=self.own_max_run_s)
+
+    def q_values(self, ids: Mapping[str, torch.Tensor], obs: np.ndarray, frames: np.ndarray) -> torch.Tensor:
+        """``[B, A]`` Q-values of ``obs`` ``[B, F]`` (ids stacked ``[B]``), checked."""
+        x = torch.as_tensor(obs, dtype=torch.float32)
+        if self.transform is not None:
+            x = torch.as_tensor(self.transform(x), dtype=torch.float32)
+        td = TensorDict({schema.OBSERVATION: x}, batch_size=[x.shape[0]])
+        for k, v in ids.items():
+            td.set(k, v.reshape(x.shape[0]))
+        td.set(schema.FRAME, torch.as_tensor(frames, dtype=torch.long).reshape(x.shape[0]))
+        q = self.q_fn(td).detach()
+        if q.ndim != 2 or q.shape[0] != x.shape[0]:
+            raise ValueError(f"q_fn returned Q-values of shape {tuple(q.shape)} for a batch of {x.shape[0]} rows; "
+                             f"expected ({x.shape[0]}, n_actions)")
+        if q.shape[1] < 2:
+            raise ValueError(f"q_fn returns {q.shape[1]} action values; the evaluation policy needs >= 2")
+        if not bool(torch.isfinite(q).all()):
+            bad = int(frames[int(torch.nonzero(~torch.isfinite(q).all(1))[0, 0])])
+            raise ValueError(f"non-finite Q-values at frame {bad} of a ground-truth rollout (diverged network?)")
+        return q
+
+    def act(self, q: torch.Tensor, uniforms: list[np.ndarray | None], k: int) -> np.ndarray:
+        """Actions of a batch: greedy where ``uniforms[b]`` is None, else the evaluation policy's draw."""
+        g = q.argmax(1).numpy()
+        width = int(q.shape[1])
+        return np.array([int(g[b]) if u is None else evaluation_policy_draws(u[k], int(g[b]), width, self.greedy_prob)
+                         for b, u in enumerate(uniforms)], dtype=np.int64)
+
+
+def _obs(row: np.ndarray, own: OwnActionState | None) -> np.ndarray:
+    return row if own is None else np.concatenate([np.asarray(row, dtype=np.float32), own.state()])
+
+
+def _sequential_values(starts: list[_Window], pool: _PartnerPool, extractor: Any, policy: _RolloutPolicy,
+                       cfg: GroundTruthConfig, warm: int, T: int, disc: np.ndarray, rk: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(greedy [n], evaluation [n, R])`` returns, one rollout after the other (the reference
+    path, ``batch_rollouts = 1``): per window one warm-up, the greedy rollout, R rollouts."""
+    n, R = len(starts), cfg.n_rollouts
+    greedy, ev = np.zeros(n), np.zeros((n, R))
+    for win in starts:
+        ws = _WindowStart(pool.get(win.dialog), win.agent, win.start, extractor, warm)
+        ids1 = {k: v.reshape(1) for k, v in win.ids.items()}
+
+        def choose_with(u: np.ndarray | None) -> Callable[[np.ndarray, int], int]:
+            own = policy.own_state(win)
+            step = iter(range(T))
+
+            def choose(row: np.ndarray, frame: int) -> int:
+                q = policy.q_values(ids1, _obs(row, own)[None], np.array([frame]))
+                a = int(policy.act(q, [u], next(step))[0])
+                if own is not None:
+                    own.push(a)
+                return a
+
+            return choose
+
+        g_r, _ = ws.rollout(T, choose_with(None), **rk)
+        greedy[win.j] = float(disc @ g_r)
+        for m in range(R):
+            e_r, _ = ws.rollout(T, choose_with(policy.uniforms(win.j, m)), **rk)
+            ev[win.j, m] = float(disc @ e_r)
+    return greedy, ev
+
+
+class _StreamList:
+    """``MultiStreamExtractor``'s push over extractors that are not ``StreamingExtractor``s
+    (a custom or test extractor): one push per stream."""
+
+    def __init__(self, extractors: list[Any]) -> None:
+        self.streams = [copy.deepcopy(e) for e in extractors]
+
+    def push(self, chunks: np.ndarray) -> np.ndarray:
+        outs = [s.push(c) for s, c in zip(self.streams, chunks)]
+        k = min(len(o) for o in outs)
+        return np.stack([np.asarray(o)[len(o) - k :] for o in outs]) if k else np.zeros((len(outs), 0, 0))
+
+
+def _fork_streams(extractors: list[Any]) -> Any:
+    from dyad.features.streaming import MultiStreamExtractor, StreamingExtractor
+
+    if all(type(e) is StreamingExtractor for e in extractors):
+        return MultiStreamExtractor.from_extractors(extractors)
+    return _StreamList(extractors)
+
+
+def _lockstep_values(starts: list[_Window], pool: _PartnerPool, extractor: Any, policy: _RolloutPolicy,
+                     cfg: GroundTruthConfig, warm: int, T: int, disc: np.ndarray, rk: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The returns of :func:`_sequential_values`, with up to ``cfg.batch_rollouts`` rollouts
+    (of any windows) advanced together: each step one push of all their partner channels
+    through a :class:`dyad.features.streaming.MultiStreamExtractor`, one Q-function call on
+    all their rows, then one ``step`` of each rollout's own simulated partner."""
+    from dyad.rewards import agent_rewards
+
+    n, R, B = len(starts), cfg.n_rollouts, int(cfg.batch_rollouts)
+    greedy, ev = np.zeros(n), np.zeros((n, R))
+    # window-major: (window, -1 = greedy), (window, 0..R-1); a window's warm-up is reused by all
+    jobs = [(win, m) for win in starts for m in range(-1, R)]
+    last_use = {win.dialog: i for i, (win, _) in enumerate(jobs)}
+    snapshots: dict[int, _WindowStart] = {}
+    left = {win.j: R + 1 for win in starts}
+    for lo in range(0, len(jobs), B):
+        group = jobs[lo : lo + B]
+        for win, _ in group:
+            if win.j not in snapshots:
+                snapshots[win.j] = _WindowStart(pool.get(win.dialog), win.agent, win.start, extractor, warm)
+        used: dict[int, int] = {}
+        partners, forks, rows, owns, us = [], [], [], [], []
+        for win, m in group:
+            i = used[win.dialog] = used.get(win.dialog, -1) + 1
+            p = pool.take(win.dialog, i)
+            p.restore(win.start + 1)  # the recording's state after frame `start`, where the warm-up ends
+            ws = snapshots[win.j]
+            partners.append(p)
+            forks.append(ws.extractor)
+            rows.append(ws.row)
+            owns.append(policy.own_state(win))
+            us.append(None if m < 0 else policy.uniforms(win.j, m))
+            left[win.j] -= 1
+            if not left[win.j]:
+                del snapshots[win.j]
+        streams = _fork_streams(forks)
+        ids = {k: torch.stack([win.ids[k] for win, _ in group]) for k in group[0][0].ids}
+        first = np.array([win.start for win, _ in group])
+        agents = [win.agent for win, _ in group]
+        row = np.stack(rows)
+        actions = np.empty((len(group), T), dtype=np.int64)
+        for k in range(T):
+            obs = np.stack([_obs(r, o) for r, o in zip(row, owns)]) if owns[0] is not None else row
+            a = policy.act(policy.q_values(ids, obs, first + k), us, k)
+            actions[:, k] = a
+            chunks = []
+            for b, p in enumerate(partners):
+                if owns[b] is not None:
+                    owns[b].push(int(a[b]))
+                acts = [FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR]
+                acts[agents[b]] = int(a[b])
+                chunks.append(np.asarray(p.step(acts).audio)[1 - agents[b]])
+            out = streams.push(np.stack(chunks))
+            if k + 1 < T and out.shape[1] == 0:
+                raise RuntimeError(f"no state row at frame {int(first[0]) + k + 1}: the extractor emitted nothing")
+            if out.shape[1]:
+                row = out[:, -1]
+        for b, ((win, m), p) in enumerate(zip(group, partners)):
+            for _ in range(rk["tail_frames"]):
+                p.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
+            r = np.asarray(agent_rewards(p.dialog_so_far(include_open=True), rk["reward_cfg"], hop_s=rk["hop_s"]),
+                           dtype=np.float64)[win.agent]
+            if r.shape[0] < win.start + T + 1:
+                raise RuntimeError(f"rewards cover {r.shape[0]} frames, the window needs {win.start + T + 1}")
+            ret = float(disc @ r[win.start + 1 : win.start + T + 1])
+            if m < 0:
+                greedy[win.j] = ret
+            else:
+                ev[win.j, m] = ret
+        for d in {win.dialog for win, _ in group}:
+            if last_use[d] < lo + B:  # no later job needs this dialog: free its simulators
+                pool.drop(d)
+    return greedy, ev
 
 
 def _window_strata(ids_all: Mapping[str, torch.Tensor], windows: Windows) -> np.ndarray | None:

@@ -51,3 +51,4 @@ ground_truth:              # simulator rollouts (simulated corpora only); docs/e
   tail_s: 2.0              # behaviour frames after a window before rewards are computed
   max_relative_se: 0.02    # warn (and se_ok = 0) when the Monte-Carlo SE exceeds 2 % of |value|
   replay_check_windows: 2  # first sampled windows also replayed with the behaviour policy (restore check); null = all
+  batch_rollouts: 32       # rollouts run in lockstep (one feature push and one Q call per step); 1 = one by one

@@ -137,7 +137,8 @@ class _FakeExtractor:
         return np.array([[float(self.n), 0.5]], dtype=np.float32)
 
 
-def test_ground_truth_appends_own_action_columns_from_rollout_actions(monkeypatch):
+@pytest.mark.parametrize("batch_rollouts", [1, 3, 8])
+def test_ground_truth_appends_own_action_columns_from_rollout_actions(monkeypatch, batch_rollouts):
     import dyad.features
     import dyad.rewards
     from dyad.mdp import schema
@@ -160,28 +161,34 @@ def test_ground_truth_appends_own_action_columns_from_rollout_actions(monkeypatc
         schema.EPISODE: torch.zeros(n, dtype=torch.long), schema.FRAME: torch.arange(n),
         schema.REWARD: torch.zeros(n, 1),
     }, batch_size=[n])
-    seen: list[tuple[int, np.ndarray]] = []
+    calls: list[tuple[np.ndarray, np.ndarray]] = []  # per q_fn call: frames [B], observations [B, 6]
 
     def q_fn(t):
-        f = int(t.get(schema.FRAME)[0])
-        seen.append((f, t.get(schema.OBSERVATION)[0].numpy().copy()))
-        return torch.nn.functional.one_hot(torch.tensor([policy(f)]), 3).float()
+        f = t.get(schema.FRAME)
+        calls.append((f.numpy().copy(), t.get(schema.OBSERVATION).numpy().copy()))
+        return torch.nn.functional.one_hot(torch.tensor([policy(int(x)) for x in f]), 3).float()
 
     w = make_windows(td.get(schema.EPISODE), td.get(schema.FRAME), T)
-    cfg = GroundTruthConfig(n_windows=4, n_rollouts=1, seed=3, warmup_s=0.1, tail_s=0.0)
+    cfg = GroundTruthConfig(n_windows=4, n_rollouts=1, seed=3, warmup_s=0.1, tail_s=0.0, batch_rollouts=batch_rollouts)
     with pytest.raises(ValueError, match="mdp_cfg"):
         ground_truth_value(q_fn, td, w, lambda d: _FakePartner(), cfg, gamma=0.9, greedy_prob=1.0, hop_s=hop)
-    seen.clear()
+    calls.clear()
     ground_truth_value(q_fn, td, w, lambda d: _FakePartner(), cfg, gamma=0.9, greedy_prob=1.0, hop_s=hop, mdp_cfg=mdp)
-    assert len(seen) == 4 * 2 * T  # greedy + one evaluation rollout per window, T decisions each
-    for i in range(0, len(seen), T):
-        start = seen[i][0]
-        acts = np.concatenate([recorded[:start], [policy(f) for f in range(start, start + T)]])
-        expect = own_action_features(acts, 3, hop, mdp.own_action_max_run_s)
-        for k in range(T):
-            f, obs = seen[i + k]
-            assert f == start + k and obs.shape == (2 + 4,)
+    # greedy + one evaluation rollout per window, T decisions each; a call is one step of the
+    # rollouts running together (of one rollout with batch_rollouts = 1), so step k = call % T
+    assert sum(len(f) for f, _ in calls) == 4 * 2 * T
+    assert max(len(f) for f, _ in calls) == min(batch_rollouts, 4 * 2)
+    starts = []
+    for c, (frames_, obs_) in enumerate(calls):
+        k = c % T
+        for f, obs in zip(frames_, obs_):
+            start = int(f) - k
+            starts.append(start)
+            acts = np.concatenate([recorded[:start], [policy(x) for x in range(start, start + T)]])
+            expect = own_action_features(acts, 3, hop, mdp.own_action_max_run_s)
+            assert obs.shape == (2 + 4,)
             np.testing.assert_array_equal(obs[2:], expect[start + k], err_msg=f"window at {start}, step {k}")
+    assert len(set(starts)) == 4 and all(starts.count(s) == 2 * T for s in set(starts))
     # extra columns with no own_action_state key to explain them: a clear error
     bad = td.exclude(schema.OWN_ACTION_STATE)
     with pytest.raises(ValueError, match="own_action_state"):
@@ -276,6 +283,45 @@ def test_ground_truth_follows_the_policy_exact_values_and_crn(monkeypatch):
         ground_truth_value(nan_q, td, w, make, cfg, **kw)
 
 
+@pytest.mark.parametrize("batch_rollouts", [2, 5, 7, 40])
+def test_lockstep_rollouts_give_the_sequential_values_exactly(monkeypatch, batch_rollouts):
+    """Rollouts run together (groups that split a window's rollouts, or hold all of them) give
+    every window value of the one-by-one reference path bit for bit, for a state-reading
+    stochastic policy; the same seed gives the same numbers, another seed other ones."""
+    from evaluation.ground_truth import ground_truth_value
+
+    td, w, make, _ = _action_reward_setup(monkeypatch, T=10)
+    made: list[int] = []
+
+    def counting_make(d):
+        made.append(d)
+        return make(d)
+
+    # laughs on some frames, by frame and dialog: rows differ between the rollouts of a group
+    q = lambda t: torch.stack([torch.zeros(t.batch_size[0]), ((t.get("frame") * 7 + t.get("dialog")) % 3 == 0).float() - 0.5], 1)  # noqa: E731
+    kw = dict(gamma=0.9, greedy_prob=0.8, hop_s=0.025)
+    base = dict(n_windows=9, n_rollouts=4, seed=2, warmup_s=0.05, tail_s=0.0, max_relative_se=1.0)
+    ref = ground_truth_value(q, td, w, make, GroundTruthConfig(**base, batch_rollouts=1), **kw)
+    got = ground_truth_value(q, td, w, counting_make, GroundTruthConfig(**base, batch_rollouts=batch_rollouts), **kw)
+    for key in ("window_positions", "window_values", "window_greedy", "window_behaviour"):
+        assert got[key] == ref[key], key
+    for key in ("value", "value_se", "value_full", "value_full_se", "greedy_value", "gain", "gain_se"):
+        assert got[key] == ref[key], key
+    assert len(set(got["window_values"])) > 1 and 0 < got["value"] < sum(0.9**k for k in range(10))
+    # partners: at most batch_rollouts per dialog at a time (the pool), reused across groups
+    per_dialog = np.bincount(made)
+    assert per_dialog.max() <= min(batch_rollouts, 9 * 5)
+    again = ground_truth_value(q, td, w, make, GroundTruthConfig(**base, batch_rollouts=batch_rollouts), **kw)
+    assert again["window_values"] == got["window_values"]
+    other = ground_truth_value(q, td, w, make, GroundTruthConfig(**{**base, "seed": 3}, batch_rollouts=batch_rollouts), **kw)
+    assert other["window_values"] != got["window_values"]
+    with pytest.raises(ValueError, match="batch_rollouts"):
+        ground_truth_value(q, td, w, make, GroundTruthConfig(**base, batch_rollouts=0), **kw)
+    bad_q = lambda t: torch.zeros(1, 2)  # noqa: E731  ignores the batch
+    with pytest.raises(ValueError, match="shape"):
+        ground_truth_value(bad_q, td, w, make, GroundTruthConfig(**base, batch_rollouts=batch_rollouts), **kw)
+
+
 def test_evaluation_policy_draws():
     from evaluation.ground_truth import evaluation_policy_draws
 
@@ -367,7 +413,8 @@ def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
 
     always = lambda t: torch.tensor([[0.0, 1.0]]).expand(t.batch_size[0], 2)  # noqa: E731
     never = lambda t: torch.tensor([[1.0, 0.0]]).expand(t.batch_size[0], 2)  # noqa: E731
-    cfg = GroundTruthConfig(n_windows=12, n_rollouts=1, seed=0, replay_check_windows=1)
+    # batch_rollouts=1: the oracle reads "the live partner", so rollouts must run one at a time
+    cfg = GroundTruthConfig(n_windows=12, n_rollouts=1, seed=0, replay_check_windows=1, batch_rollouts=1)
     gt = {}
     for name, q in (("oracle", OracleQ()), ("always", always), ("never", never)):
         with pytest.warns(RuntimeWarning, match="n_rollouts"):
