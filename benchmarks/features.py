@@ -7,6 +7,9 @@ Everything runs single-threaded (one core). Prints, in one process:
   backend of dyad, and for the baseline: ``librosa.feature.mfcc`` + RMS dB + ``librosa.pyin``
   + ``librosa.feature.delta`` + the same vectorised functionals; the ratio dyad/baseline;
 - streaming cost per 25 ms frame (p50, p99, max) when pushing one frame of audio at a time;
+- many streams (``MultiStreamExtractor``, one frame per stream per push) against the same
+  streams pushed one ``StreamingExtractor`` at a time: CPU and wall ms per stream-frame,
+  the ratio, and that the rows are identical (``--only-streams`` runs just these two);
 - pitch accuracy per backend on synthetic voiced signals with known f0 contours (median
   relative error, voicing recall) and false voicing on white noise and silence.
 Targets (issue #4): >= 300x real time, >= 20x the baseline, streaming p99 far below 25 ms.
@@ -100,6 +103,38 @@ def streaming_costs(x: np.ndarray, chunk: int) -> np.ndarray:
     return np.asarray(wall), np.asarray(cpu)
 
 
+def multistream_costs(x: np.ndarray, n_streams: int, n_frames: int, repeats: int) -> dict[str, float]:
+    """ms per stream-frame (median over repeats, CPU and wall) of ``n_streams`` streams advanced
+    one frame at a time: one ``MultiStreamExtractor`` push per frame vs one
+    ``StreamingExtractor`` push per stream and frame. The streams are forks of extractors
+    warmed up on different stretches of ``x`` (full 1 s history), as in the ground truth."""
+    from dyad.features import StreamingExtractor
+    from dyad.features.streaming import MultiStreamExtractor
+
+    hop = 400
+    offsets = [(i * 7919 * hop) % (len(x) - (n_frames + 60) * hop) // hop * hop for i in range(n_streams)]
+    warmed = []
+    for off in offsets:
+        ex = StreamingExtractor()
+        ex.push(x[off : off + 60 * hop])
+        warmed.append(ex)
+    audio = np.stack([x[off + 60 * hop : off + (60 + n_frames) * hop] for off in offsets]).reshape(n_streams, n_frames, hop)
+    import copy
+
+    def single():
+        exs = [copy.deepcopy(e) for e in warmed]
+        return [np.concatenate([exs[b].push(audio[b, k]) for k in range(n_frames)]) for b in range(n_streams)]
+
+    def multi():
+        ms = MultiStreamExtractor.from_extractors(warmed)
+        return np.concatenate([ms.push(audio[:, k]) for k in range(n_frames)], axis=1)
+
+    same = all(np.array_equal(a, m) for a, m in zip(single(), multi()))
+    (sw, sc), (mw, mc) = timed(single, repeats), timed(multi, repeats)
+    per = 1e3 / (n_streams * n_frames)
+    return {"single_cpu": sc * per, "single_wall": sw * per, "multi_cpu": mc * per, "multi_wall": mw * per, "same": same}
+
+
 def accuracy(backend: str) -> dict[str, float]:
     from dyad.features import FeatureConfig
     from dyad.features.pitch import get_pitch_backend
@@ -142,16 +177,42 @@ def accuracy(backend: str) -> dict[str, float]:
     }
 
 
+def streaming_section(x: np.ndarray) -> None:
+    print("\n# streaming, cost per push in ms (CPU | wall)")
+    for chunk, label in [(400, "one 25 ms frame per push"), (160, "10 ms pushes"), (1600, "100 ms pushes")]:
+        w, c = streaming_costs(x[: 60 * SR], chunk)
+        w, c = w * 1e3, c * 1e3
+        print(f"{label:26s} CPU p50 {np.percentile(c, 50):.3f} p99 {np.percentile(c, 99):.3f} max {c.max():.3f}"
+              f"  | wall p50 {np.percentile(w, 50):.3f} p99 {np.percentile(w, 99):.3f} max {w.max():.3f}")
+
+
+def multistream_section(x: np.ndarray, args: argparse.Namespace) -> None:
+    print(f"\n# many streams, one frame per stream per push, {args.stream_frames} frames, ms per stream-frame "
+          f"(median of {args.repeats}; load {os.getloadavg()})")
+    print(f"{'streams':>7s} {'single CPU':>10s} {'multi CPU':>10s} {'ratio':>6s} {'single wall':>11s} {'multi wall':>10s} {'ratio':>6s}  rows identical")
+    for n in (int(v) for v in args.streams.split(",")):
+        r = multistream_costs(x, n, args.stream_frames, args.repeats)
+        print(f"{n:7d} {r['single_cpu']:10.3f} {r['multi_cpu']:10.3f} {r['single_cpu'] / r['multi_cpu']:5.1f}x "
+              f"{r['single_wall']:11.3f} {r['multi_wall']:10.3f} {r['single_wall'] / r['multi_wall']:5.1f}x  {r['same']}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=120.0, help="audio length for dyad's pipeline")
     parser.add_argument("--baseline-seconds", type=float, default=30.0, help="audio length for the pyin pipelines")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--streams", default="1,8,32,64", help="stream counts of the multi-stream section")
+    parser.add_argument("--stream-frames", type=int, default=200, help="frames pushed per stream in the multi-stream section")
+    parser.add_argument("--only-streams", action="store_true", help="run only the streaming and multi-stream sections")
     args = parser.parse_args()
 
     from dyad.features import FeatureConfig, extract_features
 
     x = speechlike(args.seconds, seed=1)
+    if args.only_streams:
+        streaming_section(x)
+        multistream_section(x, args)
+        return
     xb = x[: int(args.baseline_seconds * SR)]
     print(f"# features benchmark, single thread, {args.seconds:g} s speech-like audio (pyin pipelines: {args.baseline_seconds:g} s), median of {args.repeats}")
     rows = {}
@@ -171,12 +232,8 @@ def main() -> None:
               f">= 20x baseline: {'PASS' if v / b >= 20 else 'FAIL'} ({v / b:.1f}x)")
     print(f"2 channel-hours at the default: {2 * 3600 / cpu:.1f} s CPU on one core ({2 * 3600 / wall:.1f} s wall)")
 
-    print("\n# streaming, cost per push in ms (CPU | wall)")
-    for chunk, label in [(400, "one 25 ms frame per push"), (160, "10 ms pushes"), (1600, "100 ms pushes")]:
-        w, c = streaming_costs(x[: 60 * SR], chunk)
-        w, c = w * 1e3, c * 1e3
-        print(f"{label:26s} CPU p50 {np.percentile(c, 50):.3f} p99 {np.percentile(c, 99):.3f} max {c.max():.3f}"
-              f"  | wall p50 {np.percentile(w, 50):.3f} p99 {np.percentile(w, 99):.3f} max {w.max():.3f}")
+    streaming_section(x)
+    multistream_section(x, args)
 
     print("\n# pitch accuracy (4 known contours, harmonic + noise at -25 dB; 4 s white noise; 2 s silence)")
     print(f"{'backend':8s} {'median err %':>12s} {'p90 err %':>10s} {'voicing recall %':>17s} {'noise voiced %':>15s} {'silence voiced %':>17s}")

@@ -1,19 +1,20 @@
-"""Ground-truth rollouts on the simulated partner: cost per window, and the warm-up reuse.
+"""Ground-truth rollouts on the simulated partner: one by one against many in lockstep.
 
 Side by side in one process, on the built-in simulated dialog, for the same windows, policy
-and number of rollouts:
+and number of rollouts (``evaluation.ground_truth.ground_truth_value`` both times):
 
-* **baseline**: every rollout (behaviour replay, greedy, each evaluation-policy rollout)
-  restores ``start - warmup`` and replays the warm-up with a fresh streaming extractor
-  (``evaluation.ground_truth.rollout_rewards``), as the ground truth did before;
-* **current**: ``evaluation.ground_truth.ground_truth_value`` (warm-up once per window, the
-  extractor deep-copied per rollout, ``restore(start + 1)``; behaviour replay only on the
-  first ``replay_check_windows`` windows).
+* **sequential**: ``batch_rollouts = 1``, the reference path: one rollout after the other,
+  one ``StreamingExtractor`` push and one Q-function call per frame;
+* **lockstep**: ``batch_rollouts = B``: up to B rollouts (of any windows) advanced together,
+  one ``MultiStreamExtractor`` push and one Q-function call per frame for all of them.
 
-It prints the median seconds per window of each (over ``--repeats``), their ratio, the
-Monte-Carlo SE of the value and the load average.
+The partners share one recording (as ``InteractivePartner.from_dialog`` partners share a
+state file), so neither side pays for recording the dialog. It prints the median wall and
+CPU seconds per window of each (over ``--repeats``), their ratios, whether the per-window
+values agree exactly, the Monte-Carlo SE and the load average before and after.
 
-    python benchmarks/ground_truth.py --windows 3 --rollouts 3 --horizon 250 --repeats 1
+    python benchmarks/ground_truth.py --windows 8 --rollouts 3 --horizon 250 --batch 32 --repeats 3
+    python benchmarks/ground_truth.py --q mlp   # a torch MLP Q-function (batched matmuls)
 """
 
 from __future__ import annotations
@@ -33,81 +34,83 @@ import numpy as np
 import torch
 
 
-def _builtin_td():
-    from dyad.mdp.builtin import builtin_dialog
-
-    b = builtin_dialog()
-    return b, b.transitions()
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--windows", type=int, default=3)
+    ap.add_argument("--windows", type=int, default=8)
     ap.add_argument("--rollouts", type=int, default=3)
     ap.add_argument("--horizon", type=int, default=250)
-    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--batch", type=int, default=32, help="batch_rollouts of the lockstep run")
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--q", choices=("linear", "mlp"), default="linear",
+                    help="linear: reads one feature (row-wise exact); mlp: 209-100-25-2 torch network, seeded")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
-    from dyad.features import FeatureConfig, StreamingExtractor
-    from dyad.mdp.builtin import BUILTIN_DIALOG_INDEX
+    from dyad.mdp.builtin import BUILTIN_DIALOG_INDEX, builtin_dialog
     from dyad.mdp.simulated import builtin_partner
-    from dyad.rewards import RewardConfig
+    from dyad.simulate import InteractivePartner
     from evaluation.config import GroundTruthConfig
-    from evaluation.ground_truth import _row_td, evaluation_policy_draws, ground_truth_value, rollout_rewards, sample_windows
+    from evaluation.ground_truth import ground_truth_value
     from evaluation.ope import make_windows
 
-    b, td = _builtin_td()
+    b = builtin_dialog()
+    td = b.transitions()
     T = args.horizon
     w = make_windows(td.get("episode"), td.get("frame"), T, group=td.get("dialog"))
-    med = float(td.get("observation")[:, 0].median())
-    q_fn = lambda t: torch.stack([torch.zeros(t.batch_size[0]), t.get("observation")[:, 0] - med], 1)  # noqa: E731
-    cfg = GroundTruthConfig(n_windows=args.windows, n_rollouts=args.rollouts, seed=0)
-    make = lambda d: builtin_partner(BUILTIN_DIALOG_INDEX, action_names=b.action_names)  # noqa: E731
-    hop = 0.025
-    warm, tail = int(round(cfg.warmup_s / hop)), int(round(cfg.tail_s / hop))
-    rcfg = RewardConfig()
+    obs = td.get("observation")
+    if args.q == "linear":
+        med = float(obs[:, 0].median())
+        q_fn = lambda t: torch.stack([torch.zeros(t.batch_size[0]), t.get("observation")[:, 0] - med], 1)  # noqa: E731
+    else:
+        torch.manual_seed(0)
+        net = torch.nn.Sequential(torch.nn.Linear(obs.shape[1], 100), torch.nn.ReLU(), torch.nn.Linear(100, 25),
+                                  torch.nn.ReLU(), torch.nn.Linear(25, 2))
+        mean, std = obs.mean(0), obs.std(0).clamp_min(1e-6)
 
-    def baseline() -> float:
-        partner, ex = make(0), StreamingExtractor(FeatureConfig())
-        pick = sample_windows(w, cfg.n_windows, cfg.seed)
-        t0 = time.perf_counter()
-        for j, p in enumerate(pick):
-            row = int(w.order[int(w.starts[p])])
-            agent, start = int(td.get("agent")[row]), int(td.get("frame")[row])
-            kw = dict(warmup_frames=warm, tail_frames=tail, reward_cfg=rcfg, hop_s=hop)
-            rollout_rewards(partner, agent, start, T, None, **kw)
-            ids = {k: td.get(k)[row] for k in ("agent", "speaker", "dialog", "episode")}
-            greedy = lambda o, f: int(q_fn(_row_td(ids, o, f, None)).argmax())  # noqa: E731  same Q path
-            rollout_rewards(partner, agent, start, T, greedy, extractor=ex, **kw)
-            for m in range(cfg.n_rollouts):
-                u = np.random.default_rng([cfg.seed, j, m]).random((T, 2))
-                it = iter(range(T))
-                rollout_rewards(partner, agent, start, T,
-                                lambda o, f: evaluation_policy_draws(u[next(it)], greedy(o, f), 2, 0.9),
-                                extractor=ex, **kw)
-        return (time.perf_counter() - t0) / len(pick)
+        def q_fn(t):
+            with torch.no_grad():
+                return net((t.get("observation") - mean) / std)
 
-    def current() -> tuple[float, dict]:
-        t0 = time.perf_counter()
+    first = builtin_partner(BUILTIN_DIALOG_INDEX, action_names=b.action_names)
+    rec = first.recording  # recorded once; every partner below shares it (as from_dialog partners share a file)
+
+    def make(d: int) -> InteractivePartner:
+        return InteractivePartner(first.cfg, first.seed, first.dialog_index, first.duration_s,
+                                  session_index=first.session_index, action_names=first.action_names, recording=rec)
+
+    def run(batch: int) -> tuple[float, float, dict]:
+        cfg = GroundTruthConfig(n_windows=args.windows, n_rollouts=args.rollouts, seed=0, batch_rollouts=batch)
+        t0, c0 = time.perf_counter(), time.process_time()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            gt = ground_truth_value(q_fn, td, w, make, cfg, gamma=0.99, greedy_prob=0.9, hop_s=hop)
-        return (time.perf_counter() - t0) / gt["n_windows"], gt
+            gt = ground_truth_value(q_fn, td, w, make, cfg, gamma=0.99, greedy_prob=0.9, hop_s=0.025)
+        n = gt["n_windows"]
+        return (time.perf_counter() - t0) / n, (time.process_time() - c0) / n, gt
 
-    base_t, cur_t = [], []
-    gt: dict = {}
+    load0 = os.getloadavg()
+    seq_w, seq_c, lock_w, lock_c = [], [], [], []
+    same = True
     for _ in range(args.repeats):
-        base_t.append(baseline())
-        t, gt = current()
-        cur_t.append(t)
-    mb, mc = statistics.median(base_t), statistics.median(cur_t)
-    print(f"windows={args.windows} rollouts={args.rollouts} T={T} repeats={args.repeats} load={os.getloadavg()}")
-    print(f"baseline (warm-up + replay per rollout): {mb:.2f} s/window (median)")
-    print(f"current  (warm-up once per window):      {mc:.2f} s/window (median), ratio {mb / mc:.2f}x")
-    print(f"value {gt['value']:.4f} value_se {gt['value_se']:.4f} ({gt['relative_se']:.2%}), "
-          f"greedy {gt['greedy_value']:.4f}, gain {gt['gain']:.4f} +- {gt['gain_se']:.4f}")
+        sw, sc, g_seq = run(1)
+        lw, lc, g_lock = run(args.batch)
+        seq_w.append(sw), seq_c.append(sc), lock_w.append(lw), lock_c.append(lc)
+        same &= g_seq["window_values"] == g_lock["window_values"] and g_seq["window_greedy"] == g_lock["window_greedy"]
+    med = statistics.median
+    print(f"windows={g_seq['n_windows']} rollouts={args.rollouts} T={T} batch_rollouts={args.batch} q={args.q} "
+          f"repeats={args.repeats} load before {load0} after {os.getloadavg()}")
+    print(f"sequential (batch_rollouts=1):  {med(seq_w):.3f} s/window wall, {med(seq_c):.3f} s/window CPU (medians)")
+    print(f"lockstep   (batch_rollouts={args.batch}): {med(lock_w):.3f} s/window wall, {med(lock_c):.3f} s/window CPU (medians)")
+    print(f"ratio sequential / lockstep: wall {med(seq_w) / med(lock_w):.2f}x, CPU {med(seq_c) / med(lock_c):.2f}x")
+    frames = (args.rollouts + 1) * T
+    print(f"per rollout frame (CPU): sequential {1e3 * med(seq_c) / frames:.3f} ms, lockstep {1e3 * med(lock_c) / frames:.3f} ms "
+          f"({frames} rollout frames per window + warm-up)")
+    print(f"per-window values identical on every repeat: {same}")
+    if not same:
+        d = np.abs(np.subtract(g_seq["window_values"], g_lock["window_values"]))
+        print(f"  max |difference| of a window value {d.max():.3g}; windows that differ {int((d > 0).sum())}")
+    print(f"value {g_lock['value']:.4f} value_se {g_lock['value_se']:.4f} ({g_lock['relative_se']:.2%}), "
+          f"greedy {g_lock['greedy_value']:.4f}, gain {g_lock['gain']:.4f} +- {g_lock['gain_se']:.4f}")
 
 
 if __name__ == "__main__":

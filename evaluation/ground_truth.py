@@ -30,6 +30,17 @@ restored after frame f for each rollout), and the evaluation policy's action dra
 uniforms keyed by (seed, window, rollout, step) only, so every policy evaluated on the window
 sample shares them (common random numbers).
 
+The rollouts of all sampled windows (each window's greedy rollout and its ``n_rollouts``)
+run ``batch_rollouts`` at a time in lockstep: each step gathers the partner channels of all
+running rollouts into one :class:`dyad.features.streaming.MultiStreamExtractor` push (the
+streams forked from each window's warm-up) and their rows into one Q-function call, then
+steps each rollout's own ``InteractivePartner``. A rollout's numbers do not depend on which
+others run beside it, so the values are those of the one-by-one path (``batch_rollouts =
+1``, kept as the reference; tested bit for bit) for any Q-function that treats its rows
+independently; a torch network's batched matrix products may round its Q-values
+differently in the last bits than one row at a time, which changes an action only at an
+exact near-tie (docs/evaluation.md).
+
 Two truths are reported. ``value`` is the value *on the sampled window set* (estimators are
 recomputed on exactly those windows), so its error is Monte Carlo only: ``value_se`` from the
 within-window spread of the ``n_rollouts`` rollouts. ``value_full`` is the value over *all*
@@ -415,8 +426,12 @@ def ground_truth_value(
         test_td: the test fold the windows were built on (reads ids, ``frame``, reward).
         windows: the OPE windows (:func:`evaluation.ope.make_windows`).
         make_partner: ``dialog index (the dataset's dialog id of test_td) -> InteractivePartner``
-            with audio and the action space's ``action_names``.
-        cfg: sample size, rollouts, seed, warm-up, tail, SE criterion.
+            with audio and the action space's ``action_names``. Called once per dialog
+            with ``batch_rollouts = 1``, else up to ``batch_rollouts`` times per dialog (each
+            rollout running at the same time needs its own simulator state): each call must
+            return an independent partner.
+        cfg: sample size, rollouts, seed, warm-up, tail, SE criterion, and how many
+            rollouts run in lockstep (``batch_rollouts``).
         gamma: discount factor.
         greedy_prob: the evaluation policy's greedy probability.
         reward_cfg: ``RewardConfig`` the dataset was built with.
@@ -627,9 +642,10 @@ class _RolloutPolicy:
             td.set(k, v.reshape(x.shape[0]))
         td.set(schema.FRAME, torch.as_tensor(frames, dtype=torch.long).reshape(x.shape[0]))
         q = self.q_fn(td).detach()
-        if q.ndim != 2 or q.shape[0] != x.shape[0]:
+        if x.shape[0] > 1 and (q.ndim != 2 or q.shape[0] != x.shape[0]):
             raise ValueError(f"q_fn returned Q-values of shape {tuple(q.shape)} for a batch of {x.shape[0]} rows; "
                              f"expected ({x.shape[0]}, n_actions)")
+        q = q.reshape(x.shape[0], -1)  # one row: any shape of A values, as before
         if q.shape[1] < 2:
             raise ValueError(f"q_fn returns {q.shape[1]} action values; the evaluation policy needs >= 2")
         if not bool(torch.isfinite(q).all()):

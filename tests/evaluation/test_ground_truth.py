@@ -81,6 +81,37 @@ def test_ground_truth_on_builtin_simulated_dialog():
     assert again["value"] == gt["value"] and again["greedy_value"] == gt["greedy_value"]
 
 
+@pytest.mark.slow
+def test_lockstep_rollouts_on_the_builtin_simulated_dialog_give_the_sequential_values():
+    """The real chain: simulated partners rendering audio, the multi-stream feature extractor
+    and a Q-function that reads the streamed state: rollouts run together give exactly the
+    one-by-one values (3 windows x (greedy + 2 rollouts) in groups of 4: a group holds
+    rollouts of two windows, and a window's rollouts are split across groups)."""
+    from dyad.mdp.builtin import BUILTIN_DIALOG_INDEX
+    from dyad.mdp.simulated import builtin_partner
+    from evaluation.ground_truth import ground_truth_value
+
+    b, td = _builtin_td()
+    med = float(td.get("observation")[:, 0].median())
+    q_fn = lambda t: torch.stack([torch.zeros(t.batch_size[0]), t.get("observation")[:, 0] - med], 1)  # noqa: E731
+    w = make_windows(td.get("episode"), td.get("frame"), 30, group=td.get("dialog"))
+    first = builtin_partner(BUILTIN_DIALOG_INDEX, action_names=b.action_names)
+
+    def make(d):  # partners sharing one recording, as from_dialog partners share a state file
+        from dyad.simulate import InteractivePartner
+
+        return InteractivePartner(first.cfg, first.seed, first.dialog_index, first.duration_s, session_index=first.session_index,
+                                  action_names=first.action_names, recording=first.recording)
+
+    base = dict(n_windows=3, n_rollouts=2, seed=1, replay_check_windows=1, max_relative_se=1.0)
+    ref = ground_truth_value(q_fn, td, w, make, GroundTruthConfig(**base, batch_rollouts=1), gamma=0.99, greedy_prob=0.9)
+    got = ground_truth_value(q_fn, td, w, make, GroundTruthConfig(**base, batch_rollouts=4), gamma=0.99, greedy_prob=0.9)
+    assert got["window_positions"] == ref["window_positions"]
+    assert got["window_values"] == ref["window_values"] and got["window_greedy"] == ref["window_greedy"]
+    assert got["value"] == ref["value"] and got["gain"] == ref["gain"]
+    assert len(set(ref["window_values"])) == 3
+
+
 # --- own-action state (mdp.own_action_state): rebuilt from the rollout's own actions ----------
 def _actions(n: int, seed: int) -> np.ndarray:
     # runs of random length and label, so runs cross the cap and labels change without "none"
