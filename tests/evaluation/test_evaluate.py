@@ -178,3 +178,23 @@ def test_fold_evaluation_file_keeps_the_diagnostics_and_the_behaviour_report(tmp
     assert "behaviour_model.calibration.ece" in want and behaviour_metrics({}, got) == pytest.approx(want)
     assert saved_behaviour_report(fold_dir, 3, {"nfq": "other config"}) is None
     assert saved_behaviour_report(fold_dir, 4, {"nfq": "abc"}) is None
+
+
+def _flipped_fold(n_dialogs: int, seed: int, sign: float, dialog_offset: int = 0):
+    """tiny_fold whose logged action follows ``sign * feature 0`` (deterministically)."""
+    td = tiny_fold(n_dialogs, seed=seed, dialog_offset=dialog_offset)
+    td.set(schema.ACTION, (sign * td.get("observation")[:, 0] > 0).long())
+    return td
+
+
+def test_behaviour_model_is_fit_on_the_training_fold_only():
+    # training fold: action 1 iff x0 > 0; test fold: action 1 iff x0 < 0. A pi_b fit on the
+    # training fold predicts the test actions worse than the marginal rate (gain < 0); one fit
+    # on the test fold would predict them well (gain > 0).
+    train, test = _flipped_fold(4, 1, +1.0), _flipped_fold(2, 2, -1.0, dialog_offset=10)
+    ctx = prepare_fold(train, test, 2, _cfg())
+    assert ctx.behaviour_report["n_train"] == train.batch_size[0]
+    assert ctx.behaviour_report["loglik"]["loglik_gain"] < -1.0
+    # pi_b of a test row with a large x0 favours the training fold's action 1
+    x0 = test.get("observation")[:, 0]
+    assert float(ctx.pi_b[x0 > 1.0, 1].mean()) > 0.8
