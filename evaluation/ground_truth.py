@@ -338,13 +338,14 @@ class _WindowStart:
         f0 = max(0, start - warmup_frames)
         partner.restore(f0)
         extractor.reset()
-        row = None
-        for _ in range(f0, start + 1):  # behaviour through frame `start`: gives s_start
-            out = extractor.push(np.asarray(partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR]).audio)[other])
-            row = out[-1] if len(out) else row
-        if row is None:
+        # behaviour through frame `start` gives s_start; the warm-up's audio is pushed in one
+        # chunk (one vectorised block instead of ~60 single-frame pushes: the rows do not
+        # depend on the chunking, tests/features/test_streaming_multi.py)
+        audio = [np.asarray(partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR]).audio)[other] for _ in range(f0, start + 1)]
+        out = extractor.push(np.concatenate(audio))
+        if not len(out):
             raise RuntimeError(f"no state row at frame {start}: the warm-up emitted nothing (warmup_s too short?)")
-        self.row = row
+        self.row = out[-1]
         self.extractor = copy.deepcopy(extractor)
 
     def rollout(self, horizon: int, choose: Callable[[np.ndarray, int], int], *, tail_frames: int,

@@ -136,3 +136,17 @@ def test_nonfinite_and_loud_samples_follow_the_single_stream_policy(signals):
         want = StreamingExtractor().push(bad)
     np.testing.assert_array_equal(got[1], want)
     np.testing.assert_array_equal(got[0], StreamingExtractor().push(x))
+
+
+@pytest.mark.parametrize("backend", ["yin", "praat"])
+def test_one_push_of_many_frames_equals_one_push_per_frame(signals, backend):
+    """What a warm-up pushed in one chunk relies on: the rows, and the state they leave, do not
+    depend on the chunking (exactly)."""
+    cfg = FeatureConfig(pitch_backend=backend)
+    for x in _signals(signals, 2.5):
+        a, b = StreamingExtractor(cfg), StreamingExtractor(cfg)
+        one = a.push(x[: 61 * HOP])
+        per = np.concatenate([b.push(x[k * HOP : (k + 1) * HOP]) for k in range(61)])
+        np.testing.assert_array_equal(one, per)
+        nxt = x[61 * HOP : 70 * HOP]
+        np.testing.assert_array_equal(a.push(nxt), b.push(nxt))  # and the same state after
