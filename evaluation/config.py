@@ -57,7 +57,10 @@ class BehaviourConfig:
         seed: random state of the index build, the projection's sign convention and the
             recall sample.
         recall_sample: number of query states checked against exact search for recall@k.
-        exact_batch_size: query rows per block in exact search (bounds memory).
+        exact_batch_size: query rows per block in exact search; with ``exact_train_chunk`` it
+            bounds one block of distances to ``exact_batch_size * exact_train_chunk`` floats.
+        exact_train_chunk: training rows per distance block in exact search (see
+            ``exact_batch_size``); the distance budget of a block is their product.
         cache_dir: where fitted indices are cached (keyed by a hash of the training states,
             their actions and every field that changes the index); None disables caching.
         calibration_bins: equal-width probability bins of the calibration table.
@@ -85,6 +88,7 @@ class BehaviourConfig:
     seed: int = 0
     recall_sample: int = 1000
     exact_batch_size: int = 2048
+    exact_train_chunk: int = 8192
     cache_dir: Optional[str] = None
     calibration_bins: int = 10
 
@@ -105,6 +109,14 @@ class OPEConfig:
             torch's setting). Default 1: the kernels are many small matrix-vector products
             and OpenMP oversubscription on a shared machine made 2 threads 15x slower in
             our measurements (see docs/evaluation.md).
+        min_ess_fraction: an estimate whose final-step effective sample size is below this
+            fraction of the fold's windows is flagged unreliable (``ope.step_wis.low_ess``,
+            a warning, and a mark next to it in the report). Windows shifted by one frame
+            overlap, so even on-policy data give ESS / n_windows near 1 only because the
+            weights agree; a value far below 1 / T means a few windows carry the estimate.
+        ess_curve_fractions: steps, as fractions of the horizon, at which the per-step ESS
+            curve is also filed as flat metrics ``ope.step_wis.ess.step_<t>`` (the whole
+            curve is in the result's ``diagnostics["ess"]``).
     """
 
     gamma: float = 0.99
@@ -116,6 +128,10 @@ class OPEConfig:
     q_batch_size: int = 65536
     block_elems: int = 524288
     num_threads: Optional[int] = 1
+    min_ess_fraction: float = 0.001
+    ess_curve_fractions: list[float] = field(
+        default_factory=lambda: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
+    )
 
 
 @dataclass
@@ -126,15 +142,31 @@ class BootstrapConfig:
         n_resamples: bootstrap replicates.
         level: two-sided confidence level of the percentile interval.
         seed: generator seed of the resampling.
-        min_dialogs: below this many dialogs with windows, a warning says the interval is
-            unreliable (a dialog bootstrap over so few units understates the spread; a
-            5-fold leave-one-session-out test fold can hold as few as 2 dialogs).
+        min_dialogs: below this many dialogs with windows, a dialog bootstrap is not a 95 %
+            interval (2 dialogs give 3 distinct replicates; a 5-fold leave-one-session-out
+            test fold can hold as few as 2): ``few_dialogs`` says what to do instead.
+        few_dialogs: what a fold with fewer than ``min_dialogs`` dialogs gets:
+            "block" = a block bootstrap of the windows within each dialog (blocks of
+            ``block_frames`` frames of window starts per agent sequence, resampled with
+            replacement within their dialog, so the dialogs themselves stay fixed: the
+            interval covers the within-dialog sampling noise, conditional on the test
+            dialogs); "nan" = no interval (NaN, with the reason in the result);
+            "dialog" = the dialog bootstrap anyway, with a warning.
+        block_frames: block length, in frames of window start, of the "block" bootstrap.
+            Must be >= the OPE horizon T (two windows in different blocks then share at
+            most T - 1 frames); the default, 1000 frames = 25 s at 40 Hz, also spans the
+            reward's 15 s pace window, which correlates rewards beyond T.
+        min_blocks: fewer blocks than this in a fold (all dialogs together) and the block
+            bootstrap gives NaN too (with the reason).
     """
 
     n_resamples: int = 1000
     level: float = 0.95
     seed: int = 0
     min_dialogs: int = 5
+    few_dialogs: str = "block"
+    block_frames: int = 1000
+    min_blocks: int = 10
 
 
 @dataclass
@@ -190,6 +222,9 @@ class GroundTruthConfig:
             (``make_partner`` is called up to this many times per dialog). 1 = one rollout
             after the other (the reference path). Same numbers whatever the value for a
             Q-function that treats rows independently (docs/evaluation.md).
+        n_jobs: processes the sampled windows are split over (contiguous shards, each
+            with its own partners and lockstep groups; forked, so POSIX only); -1 = one per
+            core. The same numbers whatever the value. 1 = in this process.
     """
 
     n_windows: Optional[int] = 64
@@ -200,6 +235,7 @@ class GroundTruthConfig:
     max_relative_se: float = 0.02
     replay_check_windows: Optional[int] = 2
     batch_rollouts: int = 32
+    n_jobs: int = 1
 
 
 @dataclass

@@ -498,6 +498,8 @@ def ground_truth_value(
         raise ValueError(f"greedy_prob must be in [0, 1], got {greedy_prob}")
     if cfg.batch_rollouts < 1:
         raise ValueError(f"ground_truth.batch_rollouts must be >= 1, got {cfg.batch_rollouts}")
+    if cfg.n_jobs == 0 or cfg.n_jobs < -1:
+        raise ValueError(f"ground_truth.n_jobs must be >= 1 or -1 (all cores), got {cfg.n_jobs}")
     starts: list[_Window] = []
     for j, w in enumerate(pick):
         pos = int(windows.starts[w])
@@ -514,7 +516,12 @@ def ground_truth_value(
     policy = _RolloutPolicy(q_fn, observation_transform, greedy_prob, cfg.seed, T,
                             None if own_cols is None else mdp_cfg.own_action_max_run_s, hop_s)
     run = _sequential_values if cfg.batch_rollouts == 1 else _lockstep_values
-    greedy, ev = run(starts, pool, extractor, policy, cfg, warm, T, disc, rk)
+    n_jobs = _n_processes(cfg.n_jobs, n)
+    if n_jobs == 1:
+        greedy, ev = run(starts, pool, extractor, policy, cfg, warm, T, disc, rk)
+    else:
+        greedy, ev = _forked_values(n_jobs, starts, run, make_partner, lambda: StreamingExtractor(feature_cfg), policy, cfg,
+                                    warm, T, disc, rk)
     seconds = time.perf_counter() - t0
     all_windows = n == windows.n_windows
     means = ev.mean(1)
@@ -670,7 +677,7 @@ def _sequential_values(starts: list[_Window], pool: _PartnerPool, extractor: Any
                        cfg: GroundTruthConfig, warm: int, T: int, disc: np.ndarray, rk: dict) -> tuple[np.ndarray, np.ndarray]:
     """``(greedy [n], evaluation [n, R])`` returns, one rollout after the other (the reference
     path, ``batch_rollouts = 1``): per window one warm-up, the greedy rollout, R rollouts."""
-    n, R = len(starts), cfg.n_rollouts
+    n, R = _n_slots(starts), cfg.n_rollouts
     greedy, ev = np.zeros(n), np.zeros((n, R))
     for win in starts:
         ws = _WindowStart(pool.get(win.dialog), win.agent, win.start, extractor, warm)
@@ -726,7 +733,7 @@ def _lockstep_values(starts: list[_Window], pool: _PartnerPool, extractor: Any, 
     all their rows, then one ``step`` of each rollout's own simulated partner."""
     from dyad.rewards import agent_rewards
 
-    n, R, B = len(starts), cfg.n_rollouts, int(cfg.batch_rollouts)
+    n, R, B = _n_slots(starts), cfg.n_rollouts, int(cfg.batch_rollouts)
     greedy, ev = np.zeros(n), np.zeros((n, R))
     # window-major: (window, -1 = greedy), (window, 0..R-1); a window's warm-up is reused by all
     jobs = [(win, m) for win in starts for m in range(-1, R)]
@@ -792,6 +799,61 @@ def _lockstep_values(starts: list[_Window], pool: _PartnerPool, extractor: Any, 
                 pool.drop(d)
     return greedy, ev
 
+
+
+def _n_slots(starts: list[_Window]) -> int:
+    """Length of the result arrays: indexed by the window's position j in the whole sample."""
+    return max((w.j for w in starts), default=-1) + 1
+
+
+def _n_processes(n_jobs: int, n_windows: int) -> int:
+    import os
+
+    want = (os.cpu_count() or 1) if n_jobs == -1 else int(n_jobs)
+    return max(1, min(want, n_windows))
+
+
+#: What the forked workers of :func:`_forked_values` read (set before the fork, cleared after).
+_FORKED: dict[str, Any] = {}
+
+
+def _forked_shard(i: int) -> tuple[list[int], np.ndarray, np.ndarray]:
+    st = _FORKED
+    torch.set_num_threads(st["threads"])
+    starts = st["shards"][i]
+    greedy, ev = st["run"](starts, _PartnerPool(st["make_partner"]), st["new_extractor"](), *st["args"])
+    js = [w.j for w in starts]
+    return js, greedy[js], ev[js]
+
+
+def _forked_values(n_jobs: int, starts: list[_Window], run: Callable, make_partner: Callable[[int], Any],
+                   new_extractor: Callable[[], Any], policy: _RolloutPolicy, cfg: GroundTruthConfig, warm: int, T: int,
+                   disc: np.ndarray, rk: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``run`` on ``n_jobs`` contiguous shards of the windows in forked processes (each with its
+    own partners and extractor). A window's values depend only on the window (its uniforms
+    are keyed by its position j in the whole sample), so the numbers are those of one process.
+
+    The workers are forked, so ``q_fn`` and ``make_partner`` (closures, often) need no
+    pickling; only the returns travel back. POSIX only (the ``fork`` start method)."""
+    import multiprocessing
+
+    try:
+        ctx = multiprocessing.get_context("fork")
+    except ValueError:
+        raise ValueError("ground_truth.n_jobs > 1 needs the 'fork' start method (POSIX); use n_jobs=1") from None
+    shards = [list(part) for part in np.array_split(np.arange(len(starts)), n_jobs) if len(part)]
+    _FORKED.update(shards=[[starts[i] for i in part] for part in shards], run=run, make_partner=make_partner,
+                   new_extractor=new_extractor, args=(policy, cfg, warm, T, disc, rk), threads=torch.get_num_threads())
+    try:
+        with ctx.Pool(len(shards)) as workers:
+            results = workers.map(_forked_shard, range(len(shards)))
+    finally:
+        _FORKED.clear()
+    n = _n_slots(starts)
+    greedy, ev = np.zeros(n), np.zeros((n, cfg.n_rollouts))
+    for js, g, e in results:
+        greedy[js], ev[js] = g, e
+    return greedy, ev
 
 def _window_strata(ids_all: Mapping[str, torch.Tensor], windows: Windows) -> np.ndarray | None:
     """Stratum of every window for the truth's sample: its (dialog, agent) pair (else its

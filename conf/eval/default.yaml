@@ -22,7 +22,8 @@ behaviour:                 # nearest-neighbour behaviour policy pi_b (paper Sec.
   query_batch_size: 8192   # query rows per search call (bounds the re-ranking buffers)
   seed: 0
   recall_sample: 1000      # queries checked against exact search for recall@k
-  exact_batch_size: 2048
+  exact_batch_size: 2048     # exact search: query rows per distance block
+  exact_train_chunk: 8192    # exact search: training rows per distance block (block = product)
   cache_dir: null          # fitted pynndescent indices are cached here (null: no cache)
   calibration_bins: 10
 ope:                       # off-policy evaluation (paper eq. 3)
@@ -33,11 +34,16 @@ ope:                       # off-policy evaluation (paper eq. 3)
   q_batch_size: 65536
   block_elems: 524288      # window-steps per chunk of the windowed statistics
   num_threads: 1           # torch threads for the OPE kernels (null: leave torch's setting)
+  min_ess_fraction: 0.001  # final-step ESS / windows below this: the estimate is flagged unreliable
+  ess_curve_fractions: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # ESS curve steps filed as metrics
 bootstrap:                 # CIs resampling whole dialogs
   n_resamples: 1000
   level: 0.95
   seed: 0
-  min_dialogs: 5             # fewer dialogs with windows -> warning: the CI is unreliable
+  min_dialogs: 5           # fewer dialogs with windows: a dialog bootstrap is no 95 % CI -> few_dialogs
+  few_dialogs: block       # block = block bootstrap of windows within dialogs; nan = no CI; dialog = warn only
+  block_frames: 1000       # block length (frames of window start), >= ope.horizon
+  min_blocks: 10           # fewer blocks in the fold: NaN CI (with the reason)
 naturalness:               # backchannel durations (paper Table III)
   bin_width_s: 0.25
   max_duration_s: 10.0     # last regular bin edge; longer segments go to one overflow bin
@@ -52,3 +58,4 @@ ground_truth:              # simulator rollouts (simulated corpora only); docs/e
   max_relative_se: 0.02    # warn (and se_ok = 0) when the Monte-Carlo SE exceeds 2 % of |value|
   replay_check_windows: 2  # first sampled windows also replayed with the behaviour policy (restore check); null = all
   batch_rollouts: 32       # rollouts run in lockstep (one feature push and one Q call per step); 1 = one by one
+  n_jobs: 1                # processes over the windows (forked; POSIX); -1 = one per core; same numbers

@@ -353,6 +353,26 @@ def test_lockstep_rollouts_give_the_sequential_values_exactly(monkeypatch, batch
         ground_truth_value(bad_q, td, w, make, GroundTruthConfig(**base, batch_rollouts=batch_rollouts), **kw)
 
 
+@pytest.mark.parametrize("n_jobs,batch_rollouts", [(2, 1), (3, 4)])
+def test_forked_processes_give_the_same_values(monkeypatch, n_jobs, batch_rollouts):
+    """Windows split over forked processes (contiguous shards): the numbers of one process."""
+    from evaluation.ground_truth import ground_truth_value
+
+    td, w, make, _ = _action_reward_setup(monkeypatch, T=10)
+    q = lambda t: torch.stack([torch.zeros(t.batch_size[0]), ((t.get("frame") * 5 + t.get("dialog")) % 4 == 0).float() - 0.5], 1)  # noqa: E731
+    kw = dict(gamma=0.9, greedy_prob=0.8, hop_s=0.025)
+    base = dict(n_windows=7, n_rollouts=3, seed=4, warmup_s=0.05, tail_s=0.0, max_relative_se=1.0)
+    ref = ground_truth_value(q, td, w, make, GroundTruthConfig(**base), **kw)
+    got = ground_truth_value(q, td, w, make, GroundTruthConfig(**base, batch_rollouts=batch_rollouts, n_jobs=n_jobs), **kw)
+    for key in ("window_positions", "window_values", "window_greedy", "value", "value_full", "gain"):
+        assert got[key] == ref[key], key
+    with pytest.raises(ValueError, match="n_jobs"):
+        ground_truth_value(q, td, w, make, GroundTruthConfig(**base, n_jobs=0), **kw)
+    nan_q = lambda t: torch.full((t.batch_size[0], 2), float("nan"))  # noqa: E731
+    with pytest.raises(ValueError, match="non-finite"):  # a worker's error reaches the caller
+        ground_truth_value(nan_q, td, w, make, GroundTruthConfig(**base, n_jobs=n_jobs), **kw)
+
+
 def test_evaluation_policy_draws():
     from evaluation.ground_truth import evaluation_policy_draws
 
