@@ -253,6 +253,15 @@ def rerank_exact(train: np.ndarray, queries: np.ndarray, candidates: np.ndarray,
     return cand.gather(1, order).numpy()
 
 
+def _require_finite(x: np.ndarray, what: str) -> None:
+    ok = np.isfinite(x).all(axis=1)
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        cols = np.flatnonzero(~np.isfinite(x[bad[0]]))
+        raise ValueError(f"{what} contain NaN or inf in {bad.size} of {len(x)} rows (first: row {int(bad[0])}, "
+                         f"feature column(s) {cols[:5].tolist()}); expected finite features")
+
+
 def _as_numpy(x: Any, what: str) -> np.ndarray:
     arr = x.numpy() if isinstance(x, Tensor) else np.asarray(x)
     if arr.ndim != 2:
@@ -360,8 +369,7 @@ class NearestNeighbourBehaviour:
             raise ValueError(f"behaviour.k={c.k} exceeds the {len(x)} training states (train_stride={c.train_stride})")
         if a.min() < 0 or a.max() >= n_actions:
             raise ValueError(f"training actions must be in [0, {n_actions}), got [{a.min()}, {a.max()}]")
-        if not np.isfinite(x).all():
-            raise ValueError("training observations contain NaN or inf")
+        _require_finite(x, "training observations")
         self.n_actions = int(n_actions)
         self.mean = x.mean(0, dtype=np.float64).astype(np.float32)
         self.std = np.maximum(x.std(0, dtype=np.float64), c.std_floor).astype(np.float32)
@@ -380,7 +388,7 @@ class NearestNeighbourBehaviour:
         t0 = time.perf_counter()
         if len(xs) < c.exact_threshold:
             # exact search is exact in any rotation: no projection, no re-ranking
-            self.index = ExactIndex(xs, block_elems=c.exact_batch_size * 8192)
+            self.index = ExactIndex(xs, block_elems=c.exact_batch_size * c.exact_train_chunk)
         else:
             path = self._cache_path(x, a)
             if path is not None and path.exists():
@@ -424,9 +432,16 @@ class NearestNeighbourBehaviour:
         return out
 
     def neighbours(self, observation: Tensor | np.ndarray) -> np.ndarray:
-        """``[N, k]`` indices of the k nearest (strided) training states of raw observations."""
+        """``[N, k]`` indices of the k nearest (strided) training states of raw observations.
+
+        Raises:
+            ValueError: when a query row holds NaN or inf (its distances, hence its neighbours
+                and pi_b, would be arbitrary), with the count and the first bad row.
+        """
         self._require_fit()
-        return self._search(self._standardise(_as_numpy(observation, "observation")))
+        x = _as_numpy(observation, "observation")
+        _require_finite(x, "query observations")
+        return self._search(self._standardise(x))
 
     def probs(self, td: TensorDictBase) -> Tensor:
         """``[N, A]`` float64 pi_b(.|s) for the rows of ``td`` (reads ``observation``)."""
@@ -452,13 +467,14 @@ class NearestNeighbourBehaviour:
         """
         self._require_fit()
         x = _as_numpy(td.get(schema.OBSERVATION), "observation")
+        _require_finite(x, "query observations")
         n = min(len(x), n_sample or self.cfg.recall_sample)
         rows = np.sort(np.random.default_rng(self.cfg.seed).choice(len(x), size=n, replace=False))
         q = self._standardise(x[rows])
         t0 = time.perf_counter()
         got = self._search(q)
         t1 = time.perf_counter()
-        truth = exact_knn(self._train_std, q, self.cfg.k, block_elems=self.cfg.exact_batch_size * 8192)
+        truth = exact_knn(self._train_std, q, self.cfg.k, block_elems=self.cfg.exact_batch_size * self.cfg.exact_train_chunk)
         t2 = time.perf_counter()
         hits = [len(np.intersect1d(g, t, assume_unique=True)) for g, t in zip(got, truth)]
         dp = (self._probs_of(torch.from_numpy(got)) - self._probs_of(torch.from_numpy(truth))).abs().mean()

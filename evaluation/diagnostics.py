@@ -16,7 +16,7 @@ import torch
 
 from evaluation.ope import WindowStats, estimates
 
-__all__ = ["weight_diagnostics"]
+__all__ = ["weight_diagnostics", "reliability", "error_exceeds_gain"]
 
 
 def weight_diagnostics(stats: WindowStats, quantiles: Sequence[float]) -> dict[str, Any]:
@@ -57,3 +57,41 @@ def weight_diagnostics(stats: WindowStats, quantiles: Sequence[float]) -> dict[s
         out["max_weight_share"] = math.nan
         out["log10_weight_quantiles"] = [math.nan] * len(q)
     return out
+
+
+def reliability(ess_fraction_final: float, min_ess_fraction: float) -> dict[str, Any]:
+    """Whether an OPE estimate rests on too few windows: final-step ESS / n below a threshold.
+
+    Args:
+        ess_fraction_final: Kish ESS of the final-step weights over the number of windows.
+        min_ess_fraction: ``OPEConfig.min_ess_fraction``.
+
+    Returns:
+        ``{"ess_fraction_final", "min_ess_fraction", "low_ess", "reasons"}``; ``low_ess`` is
+        True (and ``reasons`` says why) when the fraction is below the threshold or undefined.
+
+    Examples:
+        >>> reliability(0.0002, 0.001)["low_ess"], reliability(0.02, 0.001)["low_ess"]
+        (True, False)
+    """
+    if not 0.0 <= min_ess_fraction <= 1.0:
+        raise ValueError(f"ope.min_ess_fraction must be in [0, 1], got {min_ess_fraction}")
+    frac = float(ess_fraction_final)
+    low = not (math.isfinite(frac) and frac >= min_ess_fraction)
+    reasons = [f"final-step ESS / windows = {frac:.3g} < ope.min_ess_fraction = {min_ess_fraction:.3g}"] if low else []
+    return {"ess_fraction_final": frac, "min_ess_fraction": float(min_ess_fraction), "low_ess": low, "reasons": reasons}
+
+
+def error_exceeds_gain(error_full: float, estimated_gain: float) -> float:
+    """1.0 when the estimate's error against the truth, ``|error_full|``, is larger than the
+    gain over the behaviour policy it claims, ``|estimated_gain|`` (the estimate then cannot
+    rank the policy against the behaviour); 0.0 when it is smaller; NaN when either is unknown.
+
+    Examples:
+        >>> error_exceeds_gain(-8.8, 0.33), error_exceeds_gain(0.5, 2.0)
+        (1.0, 0.0)
+    """
+    e, g = float(error_full), float(estimated_gain)
+    if not (math.isfinite(e) and math.isfinite(g)):
+        return math.nan
+    return float(abs(e) > abs(g))

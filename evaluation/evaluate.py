@@ -16,7 +16,8 @@ import csv
 import io
 import json
 import math
-from dataclasses import asdict, dataclass
+import warnings
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -28,9 +29,9 @@ from dyad.atomic import write_text_atomic
 from dyad.mdp import schema
 from evaluation.behaviour import NearestNeighbourBehaviour
 from evaluation.bellman import QFunction, bellman_errors
-from evaluation.bootstrap import bootstrap_ci, dialog_resample_counts, paired_difference_ci
+from evaluation.bootstrap import bootstrap_ci, paired_difference_ci, resampling_plan
 from evaluation.config import EvalConfig
-from evaluation.diagnostics import weight_diagnostics
+from evaluation.diagnostics import reliability, weight_diagnostics
 from evaluation.naturalness import naturalness
 from evaluation.ope import (
     ESTIMATORS,
@@ -47,6 +48,10 @@ __all__ = [
     "truth_windows", "compare_with_truth", "ess_curve_metrics", "ESS_CURVE_FRACTIONS",
 ]
 
+#: Default steps (fractions of the horizon) of the flat ESS-curve metrics; the run's own are
+#: ``OPEConfig.ess_curve_fractions`` (this constant is its default, kept for old callers).
+ESS_CURVE_FRACTIONS: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+
 
 @dataclass
 class FoldContext:
@@ -57,9 +62,13 @@ class FoldContext:
         behaviour: fitted :class:`NearestNeighbourBehaviour`.
         pi_b: ``[N, A]`` behaviour probabilities of the test rows.
         pi_b_taken: ``[N]`` pi_b of the logged action.
-        windows: OPE windows over the test trajectories (grouped by dialog).
-        counts: ``[B, G]`` bootstrap dialog multiplicities.
+        windows: OPE windows over the test trajectories, grouped by resampling unit (the
+            dialogs; within-dialog blocks when the fold has too few dialogs, see
+            ``resampling``).
+        counts: ``[B, G]`` bootstrap multiplicities of those units.
         behaviour_report: recall, calibration and log-likelihood of the behaviour model.
+        resampling: ``evaluation.bootstrap.resampling_plan``'s info (unit, n_dialogs,
+            n_units, block_frames, reason).
     """
 
     test_td: TensorDictBase
@@ -69,6 +78,7 @@ class FoldContext:
     windows: Windows
     counts: Tensor
     behaviour_report: dict[str, Any]
+    resampling: dict[str, Any] = field(default_factory=lambda: {"unit": "dialog", "reason": ""})
 
 
 def _col(td: TensorDictBase, key: Any) -> Tensor:
@@ -93,19 +103,29 @@ def prepare_fold(train_td: TensorDictBase, test_td: TensorDictBase, n_actions: i
     behaviour = NearestNeighbourBehaviour(cfg.behaviour).fit(train_td, n_actions)
     pi_b = behaviour.probs(test_td)
     actions = _col(test_td, schema.ACTION).long()
-    windows = make_windows(_col(test_td, schema.EPISODE), _col(test_td, schema.FRAME), cfg.ope.horizon, group=_col(test_td, schema.DIALOG))
-    counts = dialog_resample_counts(max(windows.n_groups, 1), cfg.bootstrap.n_resamples, cfg.bootstrap.seed)
+    episode, frame = _col(test_td, schema.EPISODE), _col(test_td, schema.FRAME)
+    windows = make_windows(episode, frame, cfg.ope.horizon, group=_col(test_td, schema.DIALOG))
+    windows, counts, plan = resampling_plan(windows, episode, frame, cfg.bootstrap, cfg.ope.horizon)
+    if plan["unit"] != "dialog":
+        warnings.warn(f"bootstrap: {plan['reason']}", RuntimeWarning, stacklevel=2)
+    loglik = behaviour.log_likelihood(test_td, pi_b)
+    if not loglik["loglik_gain"] > 0:
+        warnings.warn(
+            f"behaviour model: test-fold log-likelihood gain over the constant rate is {loglik['loglik_gain']:.4g} "
+            "nats/frame (<= 0): the nearest-neighbour pi_b predicts the logged actions no better than their "
+            "marginal frequency, so importance weights pi_e / pi_b carry no information about the state",
+            RuntimeWarning, stacklevel=2)
     report = {
         "method": behaviour.index.method,
         "build_seconds": behaviour.build_seconds,
         "from_cache": behaviour.from_cache,
         "n_train": int(train_td.batch_size[0]),
         "recall": behaviour.recall(test_td),
-        "loglik": behaviour.log_likelihood(test_td, pi_b),
+        "loglik": loglik,
         "calibration": behaviour.calibration(test_td, pi_b),
         "config": asdict(cfg.behaviour),
     }
-    return FoldContext(test_td, behaviour, pi_b, taken_probs(pi_b, actions), windows, counts, report)
+    return FoldContext(test_td, behaviour, pi_b, taken_probs(pi_b, actions), windows, counts, report, plan)
 
 
 def evaluate_policy(
@@ -114,7 +134,7 @@ def evaluate_policy(
     cfg: EvalConfig | None = None,
     *,
     action_names: Sequence[str],
-    hop_s: float = 0.025,
+    hop_s: float,
     action_space: Any = None,
     bellman_gamma: float | None = None,
 ) -> tuple[dict[str, Any], TensorDict]:
@@ -125,7 +145,8 @@ def evaluate_policy(
         ctx: from :func:`prepare_fold`.
         cfg: evaluation config.
         action_names: action-space names (index 0 = "none").
-        hop_s: frame hop (s).
+        hop_s: frame hop (s) of the dataset (``FeatureConfig.hop_s``; required: a wrong hop
+            silently rescales every naturalness duration).
         action_space: optional ``ActionSpace`` for segmenting (naturalness).
         bellman_gamma: discount of the Bellman residual (eq. 2): the gamma the Q-function was
             **trained** with (``AlgorithmConfig.gamma``), so the test residual measures the
@@ -160,11 +181,18 @@ def evaluate_policy(
         rewards, pi_e_taken, ctx.pi_b_taken, ctx.windows, cfg.ope.gamma,
         block_elems=cfg.ope.block_elems, num_threads=cfg.ope.num_threads,
     )
-    ci = bootstrap_ci(stats, cfg.bootstrap, counts=ctx.counts)
+    ci = bootstrap_ci(stats, cfg.bootstrap, counts=ctx.counts, plan=ctx.resampling)
     gain = paired_difference_ci(
         ci["step_wis"]["replicates"], ci["behaviour"]["replicates"],
         ci["step_wis"]["value"] - ci["behaviour"]["value"], cfg.bootstrap.level,
     )
+    if ctx.resampling.get("unit") == "none":
+        gain.update(ci_low=math.nan, ci_high=math.nan, se=math.nan)
+    diag = weight_diagnostics(stats, cfg.ope.weight_quantiles)
+    rel = reliability(diag["ess_fraction_final"], cfg.ope.min_ess_fraction)
+    if rel["low_ess"]:
+        warnings.warn(f"OPE: {rel['reasons'][0]}; the step-wise WIS estimate rests on a few windows: treat it as unreliable",
+                      RuntimeWarning, stacklevel=2)
     greedy = out.get(schema.EVAL_GREEDY_ACTION)
     nat = naturalness(
         greedy, actions, _col(td, schema.EPISODE), _col(td, schema.FRAME), action_names, cfg.naturalness,
@@ -180,14 +208,17 @@ def evaluate_policy(
         # save_results leaves them out of the JSON.
         "ope": ci,
         "ope_gain_over_behaviour": gain,
-        "diagnostics": weight_diagnostics(stats, cfg.ope.weight_quantiles),
+        "diagnostics": diag,
+        "reliability": rel,
+        "ess_curve_fractions": list(map(float, cfg.ope.ess_curve_fractions)),
         "windows": {
             "n_windows": ctx.windows.n_windows,
-            "n_dialogs": ctx.windows.n_groups,
+            "n_dialogs": int(ctx.resampling.get("n_dialogs", ctx.windows.n_groups)),
             "horizon": ctx.windows.horizon,
             "n_segments": ctx.windows.n_segments,
             "n_short_segments": ctx.windows.n_short_segments,
         },
+        "resampling": dict(ctx.resampling),
         "naturalness": nat,
     }
     return result, out
@@ -200,17 +231,20 @@ def evaluate_fold(
     cfg: EvalConfig | None = None,
     *,
     action_names: Sequence[str],
-    hop_s: float = 0.025,
+    hop_s: float,
     action_space: Any = None,
 ) -> dict[str, Any]:
     """Evaluate several policies on one LOSO fold with shared windows and bootstrap draws.
+
+    ``hop_s`` (the dataset's frame hop, required) and the other arguments are those of
+    :func:`evaluate_policy`.
 
     Returns:
         ``{"behaviour_model": ..., "behaviour": {"ope": value + CI}, "policies": {name: result}}``.
 
     Examples:
         >>> res = evaluate_fold({"batch_dqn": result.qnet}, fold.train, fold.test,  # doctest: +SKIP
-        ...                     action_names=space.action_names)
+        ...                     action_names=space.action_names, hop_s=0.025)
         >>> res["policies"]["batch_dqn"]["ope"]["step_wis"]["value"]              # doctest: +SKIP
     """
     cfg = cfg or EvalConfig()
@@ -295,18 +329,21 @@ def compare_with_truth(gt: Mapping[str, Any], eval_td: TensorDictBase, ctx: Fold
     return out
 
 
-#: Steps (as fractions of the horizon) at which the per-step ESS curve is also filed as flat
-#: metrics ``ope.step_wis.ess.step_<t>`` (the whole curve is in ``diagnostics["ess"]``).
-ESS_CURVE_FRACTIONS: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+def ess_curve_metrics(ess: Sequence[float], fractions: Sequence[float] = ESS_CURVE_FRACTIONS) -> dict[str, float]:
+    """``{"ope.step_wis.ess.step_<t>": ESS_t}`` at ``fractions`` of the horizon
+    (``OPEConfig.ess_curve_fractions``; ``t`` is the 0-based step; the last is ``T - 1``).
 
-
-def ess_curve_metrics(ess: Sequence[float]) -> dict[str, float]:
-    """``{"ope.step_wis.ess.step_<t>": ESS_t}`` at :data:`ESS_CURVE_FRACTIONS` of the horizon
-    (``t`` is the 0-based step; the last is ``T - 1``)."""
+    Examples:
+        >>> ess_curve_metrics([4.0, 3.0, 2.0], (0.0, 1.0))
+        {'ope.step_wis.ess.step_0': 4.0, 'ope.step_wis.ess.step_2': 2.0}
+    """
     T = len(ess)
     if T == 0:
         return {}
-    steps = sorted({min(T - 1, int(round(f * (T - 1)))) for f in ESS_CURVE_FRACTIONS})
+    bad = [f for f in fractions if not 0.0 <= float(f) <= 1.0]
+    if bad:
+        raise ValueError(f"ope.ess_curve_fractions must be in [0, 1], got {bad}")
+    steps = sorted({min(T - 1, int(round(f * (T - 1)))) for f in fractions})
     return {f"ope.step_wis.ess.step_{t}": float(ess[t]) for t in steps}
 
 
@@ -317,15 +354,27 @@ def flat_metrics(policy_result: Mapping[str, Any]) -> dict[str, float]:
     if "bellman_gamma" in policy_result:
         m["bellman_residual.gamma"] = float(policy_result["bellman_gamma"])
     for est in ESTIMATORS:
-        for stat in ("value", "ci_low", "ci_high", "se"):
-            m[f"ope.{est}.{stat}"] = float(policy_result["ope"][est][stat])
+        for stat in ("value", "ci_low", "ci_high", "se", "n_invalid"):
+            if stat in policy_result["ope"][est]:
+                m[f"ope.{est}.{stat}"] = float(policy_result["ope"][est][stat])
+    res = policy_result.get("resampling")
+    if isinstance(res, Mapping):
+        m["ope.bootstrap.block_units"] = float(res.get("unit") == "block")
+        m["ope.bootstrap.no_interval"] = float(res.get("unit") == "none")
+        if isinstance(res.get("n_units"), (int, float)):
+            m["ope.bootstrap.n_units"] = float(res["n_units"])
     d = policy_result["diagnostics"]
     m["ope.step_wis.ess"] = float(d["ess_final"])
     m["ope.step_wis.ess_min"] = float(d["ess_min"])
     m["ope.step_wis.ess_fraction"] = float(d["ess_fraction_final"])
     m["ope.step_wis.max_weight_share"] = float(d["max_weight_share"])
     m["ope.step_wis.unsupported_steps"] = float(d["unsupported_steps"])
-    m.update(ess_curve_metrics(d["ess"]))
+    m.update(ess_curve_metrics(d["ess"], policy_result.get("ess_curve_fractions", ESS_CURVE_FRACTIONS)))
+    rel = policy_result.get("reliability")
+    if isinstance(rel, Mapping):
+        m["ope.min_ess_fraction"] = float(rel["min_ess_fraction"])
+        m["ope.step_wis.low_ess"] = float(rel["low_ess"])
+        m["ope.step_wis.unreliable"] = float(rel["low_ess"])
     m["ope.gain_over_behaviour.value"] = float(policy_result["ope_gain_over_behaviour"]["value"])
     m["ope.gain_over_behaviour.ci_low"] = float(policy_result["ope_gain_over_behaviour"]["ci_low"])
     m["ope.gain_over_behaviour.ci_high"] = float(policy_result["ope_gain_over_behaviour"]["ci_high"])

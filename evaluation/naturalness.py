@@ -148,7 +148,7 @@ def naturalness(
     action_names: Sequence[str],
     cfg: NaturalnessConfig | None = None,
     *,
-    hop_s: float = 0.025,
+    hop_s: float,
     action_space: Any = None,
 ) -> dict[str, dict[str, Any]]:
     """Duration statistics per backchannel type, policy vs human, with symmetric KL.
@@ -161,7 +161,7 @@ def naturalness(
             ``frame`` split a trajectory, so no segment bridges missing frames).
         action_names: names of the action space, index 0 = "none".
         cfg: binning and smoothing.
-        hop_s: frame hop in seconds.
+        hop_s: frame hop in seconds of the dataset (required: durations are frames x hop_s).
         action_space: optional ``dyad.actions.ActionSpace``; its ``segments`` is used when
             given (the run-length fallback :func:`run_length_segments` otherwise).
 

@@ -53,7 +53,10 @@ def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any]
     compare the full-fold estimate with the sampled truth (window sampling included).
     With ``gt["value_full"]`` (the control-variate truth over all windows), every full-fold
     estimate's error against it is ``ope.<estimator>.error_full`` (± ``error_full_se``,
-    :func:`full_fold_errors`).
+    :func:`full_fold_errors`), and ``ope.<estimator>.error_exceeds_gain`` is 1 when that error
+    is larger in magnitude than the gain over the behaviour policy the estimator claims (then
+    the estimate cannot rank the policy against the behaviour); ``ope.step_wis.unreliable``
+    becomes 1 when it is (or when the ESS was already too low).
     """
     for k, v in gt.items():
         if isinstance(v, (int, float)) and not isinstance(v, bool):
@@ -75,9 +78,20 @@ def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any]
     for est, err in errors.items():
         for stat, v in err.items():
             fr.metrics[f"ope.{est}.{stat}"] = float(v)
+    from evaluation.diagnostics import error_exceeds_gain
+
+    ope = result.get("ope") or {}
+    beh = (ope.get("behaviour") or {}).get("value")
     for est, err in full_fold_errors(gt, result).items():
         for stat, v in err.items():
             fr.metrics[f"ope.{est}.{stat}"] = float(v)
+        if est == "behaviour" or not isinstance(beh, (int, float)):
+            continue
+        claimed = float(ope[est]["value"]) - float(beh)
+        flag = error_exceeds_gain(err["error_full"], claimed)
+        fr.metrics[f"ope.{est}.error_exceeds_gain"] = flag
+        if est == "step_wis" and flag == 1.0:
+            fr.metrics["ope.step_wis.unreliable"] = 1.0
 
 
 def full_fold_errors(gt: dict[str, Any], result: dict[str, Any]) -> dict[str, dict[str, float]]:
@@ -175,6 +189,9 @@ def saved_behaviour_report(fold_dir: Path, fold: int, fold_keys: dict[str, str])
     is part of every algorithm's fold hash), else None. A resumed job whose algorithms were all
     loaded from their fold files fits no behaviour model, so this is where its pi_b quality
     metrics come from.
+
+    Raises:
+        ValueError: naming the file, when one of those files exists but is not readable JSON.
     """
     for name, key in fold_keys.items():
         path = Path(fold_dir) / name / f"{EVALUATION_STEM.format(fold=int(fold))}.json"
@@ -182,8 +199,11 @@ def saved_behaviour_report(fold_dir: Path, fold: int, fold_keys: dict[str, str])
             continue
         try:
             doc = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue
+        except (OSError, ValueError) as e:
+            # a fold file of the same name that cannot be read is a damaged run directory:
+            # say which file, rather than silently losing the behaviour model's metrics
+            raise ValueError(f"{path}: unreadable fold evaluation file (expected the JSON written by "
+                             f"save_fold_evaluation): {e}; delete it to recompute the fold") from e
         if isinstance(doc, dict) and doc.get("config_hash") == key and isinstance(doc.get("behaviour_model"), dict):
             return doc["behaviour_model"]
     return None

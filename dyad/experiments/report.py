@@ -42,6 +42,28 @@ RECORDED_PACKAGES = (
 
 OPE_ESTIMATORS = ("step_wis", "per_decision_is", "ordinary_is")
 
+#: Mark next to an OPE estimate that :func:`dyad.experiments.tables.ope_reliability` flags.
+UNRELIABLE_MARK = "⚠"
+
+
+def reliability_warnings(results: RunResults, rows: Sequence[dict[str, Any]], unit: str = "folds") -> list[str]:
+    """One warning line per algorithm whose step-wise WIS estimate is flagged unreliable."""
+    out = []
+    for r in rows:
+        if r["algorithm"] == BEHAVIOUR or not r.get("unreliable"):
+            continue
+        rel = tables.ope_reliability(results, r["algorithm"])
+        why = []
+        if rel["low_ess_folds"]:
+            why.append(f"final-step ESS / windows {fmt(rel['ess_fraction'])} below `eval.ope.min_ess_fraction` = "
+                       f"{fmt(rel['min_ess_fraction'])} in {rel['low_ess_folds']} of {rel['folds']} {unit}")
+        if rel["error_exceeds_gain_folds"]:
+            why.append(f"its error against the simulator's full-fold truth ({fmt(rel['error_full'])}) is larger than the "
+                       f"gain over the behaviour policy it estimates ({fmt(rel['gain'])}) in {rel['error_exceeds_gain_folds']} "
+                       f"of {rel['truth_folds']} ground-truth {unit}: it cannot rank this policy against the behaviour")
+        out.append(f"- {UNRELIABLE_MARK} **{r['technique']}: unreliable estimate**: " + "; ".join(why) + ".")
+    return out
+
 
 def versions() -> dict[str, Any]:
     """dyad's version and git commit (with a dirty flag), Python, and the recorded packages."""
@@ -192,8 +214,10 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
     t = meta.get("ope_horizon", "T")
     lines += [f"{h} Table 2: off-policy evaluation", "",
               f"V: the step-wise WIS estimate over **all** {t}-step windows of every test fold (mean over {unit} ± std "
-              "across them; CI = mean of the per-fold 95 % bootstrap bounds over test dialogs), the paper's number. "
-              "The behaviour row is the logged policy's own mean discounted window return.", ""]
+              f"across them; CI = 95 % Student-t interval of that mean from the per-{unit[:-1] if unit.endswith('s') else unit} "
+              "values; with a single one, its own bootstrap interval), the paper's number. "
+              f"The behaviour row is the logged policy's own mean discounted window return. {UNRELIABLE_MARK} marks an "
+              "estimate flagged unreliable (warnings below the table).", ""]
     has_truth = any(r["truth_folds"] for r in rows)
     cov = tables.truth_coverage(results) if has_truth else None
     has_full = has_truth and any(math.isfinite(r.get("ground_truth_full", float("nan"))) for r in rows)
@@ -204,7 +228,8 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
         header += ["V on the truth's windows", "ground truth ± MC SE", "bias on the truth's windows"]
     body = []
     for r in rows:
-        cells = [r["technique"], str(r["folds"]), pm(r["value"], r["value_std"]),
+        mark = f" {UNRELIABLE_MARK}" if r.get("unreliable") else ""
+        cells = [r["technique"], str(r["folds"]), pm(r["value"], r["value_std"]) + mark,
                  f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]" if math.isfinite(r["ci_low"]) else "–", fmt(r["paper_value"])]
         if has_full:
             cells += [fmt(r["value_on_truth_folds"]),
@@ -218,6 +243,10 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
                       fmt(r["bias_on_truth_windows"])]
         body.append(cells)
     lines.append(markdown_table(header, body))
+    warn = reliability_warnings(results, rows, unit)
+    if warn:
+        lines += ["", "**Warning: off-policy estimates that cannot be trusted here** (docs/evaluation.md, \"How far to "
+                  "trust OPE\"):", "", *warn]
     if has_full:
         lines += ["", FULL_TRUTH_CAPTION]
     if cov is not None:
@@ -225,8 +254,15 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
     dialogs = [f.metrics.get("ope.n_dialogs") for a in results.algorithms() for f in results.of(a)]
     dialogs = [int(d) for d in dialogs if d is not None and math.isfinite(d)]
     if dialogs and min(dialogs) < 5:
-        lines += ["", f"Note: the test folds hold {min(dialogs)}-{max(dialogs)} dialogs; a bootstrap over so few dialogs "
-                  "understates the uncertainty (the across-fold std is the better guide here)."]
+        kinds = {f.metrics.get("ope.bootstrap.block_units") for a in results.algorithms() for f in results.of(a)}
+        none = any(f.metrics.get("ope.bootstrap.no_interval") == 1.0 for a in results.algorithms() for f in results.of(a))
+        how = ("each fold's own interval is a block bootstrap of windows within its dialogs (conditional on those "
+               "dialogs, `eval.bootstrap.few_dialogs`)" if 1.0 in kinds else
+               "a bootstrap over so few dialogs understates the uncertainty")
+        if none:
+            how += "; where too few blocks remain, the fold has no interval (NaN)"
+        lines += ["", f"Note: the test folds hold {min(dialogs)}-{max(dialogs)} dialogs: {how}. The CI above is across "
+                  f"{unit}, which is what covers the variation between partners."]
     lines.append("")
     ecols, erows = tables.estimator_table(results, OPE_ESTIMATORS)
     if erows:
@@ -234,12 +270,15 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
                   "V minus the full-fold truth (control variate, see Table 2) on the ground-truth folds, ± the truth's SE. "
                   "On the ground truth's own "
                   "sampled windows only (the folds that have a truth, `ground_truth_folds`): the estimate recomputed there, "
-                  "its bias against the truth (mean of the per-fold biases) and its RMSE (mean of the per-fold paired "
-                  "dialog-bootstrap RMSEs). Per-decision and ordinary IS are unnormalised: over long windows their weights "
+                  "its bias against the truth (mean of the per-fold biases) and its RMSE (the per-fold paired "
+                  "bootstrap RMSEs, root mean square over folds); CI: Student-t across folds. "
+                  f"{UNRELIABLE_MARK}: the error against the full-fold truth exceeds the estimated gain over the behaviour policy "
+                  "in some fold. Per-decision and ordinary IS are unnormalised: over long windows their weights "
                   "explode, which is why the paper uses step-wise WIS.", "", markdown_table(
             ["Technique", "estimator", "V, all windows", "95 % CI", "truth folds", "error, all windows ± SE",
              "V on the truth's windows", "bias vs truth", "RMSE vs truth"],
-            [[r["technique"], r["estimator"], pm(r["value"], r["value_std"]), f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]",
+            [[r["technique"], r["estimator"], pm(r["value"], r["value_std"]) + (f" {UNRELIABLE_MARK}" if r.get("error_exceeds_gain_folds") else ""),
+              f"[{fmt(r['ci_low'])}, {fmt(r['ci_high'])}]",
               str(r["truth_folds"]),
               (f"{fmt(r['error_full'])} ± {fmt(r['error_full_se'])}" if math.isfinite(r["error_full_se"])
                else fmt(r["error_full"])),

@@ -67,6 +67,95 @@ def mean_std(values: Sequence[float]) -> tuple[float, float, int]:
     return float(v.mean()), std, int(v.size)
 
 
+def across_fold_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
+    """Two-sided Student-t interval of the mean of the finite per-fold values.
+
+    ``mean ± t_{(1 + level) / 2, K - 1} * s / sqrt(K)`` over the K folds (sample std ``s``,
+    ddof = 1): the folds' values are the replicates of an across-fold mean (each fold's own
+    bootstrap interval describes that fold only; averaging their bounds is not a CI of the
+    mean). NaN with fewer than 2 finite values.
+
+    Examples:
+        >>> lo, hi = across_fold_ci([1.0, 2.0, 3.0])  # mean 2, s = 1, t_{0.975, 2} = 4.3027
+        >>> round(lo, 4), round(hi, 4)
+        (-0.4841, 4.4841)
+    """
+    from scipy.stats import t as student_t
+
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=np.float64)
+    if v.size < 2:
+        return float("nan"), float("nan")
+    half = float(student_t.ppf(0.5 + level / 2.0, v.size - 1)) * float(v.std(ddof=1)) / math.sqrt(v.size)
+    return float(v.mean() - half), float(v.mean() + half)
+
+
+def fold_ci(results: RunResults, algo: str, estimator: str, level: float = 0.95) -> tuple[float, float, str]:
+    """The CI of an algorithm's across-fold mean estimate, and what it is.
+
+    With two or more folds: :func:`across_fold_ci` of the per-fold values (``"t over K
+    folds"``). With one fold: that fold's own bootstrap interval (``"bootstrap, 1 fold"``).
+    """
+    vals = [v for v in results.values(algo, ope_metric(estimator)) if v is not None and math.isfinite(v)]
+    if len(vals) >= 2:
+        lo, hi = across_fold_ci(vals, level)
+        return lo, hi, f"t over {len(vals)} folds"
+    lo = results.values(algo, ope_metric(estimator, "ci_low"))
+    hi = results.values(algo, ope_metric(estimator, "ci_high"))
+    if len(vals) == 1 and lo and hi:
+        return float(lo[0]), float(hi[0]), "bootstrap, 1 fold"
+    return float("nan"), float("nan"), ""
+
+
+def _default_min_ess_fraction() -> float:
+    from evaluation.config import OPEConfig
+
+    return float(OPEConfig().min_ess_fraction)
+
+
+def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIMATOR) -> dict[str, Any]:
+    """Which folds flag an algorithm's OPE estimate as unreliable, and why.
+
+    Per fold: ``low_ess`` (``ope.step_wis.low_ess``, else final-step ESS / windows below
+    ``ope.min_ess_fraction``; step-wise WIS only) and ``error_exceeds_gain``
+    (``ope.<est>.error_exceeds_gain``, else |``error_full``| > |estimated gain over the
+    behaviour policy|; folds with a full-fold ground truth only).
+
+    Returns:
+        ``{"folds", "low_ess_folds", "error_exceeds_gain_folds", "truth_folds",
+        "unreliable", "ess_fraction", "min_ess_fraction", "error_full", "gain"}``: counts of
+        folds, ``unreliable`` = any flag raised, and the means over folds of the numbers
+        behind the flags (for the report's warning).
+    """
+    folds = results.of(algo)
+    low = exceeds = with_truth = 0
+    frac, thr, err, gain = [], [], [], []
+    for f in folds:
+        m = f.metrics
+        if estimator == "step_wis":
+            t = m.get("ope.min_ess_fraction", _default_min_ess_fraction())
+            fr_ = m.get("ope.step_wis.ess_fraction", float("nan"))
+            flag = m.get("ope.step_wis.low_ess")
+            if flag is None and math.isfinite(fr_):
+                flag = float(fr_ < t)
+            low += int(flag == 1.0)
+            frac.append(fr_)
+            thr.append(t)
+        e = m.get(ope_metric(estimator, "error_full"), float("nan"))
+        g = m.get("ope.gain_over_behaviour.value", float("nan")) if estimator == "step_wis" else \
+            m.get(ope_metric(estimator), float("nan")) - m.get(ope_metric("behaviour"), float("nan"))
+        x = m.get(ope_metric(estimator, "error_exceeds_gain"))
+        if x is None and math.isfinite(e) and math.isfinite(g):
+            x = float(abs(e) > abs(g))
+        if x is not None and math.isfinite(x):
+            with_truth += 1
+            exceeds += int(x == 1.0)
+            err.append(e)
+            gain.append(g)
+    return {"folds": len(folds), "low_ess_folds": low, "error_exceeds_gain_folds": exceeds, "truth_folds": with_truth,
+            "unreliable": bool(low or exceeds), "ess_fraction": mean_std(frac)[0], "min_ess_fraction": mean_std(thr)[0],
+            "error_full": mean_std(err)[0], "gain": mean_std(gain)[0]}
+
+
 def bellman_table(results: RunResults) -> tuple[Columns, Rows]:
     """Table 1: test-fold Bellman residual per algorithm, mean and std over folds."""
     cols = ["technique", "algorithm", "folds", "bellman_residual_mean", "bellman_residual_std", "paper_mean", "paper_std"]
@@ -119,9 +208,13 @@ def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Co
     Three sets of numbers, kept apart:
 
     - ``value`` (± ``value_std``, CI): the estimate over **all** OPE windows of every test
-      fold, the paper's number. The CI columns average the per-fold 95 % bootstrap bounds;
-      ``value_std`` is the spread across folds. The behaviour row is the logged policy's own
-      value (mean discounted window return).
+      fold, the paper's number. The CI (``ci_kind``) is the 95 % Student-t interval of the
+      across-fold mean from the per-fold values (:func:`fold_ci`; one fold: its bootstrap
+      interval); ``value_std`` is the spread across folds. The behaviour row is the logged
+      policy's own value (mean discounted window return). ``unreliable`` (with
+      ``low_ess_folds`` and ``error_exceeds_gain_folds``, :func:`ope_reliability`) flags an
+      estimate that rests on too few windows or whose error against the truth exceeds the
+      gain over the behaviour policy it claims.
     - ``ground_truth_full`` (± ``ground_truth_full_se``): the simulator's value over **all** OPE
       windows of the ground-truth folds, by control variate (``ground_truth.value_full``: the
       recorded return is the behaviour's exact truth on every window, and only the policy's
@@ -138,15 +231,16 @@ def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Co
     """
     cols = ["technique", "algorithm", "folds", "value", "value_std", "ci_low", "ci_high", "truth_folds", "truth_windows",
             "value_on_truth_folds", "ground_truth_full", "ground_truth_full_se", "error_full", "value_on_truth_windows",
-            "ground_truth", "ground_truth_se", "bias_on_truth_windows", "paper_value"]
+            "ground_truth", "ground_truth_se", "bias_on_truth_windows", "paper_value", "ci_kind", "unreliable",
+            "low_ess_folds", "error_exceeds_gain_folds"]
     rows: Rows = []
     for algo in [BEHAVIOUR, *results.algorithms()]:
         est = "behaviour" if algo == BEHAVIOUR else estimator
         m, s, n = mean_std(results.values(algo, ope_metric(est)))
         if n == 0 and algo == BEHAVIOUR:
             continue
-        lo, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_low")))
-        hi, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_high")))
+        lo, hi, ci_kind = fold_ci(results, algo, est)
+        rel = ope_reliability(results, algo, est) if algo != BEHAVIOUR else None
         truth_folds = [f for f in results.of(algo) if math.isfinite(f.metrics.get(truth_metric(), float("nan")))]
         gt, _, _ = mean_std([f.metrics[truth_metric()] for f in truth_folds])
         se = _pooled_se([f.metrics.get(truth_metric("se"), float("nan")) for f in truth_folds])
@@ -179,7 +273,10 @@ def ope_table(results: RunResults, estimator: str = PAPER_ESTIMATOR) -> tuple[Co
              "value_on_truth_windows": v_truth if n_on == len(truth_folds) else float("nan"),
              "ground_truth": gt, "ground_truth_se": se,
              "bias_on_truth_windows": bias if n_on == len(truth_folds) else float("nan"),
-             "paper_value": PAPER_OPE.get(algo, float("nan"))}
+             "paper_value": PAPER_OPE.get(algo, float("nan")), "ci_kind": ci_kind,
+             "unreliable": bool(rel and rel["unreliable"]),
+             "low_ess_folds": rel["low_ess_folds"] if rel else 0,
+             "error_exceeds_gain_folds": rel["error_exceeds_gain_folds"] if rel else 0}
         )
     return cols, rows
 
@@ -193,17 +290,19 @@ def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Col
     ``ground_truth.value_full``; one sample per fold, so a single-sample error unless several
     folds or seeds are averaged); ``ground_truth_full`` is that truth.
 
-    ``value`` (± std, CI) is over all windows of every test fold. ``value_on_truth_windows``,
+    ``value`` (± std) is over all windows of every test fold; its CI is the across-fold
+    Student-t interval (:func:`fold_ci`). ``value_on_truth_windows``,
     ``bias`` and ``rmse`` are on the ground truth's own sampled windows, over the folds that
     have a truth: ``bias`` = mean over those folds of the per-fold ``ope.<est>.bias`` (the
-    estimate recomputed on the truth's windows minus the truth), ``rmse`` = mean of the per-fold
-    ``ope.<est>.rmse`` (paired dialog-bootstrap RMSE). A fold without these per-fold errors
+    estimate recomputed on the truth's windows minus the truth), ``rmse`` = root mean square
+    of the per-fold ``ope.<est>.rmse`` (paired bootstrap RMSE): ``sqrt(mean_k rmse_k^2)``, the
+    RMSE of all folds' resamples pooled with equal weight per fold. A fold without these per-fold errors
     contributes none: the full-fold estimate minus a sampled truth would mix window-sampling
     error into the estimator's error.
     """
     cols = ["technique", "algorithm", "estimator", "value", "value_std", "ci_low", "ci_high", "truth_folds",
             "ground_truth_full", "ground_truth_full_se", "error_full", "error_full_se", "value_on_truth_windows", "bias",
-            "rmse"]
+            "rmse", "ci_kind", "unreliable", "error_exceeds_gain_folds"]
     rows: Rows = []
     for algo in results.algorithms():
         for est in estimators:
@@ -211,12 +310,13 @@ def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Col
             if not vals:
                 continue
             m, s, _ = mean_std(vals)
-            lo, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_low")))
-            hi, _, _ = mean_std(results.values(algo, ope_metric(est, "ci_high")))
+            lo, hi, ci_kind = fold_ci(results, algo, est)
+            rel = ope_reliability(results, algo, est)
             matched = [f for f in results.of(algo) if math.isfinite(f.metrics.get(ope_metric(est, "bias"), float("nan")))
                        and math.isfinite(f.metrics.get(truth_metric(), float("nan")))]
             bias, _, n_b = mean_std([f.metrics[ope_metric(est, "bias")] for f in matched])
-            rmse, _, _ = mean_std([f.metrics.get(ope_metric(est, "rmse"), float("nan")) for f in matched])
+            rmse_sq, _, _ = mean_std([f.metrics.get(ope_metric(est, "rmse"), float("nan")) ** 2 for f in matched])
+            rmse = math.sqrt(rmse_sq) if math.isfinite(rmse_sq) else float("nan")
             v_truth, _, _ = mean_std([f.metrics.get(truth_metric_on_windows(est), float("nan")) for f in matched])
             full = [f for f in results.of(algo) if math.isfinite(f.metrics.get(ope_metric(est, "error_full"), float("nan")))]
             err_full, _, _ = mean_std([f.metrics[ope_metric(est, "error_full")] for f in full])
@@ -228,7 +328,8 @@ def estimator_table(results: RunResults, estimators: Iterable[str]) -> tuple[Col
             rows.append({"technique": display(algo), "algorithm": algo, "estimator": est, "value": m, "value_std": s,
                          "ci_low": lo, "ci_high": hi, "truth_folds": n_b, "ground_truth_full": v_full,
                          "ground_truth_full_se": err_full_se, "error_full": err_full, "error_full_se": err_full_se,
-                         "value_on_truth_windows": v_truth, "bias": bias, "rmse": rmse})
+                         "value_on_truth_windows": v_truth, "bias": bias, "rmse": rmse, "ci_kind": ci_kind,
+                         "unreliable": rel["unreliable"], "error_exceeds_gain_folds": rel["error_exceeds_gain_folds"]})
     return cols, rows
 
 

@@ -23,7 +23,7 @@ def _cfg() -> EvalConfig:
     return EvalConfig(
         behaviour=BehaviourConfig(k=15),
         ope=OPEConfig(horizon=20, gamma=0.95),
-        bootstrap=BootstrapConfig(n_resamples=200),
+        bootstrap=BootstrapConfig(n_resamples=200, min_dialogs=3),  # the tiny folds: 3 test dialogs
     )
 
 
@@ -31,7 +31,7 @@ def test_evaluate_policy_schema_outputs_and_consistency():
     train, test = tiny_fold(6, seed=1), tiny_fold(3, seed=2, dialog_offset=10)
     cfg = _cfg()
     ctx = prepare_fold(train, test, 2, cfg)
-    res, out = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES)
+    res, out = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, hop_s=0.025)
     n = test.batch_size[0]
     assert out.get(schema.EVAL_PI_E).shape == (n, 2) and out.get(schema.EVAL_PI_B).shape == (n, 2)
     assert out.get(schema.EVAL_BELLMAN_ERROR).shape == (n, 1)
@@ -52,8 +52,8 @@ def test_evaluate_policy_schema_outputs_and_consistency():
     # 0.9 earns 0.47 per step and "never" 0.23; sum_t 0.95^t over 20 steps = 12.83
     disc = sum(0.95**t for t in range(20))
     assert res["ope"]["behaviour"]["value"] == pytest.approx(0.35 * disc, rel=0.05)
-    always = evaluate_policy(lambda td: torch.tensor([[0.0, 1.0]]).expand(td.batch_size[0], 2), ctx, cfg, action_names=NAMES)[0]
-    never = evaluate_policy(lambda td: torch.tensor([[1.0, 0.0]]).expand(td.batch_size[0], 2), ctx, cfg, action_names=NAMES)[0]
+    always = evaluate_policy(lambda td: torch.tensor([[0.0, 1.0]]).expand(td.batch_size[0], 2), ctx, cfg, action_names=NAMES, hop_s=0.025)[0]
+    never = evaluate_policy(lambda td: torch.tensor([[1.0, 0.0]]).expand(td.batch_size[0], 2), ctx, cfg, action_names=NAMES, hop_s=0.025)[0]
     assert always["ope"]["step_wis"]["value"] == pytest.approx(0.47 * disc, rel=0.1)
     assert never["ope"]["step_wis"]["value"] == pytest.approx(0.23 * disc, rel=0.1)
     assert always["ope_gain_over_behaviour"]["ci_low"] > 0 > never["ope_gain_over_behaviour"]["ci_high"]
@@ -69,7 +69,7 @@ def test_evaluate_policy_schema_outputs_and_consistency():
 def test_evaluate_fold_and_save_results(tmp_path):
     train, test = tiny_fold(6, seed=1), tiny_fold(3, seed=2, dialog_offset=10)
     res = evaluate_fold({"f0": feature0_q, "never": lambda td: torch.tensor([[1.0, 0.0]]).expand(td.batch_size[0], 2)},
-                        train, test, _cfg(), action_names=NAMES)
+                        train, test, _cfg(), action_names=NAMES, hop_s=0.025)
     # identical windows and dialog draws: behaviour value identical across policies
     b = [p["ope"]["behaviour"]["value"] for p in res["policies"].values()]
     assert b[0] == b[1]
@@ -90,7 +90,7 @@ def test_estimator_errors_use_the_kept_bootstrap_replicates():
     train, test = tiny_fold(6, seed=1), tiny_fold(3, seed=2, dialog_offset=10)
     cfg = _cfg()
     ctx = prepare_fold(train, test, 2, cfg)
-    res, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES)
+    res, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, hop_s=0.025)
     truth = res["ope"]["behaviour"]["value"]
     err = estimator_errors(res["ope"], truth)
     reps = res["ope"]["step_wis"]["replicates"]
@@ -112,7 +112,7 @@ def test_on_a_real_memmapped_dataset_fold(tmp_path):
     fold = loso_fold(ds, 0)
     train, test = normalize_td(fold.normalizer, fold.train), normalize_td(fold.normalizer, fold.test)
     cfg = EvalConfig(behaviour=BehaviourConfig(k=10), ope=OPEConfig(horizon=25), bootstrap=BootstrapConfig(n_resamples=50))
-    res = evaluate_fold({"f0": feature0_q}, train, test, cfg, action_names=NAMES)
+    res = evaluate_fold({"f0": feature0_q}, train, test, cfg, action_names=NAMES, hop_s=0.025)
     p = res["policies"]["f0"]
     n_test = test.batch_size[0]
     assert p["n_test"] == n_test and p["windows"]["n_dialogs"] == 2  # session s0's two dialogs
@@ -132,8 +132,8 @@ def test_bellman_residual_uses_the_training_gamma_when_given():
     train, test = tiny_fold(4, seed=1), tiny_fold(2, seed=2, dialog_offset=10)
     cfg = _cfg()  # ope.gamma = 0.95
     ctx = prepare_fold(train, test, 2, cfg)
-    default, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES)
-    trained, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, bellman_gamma=0.5)
+    default, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, hop_s=0.025)
+    trained, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, hop_s=0.025, bellman_gamma=0.5)
     assert default["bellman_gamma"] == 0.95 and trained["bellman_gamma"] == 0.5
     assert default["bellman_residual"] == pytest.approx(bellman_residual(feature0_q, test, 0.95), rel=1e-12)
     assert trained["bellman_residual"] == pytest.approx(bellman_residual(feature0_q, test, 0.5), rel=1e-12)
@@ -142,7 +142,7 @@ def test_bellman_residual_uses_the_training_gamma_when_given():
     assert trained["ope"]["step_wis"]["value"] == default["ope"]["step_wis"]["value"]
     assert flat_metrics(trained)["bellman_residual.gamma"] == 0.5
     with pytest.raises(ValueError, match="bellman_gamma"):
-        evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, bellman_gamma=1.5)
+        evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, hop_s=0.025, bellman_gamma=1.5)
 
 
 def test_fold_evaluation_file_keeps_the_diagnostics_and_the_behaviour_report(tmp_path):
@@ -154,7 +154,7 @@ def test_fold_evaluation_file_keeps_the_diagnostics_and_the_behaviour_report(tmp
     cfg = EvalConfig(behaviour=BehaviourConfig(k=15), ope=OPEConfig(horizon=20, gamma=0.95),
                      bootstrap=BootstrapConfig(n_resamples=50))
     ctx = prepare_fold(tiny_fold(4, seed=1), tiny_fold(2, seed=2, dialog_offset=10), 2, cfg)
-    res, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES)
+    res, _ = evaluate_policy(feature0_q, ctx, cfg, action_names=NAMES, hop_s=0.025)
     gt = {"value": 1.0, "window_values": [0.5, 1.5]}
     jpath, cpath = save_fold_evaluation(tmp_path / "folds" / "nfq", 3, "nfq", res, config_hash="abc",
                                         behaviour_report=ctx.behaviour_report, ground_truth=gt)

@@ -83,7 +83,7 @@ class _FakeSpace:
 
 
 def test_naturalness_uses_action_space_segments_when_given():
-    res = naturalness(np.array([1, 1, 0]), np.array([0, 1, 0]), np.zeros(3), np.arange(3), ("none", "laugh"), action_space=_FakeSpace())
+    res = naturalness(np.array([1, 1, 0]), np.array([0, 1, 0]), np.zeros(3), np.arange(3), ("none", "laugh"), hop_s=0.025, action_space=_FakeSpace())
     assert res["laugh"]["policy_durations"] == pytest.approx([0.05])
 
 
@@ -95,8 +95,8 @@ def test_real_action_space_segments_agree_with_fallback():
     acts = np.repeat(rng.integers(0, space.n, 60), rng.integers(1, 9, 60))
     human = np.roll(acts, 7)
     ep, fr = np.zeros(acts.size, int), np.arange(acts.size)
-    a = naturalness(acts, human, ep, fr, space.action_names, action_space=space)
-    b = naturalness(acts, human, ep, fr, space.action_names)
+    a = naturalness(acts, human, ep, fr, space.action_names, hop_s=0.025, action_space=space)
+    b = naturalness(acts, human, ep, fr, space.action_names, hop_s=0.025)
     for name in space.action_names[1:]:
         assert a[name]["policy_durations"] == pytest.approx(b[name]["policy_durations"])
         assert a[name]["kl"] == pytest.approx(b[name]["kl"])
