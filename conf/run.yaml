@@ -34,7 +34,10 @@ progress: true
 torch_threads: 1
 timeline_fold: 0
 timeline_seconds: 60.0
-# simulator rollouts for the ground truth cost seconds per window: one fold by default
+# simulator rollouts for the ground truth: ~0.5 s of CPU per window at 16 x 2 (lockstep,
+# docs/evaluation.md "Cost and defaults"); fold 0 by default. All five folds (null) cost
+# ~2 min of CPU for the three policies, affordable, but the smoke experiment (which inherits
+# this key) asserts its fold-0-only report, so the switch waits for smoke.yaml to pin [0].
 ground_truth_folds: [0]
 
 # The main job's budget (about 15 minutes on 2 cores for the 1-hour simulated corpus).
@@ -51,8 +54,8 @@ baselines:
     epochs: 5
 eval:
   ground_truth:
-    n_windows: 8               # x 3 rollouts: Monte-Carlo SE about 1.5 % of the value (criterion 2 %), ~1 min per policy
-    n_rollouts: 3
+    n_windows: 16              # x 2 rollouts: Monte-Carlo SE 1.1 % of the value (criterion 2 %), 8.4 s CPU per policy (fold 0, 2026-12-13)
+    n_rollouts: 2
 # true: build the corpus, features, dataset and behaviour indexes into cache_dir, then stop
 # (PREPARED.json lists them; no training, no results): pre-builds the cache of a sweep
 prepare_only: false
