@@ -334,3 +334,27 @@ def test_configured_pynndescent_index_recall_on_real_states(tmp_path):
     assert rec["pi_b_mean_abs_diff"] < 0.02, rec
     again = NearestNeighbourBehaviour(cfg).fit(train, 2)
     assert again.from_cache and torch.equal(again.probs(test[:200]), nn.probs(test[:200]))
+
+
+def test_nan_query_rows_are_rejected_with_the_count_and_first_row():
+    x, a, _ = _clustered(200, 0)
+    nn = NearestNeighbourBehaviour(BehaviourConfig(k=5)).fit(_td(x, a), 2)
+    q = x[:10].copy()
+    q[3, 2] = np.nan
+    q[7, 0] = np.inf
+    with pytest.raises(ValueError, match=r"query observations contain NaN or inf in 2 of 10 rows \(first: row 3, feature column\(s\) \[2\]\)"):
+        nn.probs(_td(q, a[:10]))
+    with pytest.raises(ValueError, match="2 of 10 rows"):
+        nn.recall(_td(q, a[:10]), 5)
+    xt = x.copy()
+    xt[11, 1] = np.nan
+    with pytest.raises(ValueError, match=r"training observations contain NaN or inf in 1 of 200 rows \(first: row 11"):
+        NearestNeighbourBehaviour(BehaviourConfig(k=5)).fit(_td(xt, a), 2)
+
+
+def test_exact_search_block_budget_comes_from_config():
+    x, a, _ = _clustered(300, 0)
+    ref = NearestNeighbourBehaviour(BehaviourConfig(k=5)).fit(_td(x, a), 2)
+    small = NearestNeighbourBehaviour(BehaviourConfig(k=5, exact_batch_size=3, exact_train_chunk=7)).fit(_td(x, a), 2)
+    assert small.index._block == 21 and ref.index._block == 2048 * 8192
+    np.testing.assert_array_equal(small.neighbours(x[:50]), ref.neighbours(x[:50]))

@@ -198,3 +198,80 @@ def test_behaviour_model_is_fit_on_the_training_fold_only():
     # pi_b of a test row with a large x0 favours the training fold's action 1
     x0 = test.get("observation")[:, 0]
     assert float(ctx.pi_b[x0 > 1.0, 1].mean()) > 0.8
+
+
+def test_loglik_gain_at_or_below_zero_warns():
+    train, test = _flipped_fold(4, 1, +1.0), _flipped_fold(2, 2, -1.0, dialog_offset=10)
+    with pytest.warns(RuntimeWarning, match="log-likelihood gain"):
+        prepare_fold(train, test, 2, _cfg())
+
+
+def test_hop_s_is_required():
+    train, test = tiny_fold(6, seed=1), tiny_fold(3, seed=2, dialog_offset=10)
+    ctx = prepare_fold(train, test, 2, _cfg())
+    with pytest.raises(TypeError, match="hop_s"):
+        evaluate_policy(feature0_q, ctx, _cfg(), action_names=NAMES)
+    # durations scale with the hop: the same segments at 100 Hz are 0.4x as long as at 40 Hz
+    a = evaluate_policy(feature0_q, ctx, _cfg(), action_names=NAMES, hop_s=0.025)[0]["naturalness"]["laugh"]["policy"]
+    b = evaluate_policy(feature0_q, ctx, _cfg(), action_names=NAMES, hop_s=0.01)[0]["naturalness"]["laugh"]["policy"]
+    assert b["mean"] == pytest.approx(0.4 * a["mean"], rel=1e-9) and b["count"] == a["count"]
+
+
+def test_low_ess_flag_ess_curve_and_n_invalid_in_the_metrics(tmp_path):
+    import dataclasses
+    import warnings
+
+    train, test = tiny_fold(6, seed=1), tiny_fold(3, seed=2, dialog_offset=10)
+    cfg = _cfg()
+    ctx = prepare_fold(train, test, 2, cfg)
+    ok_cfg = dataclasses.replace(cfg, ope=dataclasses.replace(cfg.ope, min_ess_fraction=0.0, ess_curve_fractions=[0.0, 0.5]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        ok = evaluate_policy(feature0_q, ctx, ok_cfg, action_names=NAMES, hop_s=0.025)[0]
+    m = flat_metrics(ok)
+    assert m["ope.step_wis.low_ess"] == 0.0 and m["ope.min_ess_fraction"] == 0.0 and m["ope.step_wis.unreliable"] == 0.0
+    # T = 20: steps round(0.5 * 19) = 10 (banker's rounding of 9.5) and 0 only
+    assert sorted(k for k in m if k.startswith("ope.step_wis.ess.step_")) == ["ope.step_wis.ess.step_0", "ope.step_wis.ess.step_10"]
+    frac = ok["diagnostics"]["ess_fraction_final"]
+    strict = dataclasses.replace(cfg, ope=dataclasses.replace(cfg.ope, min_ess_fraction=min(1.0, frac * 1.01)))
+    with pytest.warns(RuntimeWarning, match="min_ess_fraction"):
+        low = evaluate_policy(feature0_q, ctx, strict, action_names=NAMES, hop_s=0.025)[0]
+    assert low["reliability"]["low_ess"] and flat_metrics(low)["ope.step_wis.low_ess"] == 1.0
+    for est in ESTIMATORS:
+        assert m[f"ope.{est}.n_invalid"] == float(ok["ope"][est]["n_invalid"])
+    _, cpath = save_results({"policies": {"f0": ok}}, tmp_path)
+    rows = {(r["policy"], r["metric"]): r["value"] for r in csv.DictReader(cpath.open())}
+    assert ("f0", "ope.step_wis.n_invalid") in rows and ("f0", "ope.step_wis.low_ess") in rows
+
+
+def test_fold_with_few_dialogs_gets_a_block_bootstrap_or_nan():
+    import dataclasses
+
+    train, test = tiny_fold(6, seed=1), tiny_fold(2, n_frames=400, seed=2, dialog_offset=10)
+    cfg = _cfg()  # min_dialogs = 3: 2 test dialogs are too few
+    blocked = dataclasses.replace(cfg, bootstrap=dataclasses.replace(cfg.bootstrap, block_frames=40, min_blocks=10))
+    with pytest.warns(RuntimeWarning, match="block bootstrap"):
+        ctx = prepare_fold(train, test, 2, blocked)
+    # 2 dialogs x 2 agents x ceil(381 window starts / 40) = 4 x 10 blocks
+    assert ctx.resampling["unit"] == "block" and ctx.resampling["n_units"] == 40 and ctx.windows.n_groups == 40
+    res = evaluate_policy(feature0_q, ctx, blocked, action_names=NAMES, hop_s=0.025)[0]
+    assert res["windows"]["n_dialogs"] == 2 and res["resampling"]["unit"] == "block"
+    e = res["ope"]["step_wis"]
+    assert e["ci_low"] < e["value"] < e["ci_high"] and e["resampling"] == "block"
+    assert flat_metrics(res)["ope.bootstrap.block_units"] == 1.0
+    none = dataclasses.replace(cfg, bootstrap=dataclasses.replace(cfg.bootstrap, few_dialogs="nan"))
+    with pytest.warns(RuntimeWarning, match="few_dialogs=nan"):
+        ctx = prepare_fold(train, test, 2, none)
+    res = evaluate_policy(feature0_q, ctx, none, action_names=NAMES, hop_s=0.025)[0]
+    assert math.isnan(res["ope"]["step_wis"]["ci_low"]) and math.isnan(res["ope_gain_over_behaviour"]["ci_low"])
+    assert "2 dialog(s)" in res["resampling"]["reason"] and flat_metrics(res)["ope.bootstrap.no_interval"] == 1.0
+
+
+def test_saved_behaviour_report_names_an_unreadable_file(tmp_path):
+    from dyad.experiments.evaluate import saved_behaviour_report
+
+    d = tmp_path / "folds" / "nfq"
+    d.mkdir(parents=True)
+    (d / "evaluation_fold_0.json").write_text('{"config_hash": "abc", "behaviour_mod')
+    with pytest.raises(ValueError, match=r"evaluation_fold_0\.json: unreadable fold evaluation file"):
+        saved_behaviour_report(tmp_path / "folds", 0, {"nfq": "abc"})
