@@ -338,3 +338,23 @@ def test_windowed_long_horizon_matches_pure_and_does_not_overflow():
     assert float(est["per_decision_is"]) == pytest.approx(float(per_decision_is(R, E, B, 0.999)), rel=1e-10)
     assert est["ess"].tolist() == pytest.approx(effective_sample_size(E, B).tolist(), rel=1e-9)
     assert math.isfinite(float(est["step_wis"]))
+
+
+@pytest.mark.parametrize("horizon,block_elems,factorise", [(5, 1 << 19, True), (5, 45, False), (12, 45, True)])
+def test_streaming_statistics_match_pure_estimators_with_gaps_inside_episodes(horizon, block_elems, factorise):
+    # every episode has a gap of 3 missing frames after its first 15 (and episode 2, 9 frames
+    # long, ends up as runs of 9 < 12): windows never bridge a gap, and the streaming path
+    # (cumulative log-ratios across the gap) must still equal the pure functions
+    ep, fr, dialog, r, pe, pb = _random_fold(5, lengths=(40, 25, 9, 60))
+    fr = torch.where(fr >= 15, fr + 3, fr)
+    w = make_windows(ep, fr, horizon, group=dialog)
+    o = w.order
+    frames = gather_windows(fr[o], w)
+    assert bool(((frames[:, 1:] - frames[:, :-1]) == 1).all())  # no window spans the gap
+    assert w.n_segments == 7  # episodes 0, 1, 3 split in two; episode 2 (9 frames) is not
+    R, E, B = gather_windows(r[o], w), gather_windows(pe[o], w), gather_windows(pb[o], w)
+    est = estimates(window_statistics(r, pe, pb, w, 0.97, block_elems=block_elems, factorise=factorise))
+    assert float(est["step_wis"]) == pytest.approx(float(step_wis(R, E, B, 0.97)), rel=1e-10)
+    assert float(est["per_decision_is"]) == pytest.approx(float(per_decision_is(R, E, B, 0.97)), rel=1e-10)
+    assert float(est["weighted_is"]) == pytest.approx(float(weighted_is(R, E, B, 0.97)), rel=1e-10, abs=1e-12)
+    assert est["ess"].tolist() == pytest.approx(effective_sample_size(E, B).tolist(), rel=1e-10)
