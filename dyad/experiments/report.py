@@ -55,8 +55,11 @@ def reliability_warnings(results: RunResults, rows: Sequence[dict[str, Any]], un
         rel = tables.ope_reliability(results, r["algorithm"])
         why = []
         if rel["low_ess_folds"]:
-            why.append(f"final-step ESS / windows {fmt(rel['ess_fraction'])} below `eval.ope.min_ess_fraction` = "
-                       f"{fmt(rel['min_ess_fraction'])} in {rel['low_ess_folds']} of {rel['folds']} {unit}")
+            low = [x for x in rel["low_ess_fractions"] if math.isfinite(x)]
+            what = (f"{fmt(min(low))}" + (f"-{fmt(max(low))}" if len(low) > 1 else "")) if low else "undefined"
+            why.append(f"final-step ESS / windows {what} below `eval.ope.min_ess_fraction` = "
+                       f"{fmt(rel['min_ess_fraction'])} in {rel['low_ess_folds']} of {rel['folds']} {unit} (mean over all "
+                       f"{unit}: {fmt(rel['ess_fraction'])})")
         if rel["error_exceeds_gain_folds"]:
             why.append(f"its error against the simulator's full-fold truth ({fmt(rel['error_full'])}) is larger than the "
                        f"gain over the behaviour policy it estimates ({fmt(rel['gain'])}) in {rel['error_exceeds_gain_folds']} "
@@ -254,13 +257,15 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
     dialogs = [f.metrics.get("ope.n_dialogs") for a in results.algorithms() for f in results.of(a)]
     dialogs = [int(d) for d in dialogs if d is not None and math.isfinite(d)]
     if dialogs and min(dialogs) < 5:
-        kinds = {f.metrics.get("ope.bootstrap.block_units") for a in results.algorithms() for f in results.of(a)}
-        none = any(f.metrics.get("ope.bootstrap.no_interval") == 1.0 for a in results.algorithms() for f in results.of(a))
-        how = ("each fold's own interval is a block bootstrap of windows within its dialogs (conditional on those "
-               "dialogs, `eval.bootstrap.few_dialogs`)" if 1.0 in kinds else
-               "a bootstrap over so few dialogs understates the uncertainty")
-        if none:
-            how += "; where too few blocks remain, the fold has no interval (NaN)"
+        folds_ = [f for a in results.algorithms() for f in results.of(a)]
+        n_block = sum(f.metrics.get("ope.bootstrap.block_units") == 1.0 for f in folds_)
+        n_none = sum(f.metrics.get("ope.bootstrap.no_interval") == 1.0 for f in folds_)
+        if n_block or n_none:
+            how = ("a dialog bootstrap over so few dialogs is no 95 % interval, so (`eval.bootstrap.few_dialogs`) "
+                   f"{n_block} of {len(folds_)} (algorithm, fold) intervals are a block bootstrap of windows within the "
+                   f"test dialogs (conditional on those dialogs) and {n_none} have no interval (too few blocks: NaN)")
+        else:
+            how = "a bootstrap over so few dialogs understates the uncertainty"
         lines += ["", f"Note: the test folds hold {min(dialogs)}-{max(dialogs)} dialogs: {how}. The CI above is across "
                   f"{unit}, which is what covers the variation between partners."]
     lines.append("")

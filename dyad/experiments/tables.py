@@ -122,13 +122,14 @@ def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIM
 
     Returns:
         ``{"folds", "low_ess_folds", "error_exceeds_gain_folds", "truth_folds",
-        "unreliable", "ess_fraction", "min_ess_fraction", "error_full", "gain"}``: counts of
-        folds, ``unreliable`` = any flag raised, and the means over folds of the numbers
-        behind the flags (for the report's warning).
+        "unreliable", "ess_fraction", "low_ess_fractions", "min_ess_fraction", "error_full",
+        "gain"}``: counts of folds, ``unreliable`` = any flag raised, the mean ESS fraction
+        over all folds and the flagged folds' own fractions, and the means over the
+        ground-truth folds of the error and the estimated gain (for the report's warning).
     """
     folds = results.of(algo)
     low = exceeds = with_truth = 0
-    frac, thr, err, gain = [], [], [], []
+    frac, thr, err, gain, flagged = [], [], [], [], []
     for f in folds:
         m = f.metrics
         if estimator == "step_wis":
@@ -138,6 +139,8 @@ def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIM
             if flag is None and math.isfinite(fr_):
                 flag = float(fr_ < t)
             low += int(flag == 1.0)
+            if flag == 1.0:
+                flagged.append(fr_)
             frac.append(fr_)
             thr.append(t)
         e = m.get(ope_metric(estimator, "error_full"), float("nan"))
@@ -152,7 +155,8 @@ def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIM
             err.append(e)
             gain.append(g)
     return {"folds": len(folds), "low_ess_folds": low, "error_exceeds_gain_folds": exceeds, "truth_folds": with_truth,
-            "unreliable": bool(low or exceeds), "ess_fraction": mean_std(frac)[0], "min_ess_fraction": mean_std(thr)[0],
+            "unreliable": bool(low or exceeds), "ess_fraction": mean_std(frac)[0], "low_ess_fractions": flagged,
+            "min_ess_fraction": mean_std(thr)[0],
             "error_full": mean_std(err)[0], "gain": mean_std(gain)[0]}
 
 
