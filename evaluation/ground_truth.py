@@ -301,28 +301,6 @@ class OwnActionState:
         self.last = action
 
 
-def _with_own_action(choose: Callable[[np.ndarray, int], int], own: OwnActionState) -> Callable[[np.ndarray, int], int]:
-    """``choose`` on ``[partner features, own-action columns]``, advancing the own-action state."""
-
-    def wrapped(row: np.ndarray, frame: int) -> int:
-        a = int(choose(np.concatenate([np.asarray(row, dtype=np.float32), own.state()]), frame))
-        own.push(a)
-        return a
-
-    return wrapped
-
-
-def _row_td(ids: Mapping[str, torch.Tensor], obs: np.ndarray, frame: int, transform: Callable | None) -> TensorDict:
-    x = torch.as_tensor(obs, dtype=torch.float32)[None]
-    if transform is not None:
-        x = torch.as_tensor(transform(x), dtype=torch.float32)
-    td = TensorDict({schema.OBSERVATION: x}, batch_size=[1])
-    for k, v in ids.items():
-        td.set(k, v.reshape(1))
-    td.set(schema.FRAME, torch.tensor([frame], dtype=torch.long))
-    return td
-
-
 class _WindowStart:
     """The simulator and streaming-feature state at one window start, rebuilt once and reused.
 
