@@ -56,7 +56,7 @@ def reliability_warnings(results: RunResults, rows: Sequence[dict[str, Any]], un
         why = []
         if rel["low_ess_folds"]:
             low = [x for x in rel["low_ess_fractions"] if math.isfinite(x)]
-            what = (f"{fmt(min(low))}" + (f"-{fmt(max(low))}" if len(low) > 1 else "")) if low else "undefined"
+            what = (f"{fmt(min(low))}" + (f" to {fmt(max(low))}" if len(low) > 1 else "")) if low else "undefined"
             why.append(f"final-step ESS / windows {what} below `eval.ope.min_ess_fraction` = "
                        f"{fmt(rel['min_ess_fraction'])} in {rel['low_ess_folds']} of {rel['folds']} {unit} (mean over all "
                        f"{unit}: {fmt(rel['ess_fraction'])})")
