@@ -743,11 +743,9 @@ def _lockstep_values(starts: list[_Window], pool: _PartnerPool, extractor: Any, 
         first = np.array([win.start for win, _ in group])
         agents = [win.agent for win, _ in group]
         row = np.stack(rows)
-        actions = np.empty((len(group), T), dtype=np.int64)
         for k in range(T):
             obs = np.stack([_obs(r, o) for r, o in zip(row, owns)]) if owns[0] is not None else row
             a = policy.act(policy.q_values(ids, obs, first + k), us, k)
-            actions[:, k] = a
             chunks = []
             for b, p in enumerate(partners):
                 if owns[b] is not None:
