@@ -6,7 +6,10 @@ and number of rollouts (``evaluation.ground_truth.ground_truth_value`` both time
 * **sequential**: ``batch_rollouts = 1``, the reference path: one rollout after the other,
   one ``StreamingExtractor`` push and one Q-function call per frame;
 * **lockstep**: ``batch_rollouts = B``: up to B rollouts (of any windows) advanced together,
-  one ``MultiStreamExtractor`` push and one Q-function call per frame for all of them.
+  one ``MultiStreamExtractor`` push and one Q-function call per frame for all of them
+  (``--jobs``: with the windows split over that many forked processes).
+
+CPU time counts this process and its finished children (``os.times``).
 
 The partners share one recording (as ``InteractivePartner.from_dialog`` partners share a
 state file), so neither side pays for recording the dialog. It prints the median wall and
@@ -15,6 +18,7 @@ values agree exactly, the Monte-Carlo SE and the load average before and after.
 
     python benchmarks/ground_truth.py --windows 8 --rollouts 3 --horizon 250 --batch 32 --repeats 3
     python benchmarks/ground_truth.py --q mlp   # a torch MLP Q-function (batched matmuls)
+    python benchmarks/ground_truth.py --jobs 2  # lockstep in 2 processes
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=32, help="batch_rollouts of the lockstep run")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--jobs", type=int, default=1, help="n_jobs (forked processes) of the lockstep run")
     ap.add_argument("--q", choices=("linear", "mlp"), default="linear",
                     help="linear: reads one feature (row-wise exact); mlp: 209-100-25-2 torch network, seeded")
     args = ap.parse_args()
@@ -79,28 +84,32 @@ def main() -> None:
         return InteractivePartner(first.cfg, first.seed, first.dialog_index, first.duration_s,
                                   session_index=first.session_index, action_names=first.action_names, recording=rec)
 
-    def run(batch: int) -> tuple[float, float, dict]:
-        cfg = GroundTruthConfig(n_windows=args.windows, n_rollouts=args.rollouts, seed=0, batch_rollouts=batch)
-        t0, c0 = time.perf_counter(), time.process_time()
+    def cpu() -> float:  # this process and its (forked, finished) children
+        t = os.times()
+        return t.user + t.system + t.children_user + t.children_system
+
+    def run(batch: int, jobs: int = 1) -> tuple[float, float, dict]:
+        cfg = GroundTruthConfig(n_windows=args.windows, n_rollouts=args.rollouts, seed=0, batch_rollouts=batch, n_jobs=jobs)
+        t0, c0 = time.perf_counter(), cpu()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             gt = ground_truth_value(q_fn, td, w, make, cfg, gamma=0.99, greedy_prob=0.9, hop_s=0.025)
         n = gt["n_windows"]
-        return (time.perf_counter() - t0) / n, (time.process_time() - c0) / n, gt
+        return (time.perf_counter() - t0) / n, (cpu() - c0) / n, gt
 
     load0 = os.getloadavg()
     seq_w, seq_c, lock_w, lock_c = [], [], [], []
     same = True
     for _ in range(args.repeats):
         sw, sc, g_seq = run(1)
-        lw, lc, g_lock = run(args.batch)
+        lw, lc, g_lock = run(args.batch, args.jobs)
         seq_w.append(sw), seq_c.append(sc), lock_w.append(lw), lock_c.append(lc)
         same &= g_seq["window_values"] == g_lock["window_values"] and g_seq["window_greedy"] == g_lock["window_greedy"]
     med = statistics.median
     print(f"windows={g_seq['n_windows']} rollouts={args.rollouts} T={T} batch_rollouts={args.batch} q={args.q} "
           f"repeats={args.repeats} load before {load0} after {os.getloadavg()}")
     print(f"sequential (batch_rollouts=1):  {med(seq_w):.3f} s/window wall, {med(seq_c):.3f} s/window CPU (medians)")
-    print(f"lockstep   (batch_rollouts={args.batch}): {med(lock_w):.3f} s/window wall, {med(lock_c):.3f} s/window CPU (medians)")
+    print(f"lockstep   (batch_rollouts={args.batch}, n_jobs={args.jobs}): {med(lock_w):.3f} s/window wall, {med(lock_c):.3f} s/window CPU (medians)")
     print(f"ratio sequential / lockstep: wall {med(seq_w) / med(lock_w):.2f}x, CPU {med(seq_c) / med(lock_c):.2f}x")
     frames = (args.rollouts + 1) * T
     print(f"per rollout frame (CPU): sequential {1e3 * med(seq_c) / frames:.3f} ms, lockstep {1e3 * med(lock_c) / frames:.3f} ms "
