@@ -64,6 +64,8 @@ class BehaviourConfig:
         cache_dir: where fitted indices are cached (keyed by a hash of the training states,
             their actions and every field that changes the index); None disables caching.
         calibration_bins: equal-width probability bins of the calibration table.
+        max_ece: a test-fold expected calibration error of pi_b above this (for any action)
+            emits a warning: the importance weights divide by a miscalibrated probability.
     """
 
     k: int = 20
@@ -91,6 +93,7 @@ class BehaviourConfig:
     exact_train_chunk: int = 8192
     cache_dir: Optional[str] = None
     calibration_bins: int = 10
+    max_ece: float = 0.1
 
 
 @dataclass

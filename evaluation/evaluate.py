@@ -115,6 +115,13 @@ def prepare_fold(train_td: TensorDictBase, test_td: TensorDictBase, n_actions: i
             "nats/frame (<= 0): the nearest-neighbour pi_b predicts the logged actions no better than their "
             "marginal frequency, so importance weights pi_e / pi_b carry no information about the state",
             RuntimeWarning, stacklevel=2)
+    calibration = behaviour.calibration(test_td, pi_b)
+    worst = max(calibration.items(), key=lambda kv: kv[1]["ece"])
+    if worst[1]["ece"] > cfg.behaviour.max_ece:
+        warnings.warn(
+            f"behaviour model: expected calibration error {worst[1]['ece']:.3g} of pi_b(a={worst[0]}|s) on the test fold "
+            f"is above behaviour.max_ece={cfg.behaviour.max_ece}: the importance weights divide by miscalibrated "
+            "probabilities", RuntimeWarning, stacklevel=2)
     report = {
         "method": behaviour.index.method,
         "build_seconds": behaviour.build_seconds,
@@ -122,7 +129,7 @@ def prepare_fold(train_td: TensorDictBase, test_td: TensorDictBase, n_actions: i
         "n_train": int(train_td.batch_size[0]),
         "recall": behaviour.recall(test_td),
         "loglik": loglik,
-        "calibration": behaviour.calibration(test_td, pi_b),
+        "calibration": calibration,
         "config": asdict(cfg.behaviour),
     }
     return FoldContext(test_td, behaviour, pi_b, taken_probs(pi_b, actions), windows, counts, report, plan)

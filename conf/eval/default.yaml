@@ -26,6 +26,7 @@ behaviour:                 # nearest-neighbour behaviour policy pi_b (paper Sec.
   exact_train_chunk: 8192    # exact search: training rows per distance block (block = product)
   cache_dir: null          # fitted pynndescent indices are cached here (null: no cache)
   calibration_bins: 10
+  max_ece: 0.1             # pi_b's test-fold ECE above this (any action) -> warning
 ope:                       # off-policy evaluation (paper eq. 3)
   gamma: 0.99
   horizon: 250             # window length T (paper: defined with 100, table with 250)

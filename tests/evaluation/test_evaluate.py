@@ -275,3 +275,13 @@ def test_saved_behaviour_report_names_an_unreadable_file(tmp_path):
     (d / "evaluation_fold_0.json").write_text('{"config_hash": "abc", "behaviour_mod')
     with pytest.raises(ValueError, match=r"evaluation_fold_0\.json: unreadable fold evaluation file"):
         saved_behaviour_report(tmp_path / "folds", 0, {"nfq": "abc"})
+
+
+def test_large_calibration_error_warns():
+    import dataclasses
+
+    train, test = tiny_fold(6, seed=1), tiny_fold(3, seed=2, dialog_offset=10)
+    cfg = _cfg()
+    strict = dataclasses.replace(cfg, behaviour=dataclasses.replace(cfg.behaviour, max_ece=0.0))
+    with pytest.warns(RuntimeWarning, match=r"expected calibration error .* above behaviour.max_ece=0.0"):
+        prepare_fold(train, test, 2, strict)
