@@ -11,21 +11,21 @@ action_names:
 - none
 - laugh
 turns:
-  median_s: 3.0
+  median_s: 1.6
   sigma: 0.6
   min_s: 0.6
   max_s: 10.0
-  p_switch: 0.75
-  p_laughable: 0.85
-  p_question: 0.5
+  p_switch: 0.7
+  p_laughable: 0.45
+  p_question: 0.3
   plan_lead_s: 0.5
   quick_gap_min_s: -0.25
   quick_gap_max_s: 0.55
   slow_gap_min_s: 0.6
   slow_gap_median_s: 0.55
   slow_gap_sigma: 0.5
-  p_quick: 0.85
-  p_quick_slope: 2.5
+  p_quick: 0.97
+  p_quick_slope: 1.5
   p_quick_holder_weight: 0.5
   p_quick_min: 0.05
   p_quick_max: 0.97
@@ -67,13 +67,14 @@ laugh:
   breathiness: 0.5
   duration_sampling: frame
 backchannels:
-  p_laugh_at_cue: 0.1
+  p_laugh_at_cue: 0.03
   laugh_delay_max_s: 0.8
-  random_laugh_rate_hz: 0.03
-  nod_rate_hz: 0.15
+  random_laugh_rate_hz: 0.005
+  speaking_laugh_rate_hz: 0.25
+  nod_rate_hz: 0.2
   nod_min_s: 0.5
   nod_max_s: 1.1
-  smile_rate_hz: 0.09
+  smile_rate_hz: 0.12
   smile_median_s: 1.5
   shake_rate_hz: 0.01
   shake_min_s: 0.5
@@ -88,25 +89,33 @@ gaze:
   away_min_deg: 15.0
   away_max_deg: 35.0
   turn_time_s: 0.15
+  laugh_glance_s: 0.6
 engagement:
   reference: 0.5
-  baseline_min: 0.465
-  baseline_max: 0.665
+  baseline_min: 0.22
+  baseline_max: 0.42
   stratified_baselines: true
   tau_s: 12.0
   noise_std: 0.03
   cue_pre_s: 0.25
   cue_post_s: 1.5
-  good_laugh_gain: 0.9
+  good_laugh_gain: 0.5
   mistimed_laugh_loss: 0.35
-  missed_cue_loss: 0.45
-  long_laugh_s: 3.0
-  long_laugh_loss_per_s: 0.4
+  mistimed_after_turn_s: 1.0
+  missed_cue_loss: 0.15
+  long_laugh_s: 1.5
+  long_laugh_loss_per_s: 0.1
+  long_laugh_yields_floor: true
+  put_off_s: 5.0
+  put_off_factor: 0.05
+  put_off_stalls_exchange: true
+  stall_extra_s: 0.4
   backchannel_gain: 0.03
+  shared_laugh_gain: 0.3
   p_shared_laugh: 0.8
   shared_laugh_delay_max_s: 0.5
   p_return_gaze: 1.0
-  return_gaze_delay_max_s: 0.8
+  return_gaze_delay_max_s: 0.5
   rate_exponent: 3.0
   max_rate_factor: 4.0
 head:

@@ -3,7 +3,8 @@
 Human-like and imperfect, as the issue asks: a speaker laughs at some of the partner's
 laughable cues (probability ``p_laugh_at_cue`` times its engagement factor, after a delay
 uniform in ``[0, laugh_delay_max_s]``; such a laugh may run into the speaker's own next turn),
-sometimes at arbitrary moments while not speaking (``random_laugh_rate_hz``), with durations from
+sometimes at arbitrary moments (``random_laugh_rate_hz`` while listening, ``speaking_laugh_rate_hz``
+during one's own turn: speech-laughs), with durations from
 :class:`LaughDurations` at the onset frame's own quantile (``laugh.duration_sampling="frame"``,
 the default: common random numbers hold for durations) or at stratified quantiles
 (``"stratified"``, :meth:`BehaviourPolicy.laugh_quantile`). Nods, smiles and shakes are hazards while the partner speaks (or
@@ -155,8 +156,10 @@ class BehaviourPolicy:
             if s.pending_laugh >= 0 and t >= s.pending_laugh:
                 s.pending_laugh = -1
                 start = True  # a laugh at a cue may run into one's own next turn (speech-laugh)
-            elif not s.in_turn:
-                start = u[U["rand_laugh"]] < b.random_laugh_rate_hz * rate * hop
+            else:
+                # at random: a listener's laugh, or a speaker's laugh in its own turn (rarer)
+                hazard = b.speaking_laugh_rate_hz if s.in_turn else b.random_laugh_rate_hz
+                start = u[U["rand_laugh"]] < hazard * rate * hop
             if start:
                 if self._frame_keyed:
                     # the onset frame's own draw: same frame, same duration in every rollout

@@ -6,8 +6,11 @@ its partner follows the behaviour policy, and sum the discounted rewards of the 
 the platform's reward definition (``dyad.rewards.agent_rewards``: the partner's pace).
 
 Reference policies: :class:`OraclePolicy` (laughs at each of the partner's laughable cues, with
-natural durations), :class:`ConstantPolicy` (always / never laugh) and :data:`BEHAVIOUR`
-(the recorded behaviour policy; its rollout reproduces the recording).
+natural durations), :class:`TurnEndPolicy` (cue-blind: laughs the same way at the end of every
+partner turn, laughable or not), :class:`ConstantPolicy` (always / never laugh) and
+:data:`BEHAVIOUR` (the recorded behaviour policy; its rollout reproduces the recording).
+Besides the return, each rollout reports the partner's mean latent engagement over the
+window (:func:`rollout`), so the platform reward can be checked against the latent truth.
 
 Examples:
     >>> from dyad.simulate.partner import InteractivePartner
@@ -27,8 +30,9 @@ from dyad.simulate.config import SimConfig
 from dyad.simulate.rng import FrameStream, Stream
 
 __all__ = [
-    "Policy", "OraclePolicy", "ConstantPolicy", "BEHAVIOUR", "rollout_return", "policy_values", "default_reward_fn",
-    "PAPER_FIGURES", "window_starts", "laugh_durations", "switch_gaps", "corpus_figures", "policy_margins",
+    "Policy", "OraclePolicy", "TurnEndPolicy", "ConstantPolicy", "BEHAVIOUR", "rollout", "rollout_return",
+    "policy_values", "policy_rollouts", "default_reward_fn", "REFERENCE_POLICIES",
+    "PAPER_FIGURES", "RESPONSE_TARGETS", "window_starts", "laugh_durations", "switch_gaps", "corpus_figures", "policy_margins",
 ]
 
 RewardFn = Callable[[Dialog], np.ndarray]
@@ -106,6 +110,59 @@ class OraclePolicy:
         return 0
 
 
+class TurnEndPolicy:
+    """Cue-blind reference: laughs at the end of *every* partner turn, laughable or not.
+
+    It laughs exactly as :class:`OraclePolicy` would if every turn were laughable: at the first
+    frame of the window ``[end - cue_pre_s, end + cue_post_s]`` around the (planned) end of
+    each of the partner's turns (``partner.turn_end``), with a natural duration drawn from the
+    same frame-keyed stream as the oracle's (at a laughable cue both laugh at the same frame
+    for the same time). The only thing it does not know is whether the turn ended with the
+    laughable cue, so the oracle's margin over it is the value of reading the cue.
+
+    Args:
+        cfg: simulator config (laugh durations, cue window).
+        laugh_action: the action index of ``"laugh"``.
+        seed: seed of the duration draws (the oracle's stream).
+
+    Examples:
+        >>> from dyad.simulate.partner import InteractivePartner
+        >>> p = InteractivePartner(seed=0, dialog_index=0, duration_s=30.0, audio=False)
+        >>> pol = TurnEndPolicy(p.cfg)
+        >>> acts = []
+        >>> for _ in range(400):
+        ...     acts.append(pol(p, 0))
+        ...     _ = p.step([acts[-1], -1])
+        >>> sum(acts) > 0
+        True
+    """
+
+    def __init__(self, cfg: SimConfig, laugh_action: int = 1, seed: int = 0) -> None:
+        self.durations = LaughDurations(cfg.laugh)
+        self.hop = cfg.hop_s
+        self.pre = int(round(cfg.engagement.cue_pre_s / cfg.hop_s))
+        self.post = int(round(cfg.engagement.cue_post_s / cfg.hop_s))
+        self.laugh_action = int(laugh_action)
+        self.seed = int(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        self._end = -1
+        self._turn = None
+
+    def __call__(self, partner: Any, agent: int) -> int:
+        t = partner.frame
+        if t < self._end:
+            return self.laugh_action
+        end = partner.turn_end(1 - agent)
+        if end >= 0 and end - self.pre <= t <= end + self.post and self._turn != end:
+            u = FrameStream(self.seed, partner.dialog_index, agent, Stream.ORACLE, 4).block(t, 1)[0, 0]
+            self._end = t + max(1, int(round(self.durations.seconds(float(u)) / self.hop)))
+            self._turn = end
+            return self.laugh_action
+        return 0
+
+
 def default_reward_fn() -> RewardFn:
     """``dyad.rewards.agent_rewards`` with its default config, mutual gaze always two-sided.
 
@@ -120,7 +177,7 @@ def default_reward_fn() -> RewardFn:
     return lambda dialog: agent_rewards(dialog, cfg)
 
 
-def rollout_return(
+def rollout(
     partner: Any,
     agent: int,
     policy: Policy,
@@ -129,11 +186,14 @@ def rollout_return(
     gamma: float = 0.99,
     reward_fn: RewardFn | None = None,
     max_lookahead: int = 800,
-) -> float:
-    """Ground-truth discounted return of ``policy`` for ``agent`` from frame ``start``.
+) -> tuple[float, float]:
+    """Ground-truth discounted return of ``policy`` for ``agent`` from frame ``start``, and the
+    partner's mean latent engagement over the window.
 
-    ``sum_{k < horizon} gamma**k * r[agent, start + k]`` where ``r`` is ``reward_fn`` on the
-    rolled-out dialog (the recording before ``start``, the rollout after it).
+    The return is ``sum_{k < horizon} gamma**k * r[agent, start + k]`` where ``r`` is
+    ``reward_fn`` on the rolled-out dialog (the recording before ``start``, the rollout after
+    it); the engagement is the mean of the partner's ``e`` after each of the ``horizon``
+    frames (what the reward is a noisy, delayed measurement of).
 
     Args:
         partner: an :class:`~dyad.simulate.partner.InteractivePartner`.
@@ -145,15 +205,19 @@ def rollout_return(
         reward_fn: ``dialog -> (2, T)`` rewards; default :func:`default_reward_fn`.
         max_lookahead: at most this many frames are simulated past the window so that turns
             and gaze open at its end complete (their CEs may date from inside the window).
+
+    Returns:
+        ``(return, mean partner engagement)``.
     """
     reward_fn = reward_fn or default_reward_fn()
     partner.restore(start)
     policy.reset()
     actions = [-1, -1]
     end = start + horizon
+    e_sum = 0.0
     for _ in range(horizon):
         actions[agent] = policy(partner, agent)
-        partner.step(actions)
+        e_sum += float(partner.step(actions).engagement[1 - agent])
     # Turns and gaze still open at the window end can complete CEs dated inside the window
     # (an adjacency pair dates from the response onset): run on until they are complete.
     for _ in range(max_lookahead):
@@ -162,7 +226,36 @@ def rollout_return(
         actions[agent] = policy(partner, agent)
         partner.step(actions)
     r = np.asarray(reward_fn(partner.dialog_so_far()))[agent, start:end]
-    return float(np.sum(r * gamma ** np.arange(len(r))))
+    return float(np.sum(r * gamma ** np.arange(len(r)))), e_sum / horizon
+
+
+def rollout_return(
+    partner: Any,
+    agent: int,
+    policy: Policy,
+    start: int,
+    horizon: int = 250,
+    gamma: float = 0.99,
+    reward_fn: RewardFn | None = None,
+    max_lookahead: int = 800,
+) -> float:
+    """The ground-truth discounted return of :func:`rollout` alone (same arguments)."""
+    return rollout(partner, agent, policy, start, horizon, gamma, reward_fn, max_lookahead)[0]
+
+
+def policy_rollouts(
+    partner: Any,
+    agent: int,
+    policy: Policy,
+    starts: Sequence[int],
+    horizon: int = 250,
+    gamma: float = 0.99,
+    reward_fn: RewardFn | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rollout` for each window start: ``(returns, partner mean engagements)``, float64 (len(starts),) each."""
+    reward_fn = reward_fn or default_reward_fn()
+    got = np.array([rollout(partner, agent, policy, s, horizon, gamma, reward_fn) for s in starts]).reshape(-1, 2)
+    return got[:, 0].copy(), got[:, 1].copy()
 
 
 def policy_values(
@@ -185,6 +278,10 @@ PAPER_FIGURES: dict[str, float] = {
     "laugh_mean_s": 0.95, "laugh_std_s": 0.89, "laugh_max_s": 9.17, "behaviour_value": 23.15,
     "pace_min": 0.2, "pace_max": 0.35, "oracle_margin_min": 0.10,
 }
+
+#: Targets of the response model that are not paper figures (docs/simulator.md): the
+#: cue-blind turn-end policy earns at most this share of the oracle's margin.
+RESPONSE_TARGETS: dict[str, float] = {"turn_end_share_max": 0.5}
 
 
 def window_starts(n_frames: int, horizon: int = 250, first_frame: int = 1250, every: int = 1) -> np.ndarray:
@@ -263,6 +360,16 @@ def corpus_figures(
     }
 
 
+#: The reference policies :func:`policy_margins` rolls out besides the behaviour policy, in
+#: table order: ``name -> factory(cfg, oracle_seed)``.
+REFERENCE_POLICIES: dict[str, Callable[[SimConfig, int], Policy]] = {
+    "oracle": lambda cfg, seed: OraclePolicy(cfg, seed=seed),
+    "turn_end": lambda cfg, seed: TurnEndPolicy(cfg, seed=seed),
+    "always": lambda cfg, seed: ConstantPolicy(1),
+    "never": lambda cfg, seed: ConstantPolicy(0),
+}
+
+
 def policy_margins(
     recordings: Sequence[Any],
     reward_fn: RewardFn | None = None,
@@ -272,32 +379,43 @@ def policy_margins(
     first_frame: int = 1250,
     check_behaviour: bool = False,
     oracle_seed: int = 0,
-) -> dict[str, float]:
-    """Ground-truth returns of the reference policies against the behaviour policy's logged return.
+    policies: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """Ground-truth returns and latent engagement of the reference policies against the behaviour policy.
 
-    On every ``every``-th window of every dialog, with each speaker as the agent, the oracle,
-    always-laugh and never-laugh policies are rolled out (:func:`rollout_return`, latent-only)
-    with common random numbers: all differences are the policies'.
+    On every ``every``-th window of every dialog, with each speaker as the agent, the
+    reference policies (:data:`REFERENCE_POLICIES`: oracle, turn-end, always-laugh,
+    never-laugh) are rolled out (:func:`rollout`, latent-only) with common random numbers:
+    all differences are the policies'. The behaviour policy's figures are the recording's
+    (logged return, recorded engagement).
 
     Args:
         recordings: the corpus's recordings (their config is used).
         reward_fn: default :func:`default_reward_fn`.
         every: use every ``every``-th window (3: 360 windows on the default 1 h corpus).
         horizon, gamma, first_frame: as in :func:`corpus_figures`.
-        check_behaviour: also roll out the behaviour policy and report the largest
-            difference from the logged return (``behaviour_rollout_error``; 0 up to float32
-            rounding: the rollout reproduces the recording).
-        oracle_seed: seed of the oracle's own duration draws.
+        check_behaviour: also roll out the behaviour policy and report the largest relative
+            difference from the logged return and engagement (``behaviour_rollout_error``; 0
+            up to float32 rounding: the rollout reproduces the recording).
+        oracle_seed: seed of the oracle's (and the turn-end policy's) duration draws.
+        policies: names of :data:`REFERENCE_POLICIES` to roll out (default all).
 
     Returns:
-        Mean returns ``behaviour`` (logged), ``oracle``, ``always``, ``never``, the relative
-        margins ``oracle_margin``, ``always_margin``, ``never_margin`` (``policy / behaviour -
-        1``) and ``n_windows``.
+        For ``behaviour`` and each policy ``k``: the mean return ``k``, the partner's mean
+        latent engagement over the window ``k_engagement``, and (policies only) the relative
+        margins ``k_margin = k / behaviour - 1`` and ``k_engagement_margin``; ``n_windows``;
+        ``order_by_return`` and ``order_by_engagement`` (the names, best first) and
+        ``orders_agree``.
     """
     from dyad.simulate.partner import InteractivePartner
 
     reward_fn = reward_fn or default_reward_fn()
-    got: dict[str, list[np.ndarray]] = {"behaviour": [], "oracle": [], "always": [], "never": []}
+    names = list(REFERENCE_POLICIES if policies is None else policies)
+    unknown = [n for n in names if n not in REFERENCE_POLICIES]
+    if unknown:
+        raise ValueError(f"policy_margins: unknown policies {unknown}; known: {list(REFERENCE_POLICIES)}")
+    ret: dict[str, list[np.ndarray]] = {k: [] for k in ["behaviour", *names]}
+    eng: dict[str, list[np.ndarray]] = {k: [] for k in ["behaviour", *names]}
     err = 0.0
     for rec in recordings:
         cfg = rec.cfg
@@ -307,19 +425,30 @@ def policy_margins(
         starts = window_starts(rec.n_frames, horizon, first_frame, every)
         for a in (0, 1):
             logged = _discounted(rw[a], starts, horizon, gamma)
-            got["behaviour"].append(logged)
-            for name, pol in (("oracle", OraclePolicy(cfg, seed=oracle_seed)), ("always", ConstantPolicy(1)),
-                              ("never", ConstantPolicy(0))):
-                got[name].append(policy_values(p, a, pol, starts, horizon, gamma, reward_fn))
+            logged_e = np.array([float(np.mean(rec.engagement[s : s + horizon, 1 - a], dtype=np.float64)) for s in starts])
+            ret["behaviour"].append(logged)
+            eng["behaviour"].append(logged_e)
+            for name in names:
+                r, e = policy_rollouts(p, a, REFERENCE_POLICIES[name](cfg, oracle_seed), starts, horizon, gamma, reward_fn)
+                ret[name].append(r)
+                eng[name].append(e)
             if check_behaviour:
-                rolled = policy_values(p, a, BEHAVIOUR, starts, horizon, gamma, reward_fn)
+                rolled, rolled_e = policy_rollouts(p, a, BEHAVIOUR, starts, horizon, gamma, reward_fn)
                 rel = np.abs(rolled - logged) / np.maximum(np.abs(logged), 1e-12)
-                err = max(err, float(np.max(rel, initial=0.0)))
-    v = {k: float(np.concatenate(x).mean()) for k, x in got.items()}
-    out = dict(v)
-    for k in ("oracle", "always", "never"):
-        out[f"{k}_margin"] = v[k] / v["behaviour"] - 1.0
-    out["n_windows"] = int(sum(len(x) for x in got["behaviour"]))
+                rel_e = np.abs(rolled_e - logged_e) / np.maximum(np.abs(logged_e), 1e-12)
+                err = max(err, float(np.max(rel, initial=0.0)), float(np.max(rel_e, initial=0.0)))
+    out: dict[str, Any] = {}
+    for k in ret:
+        out[k] = float(np.concatenate(ret[k]).mean())
+        out[f"{k}_engagement"] = float(np.concatenate(eng[k]).mean())
+    for k in names:
+        out[f"{k}_margin"] = out[k] / out["behaviour"] - 1.0
+        out[f"{k}_engagement_margin"] = out[f"{k}_engagement"] / out["behaviour_engagement"] - 1.0
+    everyone = ["behaviour", *names]
+    out["order_by_return"] = sorted(everyone, key=lambda k: -out[k])
+    out["order_by_engagement"] = sorted(everyone, key=lambda k: -out[f"{k}_engagement"])
+    out["orders_agree"] = out["order_by_return"] == out["order_by_engagement"]
+    out["n_windows"] = int(sum(len(x) for x in ret["behaviour"]))
     if check_behaviour:
         out["behaviour_rollout_error"] = err
     return out
@@ -362,8 +491,16 @@ def main(argv: Sequence[str] | None = None) -> None:
             cells["laughs, 10 h: mean / std / max (n)"] = f"{d.mean():.2f} / {d.std():.2f} / {d.max():.2f} s ({len(d)})"
         if not args.no_policies:
             m = policy_margins(recs, every=args.every)
-            cells["oracle: margin (value)"] = f"{m['oracle_margin']:+.1%} ({m['oracle']:.1f} vs {m['behaviour']:.1f})"
-            cells["always / never laugh: margin"] = f"{m['always_margin']:+.1%} / {m['never_margin']:+.1%}"
+            cells["behaviour: return / partner engagement (compared windows)"] = (
+                f"{m['behaviour']:.1f} / {m['behaviour_engagement']:.3f}")
+            for k, label in (("oracle", "oracle"), ("turn_end", "turn-end (cue-blind)"), ("always", "always laugh"),
+                             ("never", "never laugh")):
+                cells[f"{label}: margin on return / on partner engagement"] = (
+                    f"{m[k + '_margin']:+.1%} / {m[k + '_engagement_margin']:+.1%}")
+            cells["turn-end margin / oracle margin"] = f"{m['turn_end_margin'] / m['oracle_margin']:.2f}"
+            cells["order by return (= by engagement?)"] = (
+                " > ".join(m["order_by_return"]) + (" (same)" if m["orders_agree"] else
+                                                   f" (engagement: {' > '.join(m['order_by_engagement'])})"))
         for k, c in cells.items():
             rows.setdefault(k, []).append(c)
         print(f"seed {seed} done", flush=True)

@@ -68,21 +68,21 @@ class TurnConfig:
         pause_max_s: longest pause inside a turn (uniform from one frame).
     """
 
-    median_s: float = 3.0
+    median_s: float = 1.6
     sigma: float = 0.6
     min_s: float = 0.6
     max_s: float = 10.0
-    p_switch: float = 0.75
-    p_laughable: float = 0.85
-    p_question: float = 0.5
+    p_switch: float = 0.7
+    p_laughable: float = 0.45
+    p_question: float = 0.3
     plan_lead_s: float = 0.5
     quick_gap_min_s: float = -0.25
     quick_gap_max_s: float = 0.55
     slow_gap_min_s: float = 0.6
     slow_gap_median_s: float = 0.55
     slow_gap_sigma: float = 0.5
-    p_quick: float = 0.85
-    p_quick_slope: float = 2.5
+    p_quick: float = 0.97
+    p_quick_slope: float = 1.5
     p_quick_holder_weight: float = 0.5
     p_quick_min: float = 0.05
     p_quick_max: float = 0.97
@@ -191,7 +191,11 @@ class BackchannelConfig:
     Attributes:
         p_laugh_at_cue: probability of laughing at a partner's laughable cue.
         laugh_delay_max_s: the laugh at a cue starts uniformly within this delay after the cue.
-        random_laugh_rate_hz: hazard of a laugh at an arbitrary moment while not speaking.
+        random_laugh_rate_hz: hazard of a laugh at an arbitrary moment while not speaking (a
+            listener's laugh outside the partner's cue windows is mistimed if it comes while the
+            partner speaks or just after its turn).
+        speaking_laugh_rate_hz: hazard of a laugh during one's own turn (a speech-laugh,
+            laughing at what one says: no reaction to the partner, so never mistimed).
         nod_rate_hz: hazard of a nod while the partner speaks (or just stopped).
         nod_min_s: nod durations are uniform between this ...
         nod_max_s: ... and this.
@@ -204,13 +208,14 @@ class BackchannelConfig:
             this long after the partner's turn.
     """
 
-    p_laugh_at_cue: float = 0.1
+    p_laugh_at_cue: float = 0.03
     laugh_delay_max_s: float = 0.8
-    random_laugh_rate_hz: float = 0.03
-    nod_rate_hz: float = 0.15
+    random_laugh_rate_hz: float = 0.005
+    speaking_laugh_rate_hz: float = 0.25
+    nod_rate_hz: float = 0.2
     nod_min_s: float = 0.5
     nod_max_s: float = 1.1
-    smile_rate_hz: float = 0.09
+    smile_rate_hz: float = 0.12
     smile_median_s: float = 1.5
     shake_rate_hz: float = 0.01
     shake_min_s: float = 0.5
@@ -232,6 +237,10 @@ class GazeConfig:
         away_min_deg: when not looking at the partner the head is turned away by at least ...
         away_max_deg: ... and at most this many degrees of yaw (random side).
         turn_time_s: time constant of the head turning toward its gaze target.
+        laugh_glance_s: a speaker who starts a laugh while not looking at the partner glances
+            at it for this long (a glance at the laugh's onset, not a look for the whole
+            laugh); the partner's returned gaze after a timed laugh
+            (``engagement.return_gaze_delay_max_s``) falls inside it.
     """
 
     on_rate_hz: float = 0.04
@@ -242,6 +251,7 @@ class GazeConfig:
     away_min_deg: float = 15.0
     away_max_deg: float = 35.0
     turn_time_s: float = 0.15
+    laugh_glance_s: float = 0.6
 
 
 @dataclass
@@ -267,14 +277,38 @@ class EngagementConfig:
         cue_post_s: ... or at most this long after the end of a laughable turn.
         good_laugh_gain: a timed laugh (the first per cue) moves ``e`` this fraction of the
             way to 1.
-        mistimed_laugh_loss: a laugh outside every cue window moves ``e`` this fraction of the
-            way to 0 (not when it starts while the speaker is laughing: laughing along).
+        mistimed_laugh_loss: a partner laugh outside every cue window that starts while one
+            speaks or within ``mistimed_after_turn_s`` after one's turn (it reads as a reaction
+            to what one said) moves ``e`` this fraction of the way to 0 and puts one off
+            (``put_off_s``); not when it starts while one is laughing (laughing along). A laugh
+            during the laugher's own turn or in a silence is neutral.
+        mistimed_after_turn_s: see ``mistimed_laugh_loss``.
         missed_cue_loss: a laughable cue whose window closes without a partner laugh (the
             joke fell flat) moves the speaker's ``e`` this fraction of the way to 0.
         long_laugh_s: a partner laugh longer than this ...
-        long_laugh_loss_per_s: ... lowers ``e`` by this much per further second.
+        long_laugh_loss_per_s: ... lowers ``e`` by this much per further second, and puts the
+            speaker off (``put_off_s``) at every further frame.
+        long_laugh_yields_floor: a speaker still laughing beyond ``long_laugh_s`` when its
+            planned turn is due does not take the floor: the turn is dropped and the partner
+            goes on after a slow gap (no adjacency pair).
+        put_off_s: a mistimed partner laugh (and every frame of an overlong one) puts the
+            speaker off for this long: it looks away at once (its gaze at the laugher ends,
+            a pending look is dropped), all its rates and probabilities are multiplied by
+            ``put_off_factor``, and a turn response it plans meanwhile is quick with
+            probability ``p_quick`` times ``put_off_factor`` (it answers slower).
+        put_off_factor: see ``put_off_s`` (0: no gaze or backchannel onsets at all while put
+            off; 1: no put-off effect).
+        put_off_stalls_exchange: when a speaker becomes put off, a turn onset already planned
+            (by either speaker, not yet started) is moved to no sooner than a slow gap
+            (``turns.slow_gap_*``) plus ``stall_extra_s`` after the current turn's end: the faux
+            pas stalls the turn exchange it interrupts (an awkward pause).
+        stall_extra_s: see ``put_off_stalls_exchange``.
         backchannel_gain: a partner nod or smile during one's own turn moves ``e`` this
             fraction of the way to 1.
+        shared_laugh_gain: a partner laugh that joins one's own laugh (starts while one
+            laughs, or within the reply window ``shared_laugh_delay_max_s`` of its onset;
+            outside every cue window of one's own) moves ``e`` this fraction of the way to 1:
+            shared laughter engages the one who laughed first too.
         p_shared_laugh: after a timed laugh of the partner, probability (times the new
             engagement factor) of laughing along ...
         shared_laugh_delay_max_s: ... starting within this delay.
@@ -286,23 +320,30 @@ class EngagementConfig:
     """
 
     reference: float = 0.5
-    baseline_min: float = 0.465
-    baseline_max: float = 0.665
+    baseline_min: float = 0.22
+    baseline_max: float = 0.42
     stratified_baselines: bool = True
     tau_s: float = 12.0
     noise_std: float = 0.03
     cue_pre_s: float = 0.25
     cue_post_s: float = 1.5
-    good_laugh_gain: float = 0.9
+    good_laugh_gain: float = 0.5
     mistimed_laugh_loss: float = 0.35
-    missed_cue_loss: float = 0.45
-    long_laugh_s: float = 3.0
-    long_laugh_loss_per_s: float = 0.4
+    mistimed_after_turn_s: float = 1.0
+    missed_cue_loss: float = 0.15
+    long_laugh_s: float = 1.5
+    long_laugh_loss_per_s: float = 0.1
+    long_laugh_yields_floor: bool = True
+    put_off_s: float = 5.0
+    put_off_factor: float = 0.05
+    put_off_stalls_exchange: bool = True
+    stall_extra_s: float = 0.4
     backchannel_gain: float = 0.03
+    shared_laugh_gain: float = 0.3
     p_shared_laugh: float = 0.8
     shared_laugh_delay_max_s: float = 0.5
     p_return_gaze: float = 1.0
-    return_gaze_delay_max_s: float = 0.8
+    return_gaze_delay_max_s: float = 0.5
     rate_exponent: float = 3.0
     max_rate_factor: float = 4.0
 

@@ -53,7 +53,7 @@ U = {name: i for i, name in enumerate((
     "turn_dur", "switch", "gap_kind", "gap", "turn_kind", "syl_len", "syl_vowel", "syl_onset",
     "syl_accent", "pause", "cue_laugh", "laugh_delay", "laugh_dur", "rand_laugh", "nod", "smile",
     "shake", "gaze", "gaze_end_turn", "away", "eng_1", "eng_2", "head_1", "head_2", "head_3",
-    "head_4", "jitter", "shared_laugh", "shared_delay", "return_gaze", "return_delay", "spare",
+    "head_4", "jitter", "shared_laugh", "shared_delay", "return_gaze", "return_delay", "stall",
 ))}
 CONTROL_WIDTH = 32
 
@@ -69,13 +69,20 @@ STATE_FIELDS: tuple[str, ...] = (
     "b_start0", "b_start1", "b_start2", "b_start3", "b_end0", "b_end1", "b_end2", "b_end3",
     "a_start0", "a_start1", "a_start2", "a_start3",
     "g_start", "g_end", "pending_gaze", "away_yaw", "yaw", "pitch", "roll", "last_f0", "last_vowel", "n_turns",
-    "prev_cue_frame", "prev_cue_used", "n_laughs", "last_laugh_start",
+    "prev_cue_frame", "prev_cue_used", "n_laughs", "last_laugh_start", "put_off_until", "pending_glance",
 )
 
-#: Fields of the first state format (before the previous cue and the laugh count were kept)
-#: and of the second (before the last laugh onset was kept); ``load_state`` reads both.
-_V1_FIELDS = len(STATE_FIELDS) - 4
-_V2_FIELDS = len(STATE_FIELDS) - 1
+#: Fields per speaker of the earlier state formats, each a prefix of ``STATE_FIELDS``: the first
+#: (before the previous cue, the laugh count and the last laugh onset were kept), the second
+#: (before the last laugh onset), the third (before the put-off time and the pending laugh
+#: glance); ``load_state`` reads all of them, the missing fields take :data:`_MISSING` values.
+_OLD_FORMATS = (len(STATE_FIELDS) - 6, len(STATE_FIELDS) - 3, len(STATE_FIELDS) - 2)
+#: Values of fields an earlier format does not have: no previous cue, no laughs, no recent
+#: laugh, not put off, no pending glance.
+_MISSING = {
+    "prev_cue_frame": -(10**9), "prev_cue_used": 1, "n_laughs": 0, "last_laugh_start": -(10**9),
+    "put_off_until": -(10**9), "pending_glance": 0,
+}
 
 
 @dataclass(frozen=True)
@@ -145,15 +152,15 @@ class SpeakerState:
         self.n_turns = 0
         self.n_laughs = 0
         self.last_laugh_start = -(10**9)
+        self.put_off_until = -(10**9)
+        self.pending_glance = 0
 
     def to_list(self) -> list[float]:
         return [float(getattr(self, n)) for n in STATE_FIELDS]
 
     def load(self, values: Sequence[float]) -> None:
-        if len(values) == _V1_FIELDS:  # first format: no previous cue was kept
-            self.prev_cue_frame, self.prev_cue_used, self.n_laughs = -(10**9), 1, 0
-        if len(values) in (_V1_FIELDS, _V2_FIELDS):  # no last laugh onset was kept
-            self.last_laugh_start = -(10**9)
+        for n in STATE_FIELDS[len(values):]:  # an earlier format: fields it did not keep
+            setattr(self, n, _MISSING[n])
         for n, v in zip(STATE_FIELDS, values):
             fv = float(v)
             setattr(self, n, int(fv) if (n not in _FLOAT_FIELDS) else fv)
@@ -301,6 +308,10 @@ class DyadModel:
         e = cfg.engagement
         self._cue_pre, self._cue_post = f(e.cue_pre_s), f(e.cue_post_s)
         self._long = f(e.long_laugh_s)
+        self._put_off = max(1, f(e.put_off_s))
+        self._stall = f(e.stall_extra_s)
+        self._react = f(e.mistimed_after_turn_s)
+        self._glance = max(1, f(cfg.gaze.laugh_glance_s))
         self._shared_delay = e.shared_laugh_delay_max_s / hop
         #: a laugh starting at most this many frames after the partner's laugh onset laughs
         #: along (the latest frame a shared-laugh reply can start: ``t + 1 + int(u * delay)``)
@@ -335,7 +346,7 @@ class DyadModel:
 
     def load_state(self, vec: np.ndarray) -> None:
         n = len(STATE_FIELDS)
-        if len(vec) in (1 + 2 * _V1_FIELDS, 1 + 2 * _V2_FIELDS):
+        if len(vec) in tuple(1 + 2 * k for k in _OLD_FORMATS):
             n = (len(vec) - 1) // 2  # a state of an earlier format: still readable
         elif len(vec) != 1 + 2 * n:
             raise ValueError(f"state vector has {len(vec)} values, expected {1 + 2 * n}")
@@ -345,9 +356,29 @@ class DyadModel:
 
     # -------------------------------------------------------------- dynamics
     def _rate(self, s: SpeakerState) -> float:
-        """Engagement factor multiplying all rates of a speaker."""
+        """Engagement factor multiplying all rates of a speaker (times ``put_off_factor`` while put off)."""
         e = self.cfg.engagement
-        return min(e.max_rate_factor, (s.e / e.reference) ** e.rate_exponent)
+        f = min(e.max_rate_factor, (s.e / e.reference) ** e.rate_exponent)
+        return f * e.put_off_factor if self.t < s.put_off_until else f
+
+    def _put_off_now(self, p: SpeakerState, t: int, u: tuple[list[float], list[float]]) -> None:
+        """A mistimed or overlong laugh puts ``p`` off: it looks away now (a gaze at the laugher
+        ends with this frame, a pending one is dropped), its rates are damped for ``put_off_s``
+        and, if it was not put off already, a planned turn exchange stalls (the next onset
+        already planned, by either speaker, comes no sooner than a slow gap after the
+        current turn's end, plus ``stall_extra_s``)."""
+        if t >= p.put_off_until and self.cfg.engagement.put_off_stalls_exchange:
+            for r in (0, 1):
+                sr = self.sp[r]
+                if not sr.in_turn and sr.onset > t:
+                    holder = self.sp[1 - r]
+                    end = holder.turn_end if holder.in_turn else t
+                    sr.onset = max(sr.onset, end + self._stall + self._slow_gap(u[r][U["stall"]]))
+        p.put_off_until = max(p.put_off_until, t + self._put_off)
+        if p.g_start >= 0 and p.g_end > t:
+            p.g_end = t  # ``_gaze`` closes it in this frame: the look's last frame was t - 1
+        p.pending_gaze = -1
+        p.pending_glance = 0
 
     def _lognormal_frames(self, median_s: float, sigma: float, u: float) -> int:
         u = min(max(u, 1e-12), 1.0 - 1e-12)
@@ -394,24 +425,36 @@ class DyadModel:
                 s.prev_cue_used = 1
                 s.e = s.e - cfg.engagement.missed_cue_loss * s.e
 
-        # 2. planned turn onsets
+        # 2. planned turn onsets; a speaker still laughing beyond long_laugh_s does not take
+        # the floor: the partner goes on instead, after a slow gap (no adjacency pair)
         for i in (0, 1):
             s = sp[i]
             if not s.in_turn and s.onset >= 0 and t >= s.onset:
-                self._start_turn(i, t, u[i], out)
+                q = sp[1 - i]
+                if s.a_start0 >= 0 and t - s.a_start0 >= self._long and cfg.engagement.long_laugh_yields_floor:
+                    s.onset = -1
+                    if not q.in_turn and q.onset < 0:
+                        q.onset = t + 1 + self._slow_gap(u[1 - i][U["stall"]])
+                else:
+                    self._start_turn(i, t, u[i], out)
 
         # 3. backchannels: behaviour proposals, the agent's override, engagement response.
-        # Whether a laugh outside every cue window is mistimed is decided after both speakers'
-        # backchannels, so two laughs starting in the same frame are treated alike (speaker 0
-        # is processed first and would otherwise not see speaker 1's laugh).
-        self._lone_laughs: list[int] = []
+        # Whether a laugh outside every cue window joins the partner's laugh or is mistimed is
+        # decided after both speakers' backchannels, so two laughs starting in the same frame
+        # are treated alike (speaker 0 is processed first and would otherwise not see speaker
+        # 1's laugh).
+        self._untimed_laughs: list[tuple[int, bool]] = []
         for i in (0, 1):
             self._backchannels(i, t, u, int(actions[i]), ended_turn[1 - i], out)
-        for i in self._lone_laughs:
+        for i, reacting in self._untimed_laughs:
             p = sp[1 - i]
-            # laughing along: the partner is laughing, or started within the reply window
-            if p.a_start0 < 0 and t - p.last_laugh_start > self._along:
+            if p.a_start0 >= 0 or t - p.last_laugh_start <= self._along:
+                # laughing along (the partner laughs, or started within the reply window): no
+                # faux pas, and shared laughter engages the one who laughed first
+                p.e = p.e + cfg.engagement.shared_laugh_gain * (1.0 - p.e)
+            elif reacting:
                 p.e = p.e - cfg.engagement.mistimed_laugh_loss * p.e
+                self._put_off_now(p, t, u)
 
         # 4. plan who speaks next, plan_lead before a turn ends
         for i in (0, 1):
@@ -480,6 +523,9 @@ class DyadModel:
             e_joint = (1.0 - tc.p_quick_holder_weight) * sr.e + tc.p_quick_holder_weight * s.e
             p = tc.p_quick + tc.p_quick_slope * (e_joint - self.cfg.engagement.reference)
             p = min(tc.p_quick_max, max(tc.p_quick_min, p))
+            if t < sr.put_off_until or t < s.put_off_until:
+                # put off: the answer comes slowly (a put-off speaker yields the turn poorly too)
+                p = max(tc.p_quick_min, p * self.cfg.engagement.put_off_factor)
             if ur[U["gap_kind"]] < p:
                 gap = int(round((tc.quick_gap_min_s + (tc.quick_gap_max_s - tc.quick_gap_min_s) * ur[U["gap"]]) / self.hop))
             else:
@@ -517,9 +563,10 @@ class DyadModel:
             elif not active and a_start >= 0:
                 setattr(s, a_name, -1)
                 out.ended.append((i, Event(BACKCHANNEL_TYPES[k], frame_time(a_start, hop), frame_time(t, hop), "simulator", 0.0)))
-        # an overlong laugh wears the partner's engagement down while it lasts
+        # an overlong laugh wears the partner's engagement down and puts it off while it lasts
         if s.a_start0 >= 0 and t - s.a_start0 >= self._long:
             p.e = max(0.0, p.e - self.cfg.engagement.long_laugh_loss_per_s * hop)
+            self._put_off_now(p, t, uu)
 
     def _respond(self, i: int, k: int, t: int, s: SpeakerState, p: SpeakerState, up: list[float]) -> None:
         """The partner's response to a backchannel of speaker ``i`` starting at ``t``.
@@ -528,10 +575,16 @@ class DyadModel:
         """
         e = self.cfg.engagement
         if k == LAUGH:
-            if s.g_start < 0 and s.pending_gaze < 0:
-                s.pending_gaze = t  # one looks at the person one laughs with
             in_prev = p.prev_cue_frame - self._cue_pre <= t <= p.prev_cue_frame + self._cue_post
             in_cur = p.cue_frame - self._cue_pre <= t <= p.cue_frame + self._cue_post
+            # a listener's laugh while the partner speaks or just after its turn reacts to it
+            reacting = (not s.in_turn) and (bool(p.in_turn) or t < p.last_turn_end + self._react)
+            if (in_prev or in_cur or reacting) and s.g_start < 0 and s.pending_gaze < 0:
+                # one glances at the person whose words one laughs at, at the laugh's onset
+                # (not for its whole length); a laugh in a silence or at one's own words is
+                # no reaction to the partner and draws no look
+                s.pending_gaze = t
+                s.pending_glance = 1
             # the older open cue is credited first: it has happened, the newer one may not have yet
             timed = False
             if in_prev and not p.prev_cue_used:
@@ -547,10 +600,13 @@ class DyadModel:
                 if up[U["return_gaze"]] < min(1.0, e.p_return_gaze * rate) and p.g_start < 0 and p.pending_gaze < 0:
                     p.pending_gaze = t + 1 + int(up[U["return_delay"]] * self._return_delay)
             elif not (in_prev or in_cur):
-                # a laugh outside every cue window is mistimed, unless it joins the partner's
-                # laugh (laughing along, e.g. the reply to one's own timed laugh, is no faux
-                # pas): decided in ``step`` once both speakers' laughs of the frame are known
-                self._lone_laughs.append(i)
+                # a laugh outside every cue window: it joins the partner's laugh (laughing
+                # along, e.g. the reply to one's own timed laugh: shared laughter), or, if it
+                # comes while the partner speaks or just after its turn, it reads as a reaction
+                # to what the partner said: mistimed. Decided in ``step`` once both speakers'
+                # laughs of the frame are known. A lone laugh in a silence or during one's own
+                # turn is no reaction: neutral.
+                self._untimed_laughs.append((i, reacting))
         elif k in (NOD, SMILE) and p.in_turn:
             p.e = p.e + e.backchannel_gain * (1.0 - p.e)
 
@@ -560,6 +616,7 @@ class DyadModel:
         hop = self.hop
         if s.g_start >= 0 and s.pending_gaze >= 0:
             s.pending_gaze = -1  # already looking
+            s.pending_glance = 0
         if s.g_start >= 0 and t >= s.g_end:
             out.ended.append((i, Event("gaze_at_partner", frame_time(s.g_start, hop), frame_time(t, hop), "simulator", 0.0)))
             s.g_start = -1
@@ -571,8 +628,10 @@ class DyadModel:
             p_on = g.on_rate_hz * rate * (1.0 if s.in_turn else g.listener_factor) * hop
             x = u[U["gaze"]]
             v = -1.0
+            glance = False
             if 0 <= s.pending_gaze <= t:
                 v = u[U["gaze_end_turn"]]
+                glance = bool(s.pending_glance)
             elif x < p_on:
                 v = x / p_on
             elif own_turn_ended:
@@ -582,8 +641,9 @@ class DyadModel:
                     v = y / p_end
             if v >= 0.0:
                 s.pending_gaze = -1
+                s.pending_glance = 0
                 s.g_start = t
-                s.g_end = t + max(1, self._lognormal_frames(g.median_s, g.sigma, v))
+                s.g_end = t + (self._glance if glance else max(1, self._lognormal_frames(g.median_s, g.sigma, v)))
                 out.started.append((i, Event("gaze_at_partner", frame_time(t, hop), frame_time(t, hop), "simulator", 0.0)))
 
     # --------------------------------------------------------------- controls

@@ -388,6 +388,12 @@ class InteractivePartner:
             (s.cue_frame - m._cue_pre, s.cue_frame + m._cue_post, bool(s.cue_used)),
         ]
 
+    def turn_end(self, speaker: int) -> int:
+        """Latent: the (planned) end frame of ``speaker``'s current turn, else of its last turn
+        (``-1`` before its first turn): the cue of a laughable turn, the plain end of any other
+        (cue-blind reference policies read this)."""
+        return int(self.model.sp[speaker].turn_end)
+
     def open_before(self, frame: int) -> bool:
         """Whether a turn or a gaze that started before ``frame`` is still going on."""
         return any(

@@ -47,6 +47,22 @@ def _quick_laughable_hold(cfg: SimConfig, delay: int):
     raise AssertionError("no quick laughable hold turn found in 40 dialogs")
 
 
+def _reacting(rec, listener: int, t: int, after: int = 40) -> bool:
+    """Whether a laugh of ``listener`` at frame ``t`` reacts to its partner: the partner speaks at
+    ``t`` or ended a turn at most ``after`` frames before, and the listener does not speak."""
+    own = rec.turns[rec.turns[:, 0] == listener]
+    other = rec.turns[rec.turns[:, 0] == 1 - listener]
+    speaking = np.any((own[:, 1] <= t) & (t < own[:, 2]))
+    return bool(not speaking and np.any((other[:, 1] <= t) & (t < other[:, 2] + after)))
+
+
+def _no_put_off(cfg: SimConfig) -> SimConfig:
+    """The response model without the put-off's side effects on turn taking and rates (the
+    mistimed and overlong engagement losses stay): the partner's engagement is then changed by
+    the agent's laughs alone, so two rollouts differ by exactly the losses."""
+    return _with(cfg, put_off_factor=1.0, put_off_stalls_exchange=False, long_laugh_yields_floor=False)
+
+
 def _partner(cfg: SimConfig, rec) -> InteractivePartner:
     return InteractivePartner(cfg, rec.seed, rec.dialog_index, rec.n_frames * cfg.hop_s,
                               session_index=rec.session_index, audio=False, recording=rec)
@@ -102,21 +118,25 @@ def test_missed_cue_loss_applies_to_a_cue_overtaken_by_a_new_laughable_turn() ->
 
 
 # ------------------------------------------------------------------- common random numbers
-def _quiet_frame(p: InteractivePartner, ahead: int = 300) -> int:
-    """A frame with no laughable cue of speaker 1 from 100 frames before to ``ahead`` frames after."""
+def _quiet_frame(p: InteractivePartner, ahead: int = 300, reacting: bool = False) -> int:
+    """A frame with no laughable cue of speaker 1 from 100 frames before to ``ahead`` frames after
+    (and, with ``reacting``, at which a laugh of speaker 0 reacts to speaker 1's speech)."""
     cues = p.recording.laughable_cues(1)
     labels = p.recorded_actions()
     return int(next(t for t in range(400, p.n_frames - ahead)
-                    if not np.any((cues > t - 100) & (cues < t + ahead)) and labels[0, t - 100 : t].max() == 0))
+                    if not np.any((cues > t - 100) & (cues < t + ahead)) and labels[0, t - 100 : t].max() == 0
+                    and (not reacting or _reacting(p.recording, 0, t, 0))))
 
 
 def test_common_random_numbers_one_laugh_changes_engagement_deterministically() -> None:
     """Restore the same frame twice: one rollout with a single mistimed laugh, one without. The
     exogenous draws are identical, so the partner's engagement difference is the laugh's jump,
-    then decays by exactly ``(1 - hop / tau)`` per frame (no noise difference at all)."""
-    cfg = SimConfig(minutes=2.0)
+    then decays by exactly ``(1 - hop / tau)`` per frame (no noise difference at all). The laugh
+    comes while the partner speaks (a reaction, so mistimed); the put-off's effects on turn
+    taking are switched off so that nothing but the jump differs."""
+    cfg = _no_put_off(SimConfig(minutes=2.0))
     p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
-    t0 = _quiet_frame(p)
+    t0 = _quiet_frame(p, reacting=True)
     noise = [FrameStream(p.seed, p.dialog_index, i, Stream.CONTROL, 32).block(t0, 60) for i in (0, 1)]
     quiet = _run(p, t0, 0, [0], 60)
     laugh = _run(p, t0, 0, [1], 60)
@@ -133,8 +153,9 @@ def test_common_random_numbers_one_laugh_changes_engagement_deterministically() 
 # --------------------------------------------------------------------- losses and gains
 def test_overlong_laugh_costs_engagement_beyond_long_laugh_s() -> None:
     """A 5 s laugh vs a 1 s laugh from the same frame: identical until ``long_laugh_s``, then the
-    partner loses ``long_laugh_loss_per_s * hop`` per frame (same noise in both runs)."""
-    cfg = SimConfig(minutes=2.0)
+    partner loses ``long_laugh_loss_per_s * hop`` per frame (same noise in both runs; the
+    put-off's effects on turn taking are off, ``test_response_model`` checks them)."""
+    cfg = _no_put_off(SimConfig(minutes=2.0))
     p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
     t0 = _quiet_frame(p)
     short = _run(p, t0, 0, [1] * 40, 240)
@@ -195,11 +216,12 @@ def test_higher_engagement_produces_more_connection_events() -> None:
         assert high.get(key, 0) > low.get(key, 0), key
 
 
-@pytest.mark.parametrize("dropped", [4, 1])
+@pytest.mark.parametrize("dropped", [6, 3, 2])
 def test_state_vectors_of_earlier_formats_still_load(dropped: int) -> None:
-    """State files of the first format (no previous cue, laugh count, last laugh onset: 4 fields
-    fewer per speaker) and of the second (no last laugh onset: 1 fewer) still restore; the
-    missing fields start as 'no previous cue, no laughs, no recent laugh'."""
+    """State files of the first format (no previous cue, laugh count, last laugh onset, put-off
+    time, pending glance: 6 fields fewer per speaker), of the second (no last laugh onset: 3
+    fewer) and of the third (no put-off time and pending glance: 2 fewer) still restore; the
+    missing fields start as 'no previous cue, no laughs, no recent laugh, not put off'."""
     from dyad.simulate.model import STATE_FIELDS, DyadModel
 
     cfg = SimConfig(minutes=0.5)
@@ -211,8 +233,13 @@ def test_state_vectors_of_earlier_formats_still_load(dropped: int) -> None:
     old = np.concatenate([v[:1], v[1 : 1 + n - dropped], v[1 + n : 1 + 2 * n - dropped]])
     m2 = DyadModel(cfg, 0, 0, 0)
     m2.load_state(old)
-    assert m2.frame == 300 and m2.sp[1].e == m.sp[1].e and m2.sp[0].last_laugh_start == -(10**9)
-    if dropped == 4:
+    assert m2.frame == 300 and m2.sp[1].e == m.sp[1].e
+    assert m2.sp[0].put_off_until == -(10**9) and m2.sp[0].pending_glance == 0
+    if dropped >= 3:
+        assert m2.sp[0].last_laugh_start == -(10**9)
+    else:
+        assert m2.sp[0].last_laugh_start == m.sp[0].last_laugh_start
+    if dropped == 6:
         assert m2.sp[0].prev_cue_used == 1 and m2.sp[0].n_laughs == 0
     else:
         assert m2.sp[0].n_laughs == m.sp[0].n_laughs
@@ -223,9 +250,11 @@ def test_state_vectors_of_earlier_formats_still_load(dropped: int) -> None:
 # ---------------------------------------------------------------- laughing along
 def test_laughing_along_is_not_mistimed_but_a_lone_laugh_is() -> None:
     """A laugh that starts while the partner laughs, outside the partner's cue windows, leaves the
-    partner's engagement exactly as no laugh would; once the partner's laugh has ended and its
-    reply window has passed the same laugh is mistimed (common random numbers: the only difference is the action)."""
-    cfg = SimConfig(minutes=3.0)
+    partner's engagement exactly as no laugh would (with ``shared_laugh_gain`` 0; the shared
+    laugh's gain is tested in ``test_response_model``); once the partner's laugh has ended and
+    its reply window has passed the same laugh, reacting to the partner's speech, is mistimed
+    (common random numbers: the only difference is the action)."""
+    cfg = _with(SimConfig(minutes=3.0), shared_laugh_gain=0.0)
     e = cfg.engagement
     pre, post = int(round(e.cue_pre_s / cfg.hop_s)), int(round(e.cue_post_s / cfg.hop_s))
     for d in range(20):
@@ -243,7 +272,7 @@ def test_laughing_along_is_not_mistimed_but_a_lone_laugh_is() -> None:
                 along = _run(p, a + 2, agent, [1], 1)[0] - _run(p, a + 2, agent, [0], 1)[0]
                 # past the partner's laugh and its reply window (``shared_laugh_delay_max_s``)
                 late = max(b, a + 1 + int(np.ceil(e.shared_laugh_delay_max_s / cfg.hop_s))) + 1
-                if not outside(late) or _laughs_near(rec, 1 - pi, a - 2, late + 3):
+                if not outside(late) or _laughs_near(rec, 1 - pi, a - 2, late + 3) or not _reacting(rec, agent, late):
                     continue
                 lone = _run(p, late, agent, [1], 1)[0] - _run(p, late, agent, [0], 1)[0]
                 assert along == 0.0
@@ -359,6 +388,7 @@ def test_reply_to_a_short_timed_laugh_is_laughing_along() -> None:
     engagement is exactly what it is when the partner never replies (``p_shared_laugh`` 0)."""
     cfg = SimConfig(minutes=3.0)
     pre, post = int(round(cfg.engagement.cue_pre_s / cfg.hop_s)), int(round(cfg.engagement.cue_post_s / cfg.hop_s))
+    cfg = _with(cfg, shared_laugh_gain=0.0)  # the reply is no faux pas (its gain: test_response_model)
     replies = _with(cfg, p_shared_laugh=100.0)  # always replies (probability capped at 1)
     silent = _with(cfg, p_shared_laugh=0.0)
     checked = 0
@@ -396,22 +426,40 @@ def test_reply_to_a_short_timed_laugh_is_laughing_along() -> None:
 
 
 def test_two_laughs_starting_in_the_same_frame_are_treated_alike() -> None:
-    """Both speakers (both agent-controlled) start a laugh in the same quiet frame, outside every
-    cue window: each laughs along with the other, so neither loses engagement, whatever the order
-    the model processes the speakers in; a lone laugh by either costs the other ``mistimed_laugh_loss``."""
-    cfg = SimConfig(minutes=2.0)
-    loss = cfg.engagement.mistimed_laugh_loss
+    """Both speakers (both agent-controlled) start a laugh in the same frame, outside every cue
+    window, while one of them speaks: they laugh together (no faux pas: each gains
+    ``shared_laugh_gain``), whatever the order the model processes the speakers in; the listener's lone laugh costs the speaker ``mistimed_laugh_loss``. Checked
+    with speaker 1 speaking (speaker 0 is processed first and must see speaker 1's laugh) and
+    with speaker 0 speaking."""
+    cfg = _no_put_off(SimConfig(minutes=2.0))
+    e = cfg.engagement
     p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
-    cues0 = p.recording.laughable_cues(0)
-    t0 = next(t for t in range(_quiet_frame(p), p.n_frames - 300) if not np.any(np.abs(cues0 - t) < 200))
+    rec = p.recording
+    pre, post = int(round(e.cue_pre_s / cfg.hop_s)), int(round(e.cue_post_s / cfg.hop_s))
+    cues = [rec.laughable_cues(i) for i in (0, 1)]
 
-    def after(actions):
-        p.restore(t0)
+    def quiet(t: int) -> bool:
+        return all(np.all((t < c - pre - 40) | (t > c + post + 40)) for c in cues) and not (
+            _laughs_near(rec, 0, t - 30, t + 2) or _laughs_near(rec, 1, t - 30, t + 2))
+
+    def after(t: int, actions) -> np.ndarray:
+        p.restore(t)
         return p.step(list(actions)).engagement
 
-    none, both = after((0, 0)), after((1, 1))
-    only0, only1 = after((1, 0)), after((0, 1))
-    np.testing.assert_array_equal(both, none)
-    # a lone laugh: the partner's engagement drops by the loss (then one frame of mean reversion)
-    assert only0[1] < none[1] * (1 - 0.9 * loss) and only0[0] == none[0]
-    assert only1[0] < none[0] * (1 - 0.9 * loss) and only1[1] == none[1]
+    checked = set()
+    for t in range(400, rec.n_frames - 10):
+        for listener in (0, 1):
+            if listener in checked or not quiet(t) or not _reacting(rec, listener, t, 0):
+                continue
+            speaker = 1 - listener
+            both, none = after(t, (1, 1)), after(t, (0, 0))
+            lone = after(t, tuple(1 if i == listener else 0 for i in (0, 1)))
+            decay = 1 - cfg.hop_s / e.tau_s
+            # laughing together: each is joined by the other, nobody is offended
+            for i in (0, 1):
+                assert both[i] - none[i] == pytest.approx(e.shared_laugh_gain * (1 - none[i]) * decay, rel=0.05, abs=1e-9)
+            assert lone[speaker] < none[speaker] * (1 - 0.9 * e.mistimed_laugh_loss) and lone[listener] == none[listener]
+            checked.add(listener)
+        if len(checked) == 2:
+            return
+    raise AssertionError(f"reacting quiet frames found only for listeners {sorted(checked)}")
