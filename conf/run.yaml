@@ -34,11 +34,12 @@ progress: true
 torch_threads: 1
 timeline_fold: 0
 timeline_seconds: 60.0
-# simulator rollouts for the ground truth: ~0.5 s of CPU per window at 16 x 2 (lockstep,
-# docs/evaluation.md "Cost and defaults"); fold 0 by default. All five folds (null) cost
-# ~2 min of CPU for the three policies, affordable, but the smoke experiment (which inherits
-# this key) asserts its fold-0-only report, so the switch waits for smoke.yaml to pin [0].
-ground_truth_folds: [0]
+# simulator rollouts for the ground truth, on every fold (null = all of `folds`), so the
+# estimators' error against the truth is averaged over five folds (a bias with an SE) rather
+# than one fold's single error. ~0.5 s of CPU per window at 16 x 2 (lockstep rollouts,
+# docs/evaluation.md "Cost and defaults"): about 2 min of CPU for the three policies and five
+# folds. A list (e.g. [0]) restricts it; [] switches it off.
+ground_truth_folds: null
 
 # The main job's budget (about 15 minutes on 2 cores for the 1-hour simulated corpus).
 # experiment=... and the command line override it (e.g. algorithm.epochs=30).

@@ -30,6 +30,6 @@ eval:
     horizon: 250
   bootstrap:
     n_resamples: 1000
-  ground_truth:                # simulator rollouts on fold 0 (ground_truth_folds): ~150 k frames per policy
+  ground_truth:                # simulator rollouts on every fold (ground_truth_folds: null): ~150 k frames per policy and fold
     n_windows: 64
     n_rollouts: 4

@@ -33,4 +33,5 @@ eval:
   ground_truth:
     n_windows: 2                 # two simulator rollout windows per policy, fold 0 only
     n_rollouts: 2                # the least that gives a Monte-Carlo SE
+ground_truth_folds: [0]        # the smoke run rolls out fold 0 only (seconds, not minutes)
 timeline_seconds: 30.0

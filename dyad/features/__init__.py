@@ -10,11 +10,12 @@ from dyad.features.cache import cached_features
 from dyad.features.config import FeatureConfig, config_hash
 from dyad.features.names import FUNCTIONALS, descriptor_names, feature_names
 from dyad.features.normalise import Standardizer
-from dyad.features.streaming import StreamingExtractor
+from dyad.features.streaming import MultiStreamExtractor, StreamingExtractor
 
 __all__ = [
     "FUNCTIONALS",
     "FeatureConfig",
+    "MultiStreamExtractor",
     "Standardizer",
     "StreamingExtractor",
     "cached_features",
