@@ -28,7 +28,7 @@ turns:
   min_s: 0.6
   max_s: 10.0
   p_switch: 0.7
-  p_laughable: 0.45
+  p_laughable: 0.5
   p_question: 0.3
   plan_lead_s: 0.5
   quick_gap_min_s: -0.25
@@ -82,11 +82,11 @@ backchannels:
   p_laugh_at_cue: 0.03
   laugh_delay_max_s: 0.8
   random_laugh_rate_hz: 0.005
-  speaking_laugh_rate_hz: 0.25
-  nod_rate_hz: 0.2
+  speaking_laugh_rate_hz: 0.2
+  nod_rate_hz: 0.18
   nod_min_s: 0.5
   nod_max_s: 1.1
-  smile_rate_hz: 0.12
+  smile_rate_hz: 0.11
   smile_median_s: 1.5
   shake_rate_hz: 0.01
   shake_min_s: 0.5
@@ -123,7 +123,7 @@ engagement:
   put_off_stalls_exchange: true
   stall_extra_s: 0.4
   backchannel_gain: 0.03
-  shared_laugh_gain: 0.3
+  shared_laugh_gain: 0.0
   p_shared_laugh: 0.8
   shared_laugh_delay_max_s: 0.5
   p_return_gaze: 1.0

@@ -73,7 +73,7 @@ class TurnConfig:
     min_s: float = 0.6
     max_s: float = 10.0
     p_switch: float = 0.7
-    p_laughable: float = 0.45
+    p_laughable: float = 0.5
     p_question: float = 0.3
     plan_lead_s: float = 0.5
     quick_gap_min_s: float = -0.25
@@ -211,11 +211,11 @@ class BackchannelConfig:
     p_laugh_at_cue: float = 0.03
     laugh_delay_max_s: float = 0.8
     random_laugh_rate_hz: float = 0.005
-    speaking_laugh_rate_hz: float = 0.25
-    nod_rate_hz: float = 0.2
+    speaking_laugh_rate_hz: float = 0.2
+    nod_rate_hz: float = 0.18
     nod_min_s: float = 0.5
     nod_max_s: float = 1.1
-    smile_rate_hz: float = 0.12
+    smile_rate_hz: float = 0.11
     smile_median_s: float = 1.5
     shake_rate_hz: float = 0.01
     shake_min_s: float = 0.5
@@ -339,7 +339,7 @@ class EngagementConfig:
     put_off_stalls_exchange: bool = True
     stall_extra_s: float = 0.4
     backchannel_gain: float = 0.03
-    shared_laugh_gain: float = 0.3
+    shared_laugh_gain: float = 0.0
     p_shared_laugh: float = 0.8
     shared_laugh_delay_max_s: float = 0.5
     p_return_gaze: float = 1.0

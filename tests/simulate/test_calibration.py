@@ -127,10 +127,11 @@ def test_pace_and_behaviour_value_match_the_paper(hour) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
 def test_oracle_beats_behaviour_always_and_never(seed: int) -> None:
-    """On every seed's 1 h corpus: pace and behaviour value in range, and the oracle (laughs at
+    """On every seed's 1 h corpus: pace and behaviour value in range; the oracle (laughs at
     every cue with natural durations) earns >= 10 % more ground-truth return than the behaviour
-    policy, always-laugh and never-laugh less than the oracle (360 windows, common random
-    numbers)."""
+    policy; always-laugh earns less than the behaviour policy on the return *and* leaves the
+    partner less engaged; never-laugh earns less than the oracle; the reward ranks the reference
+    policies as the partner's latent engagement does (360 windows, common random numbers)."""
     recs = record_corpus(SimConfig(seed=seed))
     fig = corpus_figures(recs, reward_fn)
     assert PAPER["pace_min"] <= fig["pace_mean"] <= PAPER["pace_max"]
@@ -140,5 +141,10 @@ def test_oracle_beats_behaviour_always_and_never(seed: int) -> None:
     if seed == SEEDS[0]:
         assert m["behaviour_rollout_error"] < 1e-6  # the behaviour rollout is the recording itself
     assert m["oracle_margin"] >= PAPER["oracle_margin_min"]
+    assert m["always"] < m["behaviour"] and m["always_engagement"] < m["behaviour_engagement"]
     assert m["always"] < m["oracle"]
-    assert m["never"] < m["oracle"]
+    assert m["never"] < m["oracle"] and m["never_engagement"] < m["oracle_engagement"]
+    assert m["orders_agree"], (m["order_by_return"], m["order_by_engagement"])
+    # the cue-blind turn-end policy gets part of the oracle's margin without reading the cue;
+    # it stays below the oracle on both measures
+    assert m["turn_end"] < m["oracle"] and m["turn_end_engagement"] < m["oracle_engagement"]

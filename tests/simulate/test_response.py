@@ -431,7 +431,7 @@ def test_two_laughs_starting_in_the_same_frame_are_treated_alike() -> None:
     ``shared_laugh_gain``), whatever the order the model processes the speakers in; the listener's lone laugh costs the speaker ``mistimed_laugh_loss``. Checked
     with speaker 1 speaking (speaker 0 is processed first and must see speaker 1's laugh) and
     with speaker 0 speaking."""
-    cfg = _no_put_off(SimConfig(minutes=2.0))
+    cfg = _with(_no_put_off(SimConfig(minutes=2.0)), shared_laugh_gain=0.3)  # default 0: switched on here
     e = cfg.engagement
     p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
     rec = p.recording
