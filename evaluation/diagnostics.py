@@ -83,15 +83,22 @@ def reliability(ess_fraction_final: float, min_ess_fraction: float) -> dict[str,
 
 
 def error_exceeds_gain(error_full: float, estimated_gain: float) -> float:
-    """1.0 when the estimate's error against the truth, ``|error_full|``, is larger than the
-    gain over the behaviour policy it claims, ``|estimated_gain|`` (the estimate then cannot
-    rank the policy against the behaviour); 0.0 when it is smaller; NaN when either is unknown.
+    """1.0 when the estimate's error against the full-fold truth is larger than the gain over the
+    behaviour policy, claimed or true; 0.0 otherwise; NaN when either input is unknown.
+
+    ``estimated_gain = V_hat - V_hat_behaviour``; the behaviour's estimate is its exact
+    full-fold truth (the mean recorded return), so the true gain is ``estimated_gain -
+    error_full``. An error larger than the claimed gain means the estimate cannot rank the
+    policy against the behaviour; one larger than the true gain means the claimed gain is
+    mostly error (e.g. +25 claimed where the truth is +1).
 
     Examples:
         >>> error_exceeds_gain(-8.8, 0.33), error_exceeds_gain(0.5, 2.0)
         (1.0, 0.0)
+        >>> error_exceeds_gain(24.4, 25.3)  # claimed +25.3, true +0.9: mostly error
+        1.0
     """
     e, g = float(error_full), float(estimated_gain)
     if not (math.isfinite(e) and math.isfinite(g)):
         return math.nan
-    return float(abs(e) > abs(g))
+    return float(abs(e) > min(abs(g), abs(g - e)))

@@ -54,8 +54,9 @@ def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any]
     With ``gt["value_full"]`` (the control-variate truth over all windows), every full-fold
     estimate's error against it is ``ope.<estimator>.error_full`` (± ``error_full_se``,
     :func:`full_fold_errors`), and ``ope.<estimator>.error_exceeds_gain`` is 1 when that error
-    is larger in magnitude than the gain over the behaviour policy the estimator claims (then
-    the estimate cannot rank the policy against the behaviour); ``ope.step_wis.unreliable``
+    is larger in magnitude than the gain over the behaviour policy, claimed or true
+    (``evaluation.diagnostics.error_exceeds_gain``: the estimate then cannot rank the policy
+    against the behaviour, or its claimed gain is mostly error); ``ope.step_wis.unreliable``
     becomes 1 when it is (or when the ESS was already too low).
     """
     for k, v in gt.items():

@@ -61,9 +61,10 @@ def reliability_warnings(results: RunResults, rows: Sequence[dict[str, Any]], un
                        f"{fmt(rel['min_ess_fraction'])} in {rel['low_ess_folds']} of {rel['folds']} {unit} (mean over all "
                        f"{unit}: {fmt(rel['ess_fraction'])})")
         if rel["error_exceeds_gain_folds"]:
-            why.append(f"its error against the simulator's full-fold truth ({fmt(rel['error_full'])}) is larger than the "
-                       f"gain over the behaviour policy it estimates ({fmt(rel['gain'])}) in {rel['error_exceeds_gain_folds']} "
-                       f"of {rel['truth_folds']} ground-truth {unit}: it cannot rank this policy against the behaviour")
+            why.append(f"its error against the simulator's full-fold truth is larger than the gain over the behaviour "
+                       f"policy, estimated or true, in {rel['error_exceeds_gain_folds']} of {rel['truth_folds']} ground-truth "
+                       f"{unit} (means over them: error {fmt(rel['error_full'])}, estimated gain {fmt(rel['gain'])}, true gain "
+                       f"{fmt(rel['true_gain'])}): it cannot rank this policy against the behaviour")
         out.append(f"- {UNRELIABLE_MARK} **{r['technique']}: unreliable estimate**: " + "; ".join(why) + ".")
     return out
 

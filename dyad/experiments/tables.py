@@ -117,8 +117,10 @@ def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIM
 
     Per fold: ``low_ess`` (``ope.step_wis.low_ess``, else final-step ESS / windows below
     ``ope.min_ess_fraction``; step-wise WIS only) and ``error_exceeds_gain``
-    (``ope.<est>.error_exceeds_gain``, else |``error_full``| > |estimated gain over the
-    behaviour policy|; folds with a full-fold ground truth only).
+    (``evaluation.diagnostics.error_exceeds_gain`` of the fold's ``error_full`` and gain, else
+    the stored ``ope.<est>.error_exceeds_gain``:
+    |``error_full``| larger than the estimated or the true gain over the behaviour policy;
+    folds with a full-fold ground truth only).
 
     Returns:
         ``{"folds", "low_ess_folds", "error_exceeds_gain_folds", "truth_folds",
@@ -146,9 +148,13 @@ def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIM
         e = m.get(ope_metric(estimator, "error_full"), float("nan"))
         g = m.get("ope.gain_over_behaviour.value", float("nan")) if estimator == "step_wis" else \
             m.get(ope_metric(estimator), float("nan")) - m.get(ope_metric("behaviour"), float("nan"))
+        # recomputed from the numbers when they are there (the stored flag otherwise), so a
+        # report re-rendered from older results applies the current rule
         x = m.get(ope_metric(estimator, "error_exceeds_gain"))
-        if x is None and math.isfinite(e) and math.isfinite(g):
-            x = float(abs(e) > abs(g))
+        if math.isfinite(e) and math.isfinite(g):
+            from evaluation.diagnostics import error_exceeds_gain
+
+            x = error_exceeds_gain(e, g)
         if x is not None and math.isfinite(x):
             with_truth += 1
             exceeds += int(x == 1.0)
@@ -156,6 +162,7 @@ def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIM
             gain.append(g)
     return {"folds": len(folds), "low_ess_folds": low, "error_exceeds_gain_folds": exceeds, "truth_folds": with_truth,
             "unreliable": bool(low or exceeds), "ess_fraction": mean_std(frac)[0], "low_ess_fractions": flagged,
+            "true_gain": mean_std([g_ - e_ for g_, e_ in zip(gain, err)])[0],
             "min_ess_fraction": mean_std(thr)[0],
             "error_full": mean_std(err)[0], "gain": mean_std(gain)[0]}
 

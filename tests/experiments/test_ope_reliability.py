@@ -76,7 +76,16 @@ def test_file_ground_truth_flags_an_error_larger_than_the_estimated_gain():
     result2["ope"]["step_wis"]["value"] = 27.0
     result2["ope_gain_over_behaviour"]["value"] = 27.0 - 24.43
     file_ground_truth(fr2, gt2, result2)
-    assert fr2.metrics["ope.step_wis.error_exceeds_gain"] == 0.0  # |27.0 - 27.21| < 2.57
+    assert fr2.metrics["ope.step_wis.error_exceeds_gain"] == 0.0  # |27.0 - 27.21| < 2.57 and < true 2.78
+    # an over-claimed gain: estimated 49.39 - 24.12 = +25.27 against a truth of 24.99 (true gain
+    # +0.87): the error +24.40 is below the claimed gain but far above the true one
+    fr3, result3, gt3 = _reviewer_fold()
+    result3["ope"]["step_wis"]["value"], result3["ope"]["behaviour"]["value"] = 49.39, 24.12
+    result3["ope_gain_over_behaviour"]["value"] = 49.39 - 24.12
+    gt3.update(value_full=24.99, behaviour_value_full=24.12)
+    file_ground_truth(fr3, gt3, result3)
+    assert fr3.metrics["ope.step_wis.error_full"] == pytest.approx(24.40)
+    assert fr3.metrics["ope.step_wis.error_exceeds_gain"] == 1.0
 
 
 def test_report_warns_next_to_an_unreliable_estimate(tmp_path, fake_results):
@@ -110,4 +119,6 @@ def test_reliability_and_error_exceeds_gain_helpers():
     with pytest.raises(ValueError, match="min_ess_fraction"):
         reliability(0.1, 1.5)
     assert error_exceeds_gain(-8.77, -5.99) == 1.0 and error_exceeds_gain(0.2, 2.5) == 0.0
+    # claimed +25.27, error +24.40: true gain +0.87 < error -> flagged; claimed 3, error 1: true 2 > 1 -> not
+    assert error_exceeds_gain(24.40, 25.27) == 1.0 and error_exceeds_gain(1.0, 3.0) == 0.0
     assert math.isnan(error_exceeds_gain(float("nan"), 1.0))
