@@ -97,7 +97,10 @@ def test_corpus_laughs_at_paper_scale_have_human_mean_std_and_max() -> None:
 
 def test_turn_gaps_are_mostly_a_few_hundred_ms_with_some_overlaps(hour) -> None:
     """Speaker switches: median gap < 0.5 s, some overlaps, a minority of slow (> 1 s) responses,
-    and quick responses (adjacency pairs) more frequent when the responder is more engaged."""
+    and quick responses (adjacency pairs) more frequent when the pair is more engaged (the joint
+    engagement ``(e_responder + e_holder) / 2`` that drives ``p_quick``; by the responder's alone
+    the effect is confounded since 2026-12-13: an engaged holder's overlong speech-laughs put the
+    responder off, which slows its answer)."""
     cfg, recs, fig = hour
     gaps, eng = [], []
     for r in recs:
@@ -105,7 +108,7 @@ def test_turn_gaps_are_mostly_a_few_hundred_ms_with_some_overlaps(hour) -> None:
         for a, b in zip(turns[:-1], turns[1:]):
             if a[0] != b[0]:
                 gaps.append((b[1] - a[2]) * cfg.hop_s)
-                eng.append(r.engagement[max(0, a[2] - 20), b[0]])  # responder, at onset planning time
+                eng.append(r.engagement[max(0, a[2] - 20)].mean())  # the pair's, at onset planning time
     g, e = np.array(gaps), np.array(eng)
     np.testing.assert_array_equal(g, switch_gaps(recs))
     assert len(g) > 400

@@ -281,7 +281,7 @@ def test_turn_end_policy_laughs_at_every_partner_turn_end_like_the_oracle_at_cue
     for c in rec.laughable_cues(1).tolist():
         t = int(c) - pre
         p.restore(t)
-        if t < 400 or p.cue_window(1)[2] or p.model.sp[0].a_start0 >= 0:
+        if t < 400 or c + post >= rec.n_frames or p.cue_window(1)[2] or p.model.sp[0].a_start0 >= 0:
             continue  # the window is used already (the oracle would not laugh) or the agent laughs
         te, orc = TurnEndPolicy(CFG), OraclePolicy(CFG)
         assert te(p, 0) == orc(p, 0) == 1 and te._end == orc._end > t

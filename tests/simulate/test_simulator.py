@@ -17,7 +17,8 @@ from dyad.simulate.recording import EVENT_TYPES, Recording, record_dialog
 from dyad.simulate.rng import FrameStream, Stream
 from dyad.simulate.synthesis import Synthesizer
 
-SMALL = dict(sessions=1, dialogs_per_session=2, minutes=0.5, seed=11)
+#: 1 min dialogs: at the calibrated (low) engagement a 30 s dialog can leave a speaker without any event
+SMALL = dict(sessions=1, dialogs_per_session=2, minutes=1.0, seed=11)
 
 
 @pytest.fixture(scope="module")
@@ -175,9 +176,12 @@ def test_actions_change_the_future_with_common_random_numbers() -> None:
     p.restore(cue)
     timed = [p.step([1, -1]).engagement[1] for _ in range(10)][-1]
     assert timed > base + 0.1
-    # a mistimed laugh (far from any cue of the partner) lowers it
+    # a mistimed laugh (far from any cue of the partner, while the partner speaks) lowers it
+    turns = p.recording.turns
+    speaking = lambda i, t: bool(np.any((turns[:, 0] == i) & (turns[:, 1] <= t) & (t < turns[:, 2])))  # noqa: E731
     quiet = int(next(t for t in range(400, p.n_frames - 100)
-                     if np.all(np.abs(cues - t) > 160) and labels[0, t] == 0 and p.recording.engagement[t, 1] > 0.3))
+                     if np.all(np.abs(cues - t) > 160) and labels[0, t] == 0 and p.recording.engagement[t, 1] > 0.3
+                     and speaking(1, t) and not speaking(0, t)))
     p.restore(quiet)
     base = [p.step([0, -1]).engagement[1] for _ in range(5)][-1]
     p.restore(quiet)
@@ -286,8 +290,9 @@ def test_laughable_turns_end_with_an_audible_cue() -> None:
     """The last 0.25 s of a laughable turn is louder and higher than the turn's body (the cue the
     speech features must carry); plain turns fall (declination)."""
     librosa = pytest.importorskip("librosa")
-    # the acoustics, not the rate, are tested: enough plain turns in 1.5 min need fewer laughable ones
-    cfg = SimConfig(minutes=1.5, turns={"p_laughable": 0.5, "p_question": 0.2})
+    # the acoustics, not the rate, are tested: enough plain turns in 3 min need fewer laughable ones
+    # (and turns as long as before the 2026-12-13 recalibration, so each has a body to compare with)
+    cfg = SimConfig(minutes=3.0, turns={"p_laughable": 0.5, "p_question": 0.2, "median_s": 3.0})
     rec, audio, _ = record_dialog(cfg, 0, 0, 0)
     hop = 400
     by_kind: dict[str, list[tuple[float, float]]] = {"laughable": [], "plain": []}
@@ -295,9 +300,12 @@ def test_laughable_turns_end_with_an_audible_cue() -> None:
         x = audio[i].astype(np.float64)
         f0 = librosa.yin(x, fmin=70, fmax=600, sr=16000, frame_length=1024, hop_length=hop, center=False)
         level = 10 * np.log10(np.convolve(x**2, np.ones(hop) / hop, mode="valid")[::hop] + 1e-12)
+        laughs = rec.events[(rec.events[:, 0] == i) & (rec.events[:, 1] == EVENT_TYPES.index("laugh"))]
         for _, a, b, laughable, question in rec.turns[rec.turns[:, 0] == i].tolist():
             if b - a < 40 or b >= rec.n_frames or question:
                 continue
+            if np.any((laughs[:, 2] < b) & (laughs[:, 3] > a)):
+                continue  # a (speech-)laugh replaces the voice: no prosody to measure
             end, body = slice(b - 10, b), slice(a + 5, b - 25)
             ok_end, ok_body = (f0[end] > 70) & (f0[end] < 590), (f0[body] > 70) & (f0[body] < 590)
             if ok_end.sum() < 3 or ok_body.sum() < 3:
