@@ -54,7 +54,7 @@ def test_state_carries_the_laughable_turn_cue():
     # compares cue and plain turn ends, so it asks for enough of both.
     # (and turns as long as before the simulator's 2026-12-13 recalibration, without speech-laughs,
     # which replace the voice, so each turn end has speech and a body before it)
-    sim = config_mod.SimConfig(turns={"p_laughable": 0.5, "p_question": 0.2, "median_s": 3.0},
+    sim = config_mod.SimConfig(turns={"p_laughable": 0.4, "p_question": 0.2, "median_s": 3.0},
                                backchannels={"speaking_laugh_rate_hz": 0.0})
     rec, audio, _ = recording_mod.record_dialog(sim, 0, 0, 0, n_frames=40 * 300)
     names = feature_names()
