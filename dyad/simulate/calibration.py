@@ -32,7 +32,7 @@ from dyad.simulate.rng import FrameStream, Stream
 __all__ = [
     "Policy", "OraclePolicy", "TurnEndPolicy", "ConstantPolicy", "BEHAVIOUR", "rollout", "rollout_return",
     "policy_values", "policy_rollouts", "default_reward_fn", "REFERENCE_POLICIES",
-    "PAPER_FIGURES", "RESPONSE_TARGETS", "window_starts", "laugh_durations", "switch_gaps", "corpus_figures", "policy_margins",
+    "PAPER_FIGURES", "window_starts", "laugh_durations", "switch_gaps", "corpus_figures", "policy_margins",
 ]
 
 RewardFn = Callable[[Dialog], np.ndarray]
@@ -278,10 +278,6 @@ PAPER_FIGURES: dict[str, float] = {
     "laugh_mean_s": 0.95, "laugh_std_s": 0.89, "laugh_max_s": 9.17, "behaviour_value": 23.15,
     "pace_min": 0.2, "pace_max": 0.35, "oracle_margin_min": 0.10,
 }
-
-#: Targets of the response model that are not paper figures (docs/simulator.md): the
-#: cue-blind turn-end policy earns at most this share of the oracle's margin.
-RESPONSE_TARGETS: dict[str, float] = {"turn_end_share_max": 0.5}
 
 
 def window_starts(n_frames: int, horizon: int = 250, first_frame: int = 1250, every: int = 1) -> np.ndarray:
