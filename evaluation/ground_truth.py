@@ -385,7 +385,7 @@ def ground_truth_value(
     reward_cfg: Any = None,
     feature_cfg: Any = None,
     observation_transform: Callable[[torch.Tensor], torch.Tensor] | None = None,
-    hop_s: float = 0.025,
+    hop_s: float,
     mdp_cfg: Any = None,
 ) -> dict[str, Any]:
     """True values, by simulator rollouts, of the evaluation policy, the greedy policy and the
@@ -417,7 +417,7 @@ def ground_truth_value(
         feature_cfg: ``FeatureConfig`` the dataset was built with.
         observation_transform: what turns raw features into the Q-function's input (e.g. the
             fold's ``normalizer.transform``); ``None`` = identity.
-        hop_s: frame hop.
+        hop_s: frame hop in seconds (required: warm-up, tail and rewards are in frames of it).
         mdp_cfg: the ``MdpConfig`` the dataset was built with; needed (for
             ``own_action_max_run_s``) when the observation carries own-action columns
             (``mdp.own_action_state``): they are then rebuilt from the rollout's own actions

@@ -51,7 +51,7 @@ naturalness:               # backchannel durations (paper Table III)
   smoothing: 0.5           # pseudo-count per bin before normalising (finite KL)
   symmetric: sum           # sum = KL(p||q) + KL(q||p); mean = half of it
 ground_truth:              # simulator rollouts (simulated corpora only); docs/evaluation.md
-  n_windows: 64            # OPE windows rolled out (uniform sample; null = all); estimators are compared on the same ones
+  n_windows: 64            # OPE windows rolled out (sample stratified by (dialog, agent), equal inclusion probabilities; null = all); estimators are compared on the same ones
   n_rollouts: 4            # Monte-Carlo rollouts per window of the 0.9-greedy policy (>= 2 for an SE)
   seed: 0
   warmup_s: 1.5            # behaviour replay before a window rebuilds the streaming state

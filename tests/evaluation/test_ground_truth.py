@@ -14,6 +14,8 @@ from evaluation.config import GroundTruthConfig
 from evaluation.ground_truth import estimator_errors, sample_windows
 from evaluation.ope import make_windows
 
+from .fake_partners import FakeExtractor, FakePartner, action_reward_setup
+
 
 def test_sample_windows_and_estimator_errors():
     w = make_windows(torch.zeros(50, dtype=torch.long), torch.arange(50), 10)
@@ -72,12 +74,12 @@ def test_ground_truth_on_builtin_simulated_dialog():
     w = make_windows(td.get("episode"), td.get("frame"), 30, group=td.get("dialog"))
     cfg = GroundTruthConfig(n_windows=2, n_rollouts=2, seed=0)
     make = lambda d: builtin_partner(BUILTIN_DIALOG_INDEX, action_names=b.action_names)  # noqa: E731
-    gt = ground_truth_value(q_fn, td, w, make, cfg, gamma=0.99, greedy_prob=0.9)
+    gt = ground_truth_value(q_fn, td, w, make, cfg, gamma=0.99, greedy_prob=0.9, hop_s=0.025)
     assert gt["behaviour_replay_max_abs_error"] < 1e-6  # exact restore, common random numbers
     assert gt["n_windows"] == 2 and gt["n_rollouts"] == 2 and gt["n_windows_total"] == w.n_windows
     assert math.isfinite(gt["value"]) and gt["se"] >= 0 and math.isfinite(gt["se_mc"])
     assert gt["greedy_gain"] == pytest.approx(gt["greedy_value"] - gt["behaviour_value"])
-    again = ground_truth_value(q_fn, td, w, make, cfg, gamma=0.99, greedy_prob=0.9)
+    again = ground_truth_value(q_fn, td, w, make, cfg, gamma=0.99, greedy_prob=0.9, hop_s=0.025)
     assert again["value"] == gt["value"] and again["greedy_value"] == gt["greedy_value"]
 
 
@@ -104,8 +106,8 @@ def test_lockstep_rollouts_on_the_builtin_simulated_dialog_give_the_sequential_v
                                   action_names=first.action_names, recording=first.recording)
 
     base = dict(n_windows=3, n_rollouts=2, seed=1, replay_check_windows=1, max_relative_se=1.0)
-    ref = ground_truth_value(q_fn, td, w, make, GroundTruthConfig(**base, batch_rollouts=1), gamma=0.99, greedy_prob=0.9)
-    got = ground_truth_value(q_fn, td, w, make, GroundTruthConfig(**base, batch_rollouts=4), gamma=0.99, greedy_prob=0.9)
+    ref = ground_truth_value(q_fn, td, w, make, GroundTruthConfig(**base, batch_rollouts=1), gamma=0.99, greedy_prob=0.9, hop_s=0.025)
+    got = ground_truth_value(q_fn, td, w, make, GroundTruthConfig(**base, batch_rollouts=4), gamma=0.99, greedy_prob=0.9, hop_s=0.025)
     assert got["window_positions"] == ref["window_positions"]
     assert got["window_values"] == ref["window_values"] and got["window_greedy"] == ref["window_greedy"]
     assert got["value"] == ref["value"] and got["gain"] == ref["gain"]
@@ -136,38 +138,6 @@ def test_own_action_state_matches_mdp_definition():
             s.push(int(acts[t]))
 
 
-class _FakeStep:
-    audio = np.zeros((2, 4), dtype=np.float32)
-
-
-class _FakePartner:
-    def restore(self, f: int) -> None:
-        self.t = f
-
-    def step(self, acts):
-        self.t += 1
-        return _FakeStep()
-
-    def dialog_so_far(self, include_open: bool = True):
-        return None
-
-
-class _FakeExtractor:
-    """Two partner 'features' per frame; rows carry the frame they describe."""
-
-    n_features = 2
-
-    def __init__(self, cfg=None) -> None:
-        self.reset()
-
-    def reset(self) -> None:
-        self.n = 0
-
-    def push(self, chunk):
-        self.n += 1
-        return np.array([[float(self.n), 0.5]], dtype=np.float32)
-
-
 @pytest.mark.parametrize("batch_rollouts", [1, 3, 8])
 def test_ground_truth_appends_own_action_columns_from_rollout_actions(monkeypatch, batch_rollouts):
     import dyad.features
@@ -177,7 +147,7 @@ def test_ground_truth_appends_own_action_columns_from_rollout_actions(monkeypatc
     from dyad.mdp.tuples import own_action_features
     from evaluation.ground_truth import ground_truth_value
 
-    monkeypatch.setattr(dyad.features, "StreamingExtractor", _FakeExtractor)
+    monkeypatch.setattr(dyad.features, "StreamingExtractor", FakeExtractor)
     monkeypatch.setattr(dyad.rewards, "agent_rewards", lambda dialog, cfg, hop_s: np.zeros((2, 1000)))
     hop, n, T = 0.025, 200, 12
     mdp = MdpConfig(own_action_state=True, own_action_max_run_s=0.1)  # cap = 4 frames
@@ -202,9 +172,9 @@ def test_ground_truth_appends_own_action_columns_from_rollout_actions(monkeypatc
     w = make_windows(td.get(schema.EPISODE), td.get(schema.FRAME), T)
     cfg = GroundTruthConfig(n_windows=4, n_rollouts=1, seed=3, warmup_s=0.1, tail_s=0.0, batch_rollouts=batch_rollouts)
     with pytest.raises(ValueError, match="mdp_cfg"):
-        ground_truth_value(q_fn, td, w, lambda d: _FakePartner(), cfg, gamma=0.9, greedy_prob=1.0, hop_s=hop)
+        ground_truth_value(q_fn, td, w, lambda d: FakePartner(), cfg, gamma=0.9, greedy_prob=1.0, hop_s=hop)
     calls.clear()
-    ground_truth_value(q_fn, td, w, lambda d: _FakePartner(), cfg, gamma=0.9, greedy_prob=1.0, hop_s=hop, mdp_cfg=mdp)
+    ground_truth_value(q_fn, td, w, lambda d: FakePartner(), cfg, gamma=0.9, greedy_prob=1.0, hop_s=hop, mdp_cfg=mdp)
     # greedy + one evaluation rollout per window, T decisions each; a call is one step of the
     # rollouts running together (of one rollout with batch_rollouts = 1), so step k = call % T
     assert sum(len(f) for f, _ in calls) == 4 * 2 * T
@@ -223,65 +193,15 @@ def test_ground_truth_appends_own_action_columns_from_rollout_actions(monkeypatc
     # extra columns with no own_action_state key to explain them: a clear error
     bad = td.exclude(schema.OWN_ACTION_STATE)
     with pytest.raises(ValueError, match="own_action_state"):
-        ground_truth_value(q_fn, bad, w, lambda d: _FakePartner(), cfg, gamma=0.9, greedy_prob=1.0, hop_s=hop, mdp_cfg=mdp)
+        ground_truth_value(q_fn, bad, w, lambda d: FakePartner(), cfg, gamma=0.9, greedy_prob=1.0, hop_s=hop, mdp_cfg=mdp)
 
 
 # --- the policy drives the rollouts: exact values on a partner whose reward is the action ------
-class _ActionRewardPartner:
-    """Reward 1 at frame t iff the agent's action during frame t is 1 (behaviour: the recording)."""
-
-    def __init__(self, recorded: np.ndarray, agent: int = 0) -> None:
-        self.recorded, self.agent = recorded, agent
-        self.done = np.full(recorded.size + 1000, -1)
-
-    def restore(self, f: int) -> None:
-        self.t = f
-        self.done[f:] = -1
-
-    def step(self, acts):
-        a = int(acts[self.agent])
-        self.done[self.t] = self.recorded[self.t] if a < 0 else a
-        self.t += 1
-        return _FakeStep()
-
-    def dialog_so_far(self, include_open: bool = True):
-        return self
-
-
-def _action_reward_setup(monkeypatch, n=160, T=10):
-    import dyad.features
-    import dyad.rewards
-    from dyad.mdp import schema
-
-    monkeypatch.setattr(dyad.features, "StreamingExtractor", _FakeExtractor)
-
-    def rewards(p, cfg, hop_s):
-        out = np.zeros((2, p.t), dtype=np.float64)
-        acts = np.where(p.done[: p.t] >= 0, p.done[: p.t], p.recorded[: p.t])
-        out[0] = (acts == 1).astype(np.float64)
-        return out
-
-    monkeypatch.setattr(dyad.rewards, "agent_rewards", rewards)
-    recorded = (np.random.default_rng(5).random(n + 50) < 0.3).astype(np.int64)
-    td = TensorDict({
-        schema.OBSERVATION: torch.zeros(n, 2), schema.ACTION: torch.from_numpy(recorded[:n]),
-        schema.AGENT: torch.zeros(n, dtype=torch.long), schema.DIALOG: torch.arange(n) // 40,
-        schema.EPISODE: torch.arange(n) // 40, schema.FRAME: torch.arange(n) % 40 + 40 * 0,
-        schema.REWARD: torch.from_numpy((recorded[1 : n + 1] == 1).astype(np.float32))[:, None],
-    }, batch_size=[n])
-    # one recording per dialog: frames restart at 0 in every dialog of 40 frames
-    td.set(schema.REWARD, torch.from_numpy(np.concatenate(
-        [(recorded[d * 40 + 1 : d * 40 + 41] == 1) for d in range(n // 40)]).astype(np.float32))[:, None])
-    w = make_windows(td.get(schema.EPISODE), td.get(schema.FRAME), T, group=td.get(schema.DIALOG))
-    make = lambda d: _ActionRewardPartner(recorded[d * 40 : d * 40 + 40 + 50].copy())  # noqa: E731
-    return td, w, make, recorded
-
-
 def test_ground_truth_follows_the_policy_exact_values_and_crn(monkeypatch):
     from evaluation.ground_truth import ground_truth_value
 
     T, gamma = 10, 0.9
-    td, w, make, _ = _action_reward_setup(monkeypatch, T=T)
+    td, w, make, _ = action_reward_setup(monkeypatch, T=T)
     disc = sum(gamma**k for k in range(T))
     always = lambda t: torch.tensor([[0.0, 1.0]]).expand(t.batch_size[0], 2)  # noqa: E731
     never = lambda t: torch.tensor([[1.0, 0.0]]).expand(t.batch_size[0], 2)  # noqa: E731
@@ -321,7 +241,7 @@ def test_lockstep_rollouts_give_the_sequential_values_exactly(monkeypatch, batch
     stochastic policy; the same seed gives the same numbers, another seed other ones."""
     from evaluation.ground_truth import ground_truth_value
 
-    td, w, make, _ = _action_reward_setup(monkeypatch, T=10)
+    td, w, make, _ = action_reward_setup(monkeypatch, T=10)
     made: list[int] = []
 
     def counting_make(d):
@@ -358,7 +278,7 @@ def test_forked_processes_give_the_same_values(monkeypatch, n_jobs, batch_rollou
     """Windows split over forked processes (contiguous shards): the numbers of one process."""
     from evaluation.ground_truth import ground_truth_value
 
-    td, w, make, _ = _action_reward_setup(monkeypatch, T=10)
+    td, w, make, _ = action_reward_setup(monkeypatch, T=10)
     q = lambda t: torch.stack([torch.zeros(t.batch_size[0]), ((t.get("frame") * 5 + t.get("dialog")) % 4 == 0).float() - 0.5], 1)  # noqa: E731
     kw = dict(gamma=0.9, greedy_prob=0.8, hop_s=0.025)
     base = dict(n_windows=7, n_rollouts=3, seed=4, warmup_s=0.05, tail_s=0.0, max_relative_se=1.0)
@@ -467,7 +387,7 @@ def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
     gt = {}
     for name, q in (("oracle", OracleQ()), ("always", always), ("never", never)):
         with pytest.warns(RuntimeWarning, match="n_rollouts"):
-            gt[name] = ground_truth_value(q, td, w, make, cfg, gamma=0.99, greedy_prob=0.9)
+            gt[name] = ground_truth_value(q, td, w, make, cfg, gamma=0.99, greedy_prob=0.9, hop_s=0.025)
     gains = {k: v["gain"] for k, v in gt.items()}
     print(gains)  # measured (simulator at 7e0db21, 12 windows): oracle -0.935, always -0.007, never 0.0
     assert gt["oracle"]["window_positions"] == gt["never"]["window_positions"]
@@ -539,7 +459,7 @@ def test_ground_truth_full_fold_value_by_control_variate(monkeypatch):
     from dyad.mdp import schema
 
     T, gamma = 10, 0.9
-    td, w, make, _ = _action_reward_setup(monkeypatch, T=T)
+    td, w, make, _ = action_reward_setup(monkeypatch, T=T)
     # laugh on even frames: the decision at step k (frame f + k) runs in frame f + k + 1, whose reward is r[k]
     half = lambda t: torch.stack([torch.zeros(t.batch_size[0]), (t.get("frame") % 2 == 0).float() - 0.5], 1)  # noqa: E731
     disc = gamma ** np.arange(T)

@@ -1,6 +1,6 @@
 """The Monte-Carlo standard error of the ground truth, against its closed form.
 
-On the action-reward partner of ``test_ground_truth.py`` (reward 1 at a frame iff the agent
+On the action-reward partner of ``fake_partners.py`` (reward 1 at a frame iff the agent
 laughs during it), a Q-function that always prefers "laugh" makes the 0.9-greedy evaluation
 policy laugh independently with probability 0.9 at every step, whatever the state. Each
 rollout's discounted return is then ``sum_k gamma^k B_k`` with ``B_k ~ Bernoulli(0.9)``
@@ -19,13 +19,12 @@ import torch
 from evaluation.config import GroundTruthConfig
 from evaluation.ground_truth import ground_truth_value
 
-# the partner, the fake extractor and the fold (engineer B's test helpers, imported not copied)
-from .test_ground_truth import _action_reward_setup
+from .fake_partners import action_reward_setup
 
 
 def test_monte_carlo_se_matches_the_bernoulli_closed_form(monkeypatch):
     T, gamma, p = 10, 0.9, 0.9
-    td, w, make, _ = _action_reward_setup(monkeypatch, T=T)
+    td, w, make, _ = action_reward_setup(monkeypatch, T=T)
     n, R = 60, 8
     cfg = GroundTruthConfig(n_windows=n, n_rollouts=R, seed=4, warmup_s=0.05, tail_s=0.0, max_relative_se=1.0)
     always = lambda t: torch.tensor([[0.0, 1.0]]).expand(t.batch_size[0], 2)  # noqa: E731
