@@ -73,7 +73,45 @@ class ConstantPolicy:
         pass
 
 
-class OraclePolicy:
+class _LaughInWindow:
+    """Laughs, with a natural (behaviour-distributed) duration, at the first frame of each
+    window that :meth:`_window` names; never otherwise. Subclasses say which windows.
+
+    The duration's quantile is the frame-keyed uniform of the oracle's stream, so two such
+    policies that laugh at the same frame laugh for the same time (common random numbers).
+    """
+
+    def __init__(self, cfg: SimConfig, laugh_action: int = 1, seed: int = 0) -> None:
+        self.durations = LaughDurations(cfg.laugh)
+        self.hop = cfg.hop_s
+        self.pre = int(round(cfg.engagement.cue_pre_s / cfg.hop_s))
+        self.post = int(round(cfg.engagement.cue_post_s / cfg.hop_s))
+        self.laugh_action = int(laugh_action)
+        self.seed = int(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        self._end = -1
+        self._key: int | None = None
+
+    def _window(self, partner: Any, agent: int) -> tuple[int, int, int] | None:
+        """``(first, last, key)`` frames of the current window (``key`` identifies it), or None."""
+        raise NotImplementedError
+
+    def __call__(self, partner: Any, agent: int) -> int:
+        t = partner.frame
+        if t < self._end:
+            return self.laugh_action
+        window = self._window(partner, agent)
+        if window is not None and window[0] <= t <= window[1] and self._key != window[2]:
+            u = FrameStream(self.seed, partner.dialog_index, agent, Stream.ORACLE, 4).block(t, 1)[0, 0]
+            self._end = t + max(1, int(round(self.durations.seconds(float(u)) / self.hop)))
+            self._key = window[2]
+            return self.laugh_action
+        return 0
+
+
+class OraclePolicy(_LaughInWindow):
     """Laughs at each laughable cue of the partner, with a natural (behaviour-distributed) duration.
 
     It reads the latent cue window (``partner.cue_window``), starts a laugh at the first frame
@@ -86,31 +124,12 @@ class OraclePolicy:
         seed: seed of the oracle's own duration draws (counter-based, keyed by frame).
     """
 
-    def __init__(self, cfg: SimConfig, laugh_action: int = 1, seed: int = 0) -> None:
-        self.durations = LaughDurations(cfg.laugh)
-        self.hop = cfg.hop_s
-        self.laugh_action = int(laugh_action)
-        self.seed = int(seed)
-        self.reset()
-
-    def reset(self) -> None:
-        self._end = -1
-        self._cue = None
-
-    def __call__(self, partner: Any, agent: int) -> int:
-        t = partner.frame
-        if t < self._end:
-            return self.laugh_action
+    def _window(self, partner: Any, agent: int) -> tuple[int, int, int] | None:
         first, last, used = partner.cue_window(1 - agent)
-        if not used and first <= t <= last and self._cue != first:
-            u = FrameStream(self.seed, partner.dialog_index, agent, Stream.ORACLE, 4).block(t, 1)[0, 0]
-            self._end = t + max(1, int(round(self.durations.seconds(float(u)) / self.hop)))
-            self._cue = first
-            return self.laugh_action
-        return 0
+        return None if used else (first, last, first)
 
 
-class TurnEndPolicy:
+class TurnEndPolicy(_LaughInWindow):
     """Cue-blind reference: laughs at the end of *every* partner turn, laughable or not.
 
     It laughs exactly as :class:`OraclePolicy` would if every turn were laughable: at the first
@@ -137,30 +156,9 @@ class TurnEndPolicy:
         True
     """
 
-    def __init__(self, cfg: SimConfig, laugh_action: int = 1, seed: int = 0) -> None:
-        self.durations = LaughDurations(cfg.laugh)
-        self.hop = cfg.hop_s
-        self.pre = int(round(cfg.engagement.cue_pre_s / cfg.hop_s))
-        self.post = int(round(cfg.engagement.cue_post_s / cfg.hop_s))
-        self.laugh_action = int(laugh_action)
-        self.seed = int(seed)
-        self.reset()
-
-    def reset(self) -> None:
-        self._end = -1
-        self._turn = None
-
-    def __call__(self, partner: Any, agent: int) -> int:
-        t = partner.frame
-        if t < self._end:
-            return self.laugh_action
+    def _window(self, partner: Any, agent: int) -> tuple[int, int, int] | None:
         end = partner.turn_end(1 - agent)
-        if end >= 0 and end - self.pre <= t <= end + self.post and self._turn != end:
-            u = FrameStream(self.seed, partner.dialog_index, agent, Stream.ORACLE, 4).block(t, 1)[0, 0]
-            self._end = t + max(1, int(round(self.durations.seconds(float(u)) / self.hop)))
-            self._turn = end
-            return self.laugh_action
-        return 0
+        return None if end < 0 else (end - self.pre, end + self.post, end)
 
 
 def default_reward_fn() -> RewardFn:
