@@ -28,6 +28,7 @@ value estimator or action space, ``reduction != "mean"``, a tensordict carrying 
 from __future__ import annotations
 
 import copy
+import warnings
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -67,8 +68,13 @@ class DirectDQNLoss(DQNLoss):
             for p in target.parameters():
                 p.requires_grad_(False)
             self.__dict__["_target_actor"] = target
-        # permanent swap (not a context manager): the copy now holds the very same tensors
-        self.target_value_network_params.to_module(target, preserve_module_state=False)
+        # permanent swap (not a context manager): the copy now holds the very same tensors.
+        # torchrl warns on any read of the target params before an updater is attached; this
+        # read is the alias made at construction, before the trainer can attach one.
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="No target network updater", category=UserWarning)
+            target_params = self.target_value_network_params
+        target_params.to_module(target, preserve_module_state=False)
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
         out = super().load_state_dict(state_dict, strict=strict, assign=assign)
