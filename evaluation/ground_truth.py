@@ -69,7 +69,7 @@ from evaluation.config import GroundTruthConfig
 from evaluation.ope import Windows, _discounts
 
 __all__ = [
-    "sample_windows", "window_returns", "control_variate_value", "rollout_rewards", "ground_truth_value", "estimator_errors", "OwnActionState",
+    "sample_windows", "window_returns", "rollout_reward_config", "control_variate_value", "rollout_rewards", "ground_truth_value", "estimator_errors", "OwnActionState",
     "evaluation_policy_draws",
 ]
 
@@ -186,6 +186,38 @@ def control_variate_value(
     return value, math.sqrt(max(0.0, (1.0 - f) * s2 / n + f * float(mc_var) / n))
 
 
+def rollout_reward_config(partner: Any, reward_cfg: Any) -> Any:
+    """The reward config a rollout on ``partner`` is scored with: ``reward_cfg`` with
+    ``gaze_sides="auto"`` resolved on the partner's *recorded* dialog
+    (:func:`dyad.rewards.resolve_gaze_sides`), the rule the dataset's rewards were computed with.
+
+    ``"auto"`` on the rollout's dialog so far would decide the rule from a prefix: a speaker's
+    first gaze may come after the window, or a policy's laugh may draw a look from a partner who
+    never looks in the recording, and the rollout would be scored one-sided where the recording
+    is two-sided or the other way round (measured on the built-in dialog: the oracle's truth
+    moved by -0.9 per window for that reason alone). Partners without a recording (test fakes)
+    keep ``reward_cfg``. Cached on the partner.
+    """
+    if getattr(reward_cfg, "gaze_sides", None) != "auto":
+        return reward_cfg
+    cache = getattr(partner, "_rollout_reward_cfgs", None)
+    if cache is not None and id(reward_cfg) in cache:
+        return cache[id(reward_cfg)][1]
+    recorded = getattr(partner, "dialog", None)
+    if recorded is None and hasattr(type(partner), "recording"):
+        recorded = partner.recording.to_dialog()
+    if recorded is None:
+        return reward_cfg
+    from dyad.rewards import resolve_gaze_sides
+
+    resolved = resolve_gaze_sides(recorded, reward_cfg)
+    if cache is None:
+        cache = {}
+        partner._rollout_reward_cfgs = cache
+    cache[id(reward_cfg)] = (reward_cfg, resolved)  # keeps reward_cfg alive, so its id stays unique
+    return resolved
+
+
 def rollout_rewards(
     partner: Any,
     agent: int,
@@ -251,7 +283,7 @@ def rollout_rewards(
         for _ in range(tail_frames):
             partner.step(acts)
     dialog = partner.dialog_so_far(include_open=True)
-    r = np.asarray(agent_rewards(dialog, reward_cfg, hop_s=hop_s), dtype=np.float64)[agent]
+    r = np.asarray(agent_rewards(dialog, rollout_reward_config(partner, reward_cfg), hop_s=hop_s), dtype=np.float64)[agent]
     if r.shape[0] < start + horizon + 1:
         raise RuntimeError(f"rewards cover {r.shape[0]} frames, the window needs {start + horizon + 1}")
     return r[start + 1 : start + horizon + 1], actions, (np.stack(rows) if rows else np.zeros((0, 0)))
@@ -348,7 +380,8 @@ class _WindowStart:
             row = out[-1] if len(out) else None
         for _ in range(tail_frames):
             partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
-        r = np.asarray(agent_rewards(partner.dialog_so_far(include_open=True), reward_cfg, hop_s=hop_s), dtype=np.float64)[agent]
+        r = np.asarray(agent_rewards(partner.dialog_so_far(include_open=True), rollout_reward_config(partner, reward_cfg),
+                                     hop_s=hop_s), dtype=np.float64)[agent]
         if r.shape[0] < start + horizon + 1:
             raise RuntimeError(f"rewards cover {r.shape[0]} frames, the window needs {start + horizon + 1}")
         return r[start + 1 : start + horizon + 1], actions
@@ -761,7 +794,7 @@ def _lockstep_values(starts: list[_Window], pool: _PartnerPool, extractor: Any, 
         for b, ((win, m), p) in enumerate(zip(group, partners)):
             for _ in range(rk["tail_frames"]):
                 p.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
-            r = np.asarray(agent_rewards(p.dialog_so_far(include_open=True), rk["reward_cfg"], hop_s=rk["hop_s"]),
+            r = np.asarray(agent_rewards(p.dialog_so_far(include_open=True), rollout_reward_config(p, rk["reward_cfg"]), hop_s=rk["hop_s"]),
                            dtype=np.float64)[win.agent]
             if r.shape[0] < win.start + T + 1:
                 raise RuntimeError(f"rewards cover {r.shape[0]} frames, the window needs {win.start + T + 1}")

@@ -16,6 +16,7 @@ from dyad.rewards.connection_events import (
     as_reward_config,
     connection_events,
     observed_until,
+    resolve_gaze_sides,
     summarize_connection_events,
 )
 from dyad.rewards.gaze import facing_partner, partner_direction
@@ -49,6 +50,7 @@ __all__ = [
     "mtbce",
     "mtbce_from_events",
     "observed_until",
+    "resolve_gaze_sides",
     "pace",
     "pace_components",
     "pace_from_events",

@@ -220,6 +220,28 @@ def _joint_onsets(a: Sequence[Event], b: Sequence[Event], hold_a: float = 0.0, h
     return [(float(times[k]), int(party[k]), float(delay[k])) for k in order]
 
 
+def resolve_gaze_sides(dialog: Dialog, cfg: RewardConfig) -> RewardConfig:
+    """``cfg`` with ``gaze_sides="auto"`` decided on this whole dialog: ``"two"`` when both
+    speakers have gaze intervals in it, else ``"one"`` (other values are returned unchanged).
+
+    ``"auto"`` looks at the dialog it is given. A prefix of a recording (a simulator rollout,
+    a live dialog so far) can lack a speaker's first gaze that the whole recording has, or
+    gain one the recording lacks (a partner looking back at a laugh), and would then be
+    scored by another rule than the recording's rewards. Resolving on the recording first
+    keeps one rule for both.
+
+    Examples:
+        >>> from dyad.corpus.model import Dialog, Speaker
+        >>> d = Dialog("d", "S1", (Speaker("a", "F", None, (), ()), Speaker("b", "M", None, (), ())), 10.0)
+        >>> resolve_gaze_sides(d, RewardConfig()).gaze_sides
+        'one'
+    """
+    if cfg.gaze_sides != "auto":
+        return cfg
+    (g0, _), (g1, _) = gaze_intervals(dialog, cfg)
+    return replace(cfg, gaze_sides="two" if (g0 and g1) else "one")
+
+
 def mutual_gaze(dialog: Dialog, cfg: RewardConfig, *, include_failed: bool = False) -> list[ConnectionEvent]:
     """Mutual facial gaze CEs (see the module docstring)."""
     (g0, src0), (g1, src1) = gaze_intervals(dialog, cfg)

@@ -347,11 +347,15 @@ def test_compare_with_truth_on_the_truth_windows():
 
 @pytest.mark.slow
 def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
-    """On the real simulated partner the truth follows the policy: policies whose greedy actions
-    differ get different true values. (The oracle beats the behaviour, always- and never-laugh
-    on the calibration's 360 windows of 250 steps, docs/simulator.md; on these 12 windows of one
-    dialog no ordering is reliable, so none is asserted.) The smoke run's identical
-    *evaluation-policy* values across algorithms are the 0.9-greedy policy's random laughs dominating (docs/evaluation.md)."""
+    """On the real simulated partner the truth follows the policy: on 12 windows of 250 steps of
+    the built-in dialog the greedy oracle earns more than never-laughing (which, under common
+    random numbers, replays the recording exactly here: gain 0), and always-laughing gets other
+    truths than never-laughing. Scored with the dataset's reward rule (``gaze_sides`` resolved
+    on the recording, :func:`evaluation.ground_truth.rollout_reward_config`); before that fix
+    the oracle's laugh-drawn glance switched its rollouts to two-sided gaze scoring and its
+    truth came out below the behaviour's (-0.9 per window on 100-step windows).
+    The smoke run's identical *evaluation-policy* values across algorithms are the 0.9-greedy
+    policy's random laughs dominating (docs/evaluation.md)."""
     from dyad.mdp import schema
     from dyad.mdp.builtin import BUILTIN_DIALOG_INDEX
     from dyad.mdp.simulated import builtin_partner
@@ -359,7 +363,7 @@ def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
     from evaluation.ground_truth import ground_truth_value
 
     b, td = _builtin_td()
-    w = make_windows(td.get("episode"), td.get("frame"), 100, group=td.get("dialog"))
+    w = make_windows(td.get("episode"), td.get("frame"), 250, group=td.get("dialog"))
     live: list = []
 
     def make(d):
@@ -383,23 +387,41 @@ def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
     always = lambda t: torch.tensor([[0.0, 1.0]]).expand(t.batch_size[0], 2)  # noqa: E731
     never = lambda t: torch.tensor([[1.0, 0.0]]).expand(t.batch_size[0], 2)  # noqa: E731
     # batch_rollouts=1: the oracle reads "the live partner", so rollouts must run one at a time
-    cfg = GroundTruthConfig(n_windows=12, n_rollouts=1, seed=0, replay_check_windows=1, batch_rollouts=1)
+    cfg = GroundTruthConfig(n_windows=12, n_rollouts=1, seed=0, replay_check_windows=2, batch_rollouts=1)
     gt = {}
     for name, q in (("oracle", OracleQ()), ("always", always), ("never", never)):
         with pytest.warns(RuntimeWarning, match="n_rollouts"):
             gt[name] = ground_truth_value(q, td, w, make, cfg, gamma=0.99, greedy_prob=0.9, hop_s=0.025)
-    gains = {k: v["gain"] for k, v in gt.items()}
-    print(gains)  # measured (simulator at 7e0db21, 12 windows): oracle -0.935, always -0.007, never 0.0
+        assert gt[name]["behaviour_replay_max_abs_error"] < 1e-9  # same reward rule as the dataset
+    # measured (simulator 11b01ce, 2026-12-13): gains oracle +2.83 +- 0.73, always +2.23, never 0.0
     assert gt["oracle"]["window_positions"] == gt["never"]["window_positions"]
     assert gt["oracle"]["behaviour_value"] == gt["always"]["behaviour_value"] == gt["never"]["behaviour_value"]
+    diff = np.asarray(gt["oracle"]["window_greedy"]) - np.asarray(gt["never"]["window_greedy"])
+    assert diff.mean() > 2 * diff.std(ddof=1) / math.sqrt(diff.size), diff
+    assert gt["oracle"]["gain"] > 2 * gt["oracle"]["gain_se"]
     assert not np.allclose(gt["always"]["window_greedy"], gt["never"]["window_greedy"])
-    # Since the simulator's response-model recalibration (docs/simulator.md, 2026-12-13) no
-    # ordering of these three is reliable on this dialog's 100-step windows (measured on 60
-    # windows: oracle -0.51, always -0.25, never 0.0 against the behaviour; the oracle's +10 %
-    # is a 250-step, 360-window figure), so the test asserts that the truth follows the policy:
-    # the three greedy policies get different per-window truths.
-    assert not np.allclose(gt["oracle"]["window_greedy"], gt["never"]["window_greedy"])
-    assert not np.allclose(gt["oracle"]["window_greedy"], gt["always"]["window_greedy"])
+
+
+def test_rollout_reward_config_resolves_gaze_sides_on_the_recording():
+    from dyad.corpus.model import Dialog, Event, Speaker
+    from dyad.rewards import RewardConfig
+    from evaluation.ground_truth import rollout_reward_config
+
+    look = (Event("gaze_at_partner", 50.0, 51.0, "annotation", 0.0),)
+    both = Dialog("d", "S1", (Speaker("a", "F", None, (), look), Speaker("b", "M", None, (), look)), 60.0)
+    one = Dialog("d", "S1", (Speaker("a", "F", None, (), look), Speaker("b", "M", None, (), ())), 60.0)
+
+    class Recorded:
+        def __init__(self, dialog):
+            self.dialog = dialog
+
+    auto = RewardConfig()
+    assert rollout_reward_config(Recorded(both), auto).gaze_sides == "two"  # even before anyone's first look
+    assert rollout_reward_config(Recorded(one), auto).gaze_sides == "one"  # even after a rollout's glance
+    assert rollout_reward_config(Recorded(one), RewardConfig(gaze_sides="two")).gaze_sides == "two"
+    assert rollout_reward_config(object(), auto) is auto  # no recording: unchanged
+    p = Recorded(both)
+    assert rollout_reward_config(p, auto) is rollout_reward_config(p, auto)  # cached per partner
 
 
 # --- the full-fold truth by control variate -------------------------------------------------
