@@ -315,14 +315,23 @@ def render_diagnostics(results: RunResults, *, level: int = 2) -> list[str]:
     The metrics shown are those of :data:`DIAGNOSTICS` present in the results.
     """
     cols, rows = tables.diagnostics_table(results)
-    shown = [c for c in cols if c not in ("technique", "algorithm") and any(math.isfinite(r.get(c, float("nan"))) for r in rows)]
+    shown = [c for c in cols if c not in ("technique", "algorithm", "gain_ci_kind", "unreliable")
+             and any(math.isfinite(r.get(c, float("nan"))) for r in rows)]
     if not rows or not shown:
         return []
     h = "#" * level
     labels = {c: tables.DIAGNOSTIC_LABELS.get(c, c) for c in shown}
-    lines = [f"{h} Diagnostics", "", "Mean over folds. " + tables.DIAGNOSTICS_NOTE, ""]
+
+    def cell(r: dict[str, Any], c: str) -> str:
+        # the gain is the step-wise WIS estimate's: mark it as Table 2 marks that estimate
+        return fmt(r.get(c, float("nan"))) + (f" {UNRELIABLE_MARK}" if c == "gain" and r.get("unreliable") else "")
+
+    kinds = sorted({r["gain_ci_kind"] for r in rows if r.get("gain_ci_kind")})
+    note = f" Gain CI: {', '.join(kinds)}." if kinds else ""
+    lines = [f"{h} Diagnostics", "", "Mean over folds. " + tables.DIAGNOSTICS_NOTE + note
+             + f" {UNRELIABLE_MARK}: the step-wise WIS estimate is flagged unreliable (see Table 2).", ""]
     lines.append(markdown_table(["Technique", *[labels[c] for c in shown]],
-                                [[r["technique"], *[fmt(r.get(c, float("nan"))) for c in shown]] for r in rows]))
+                                [[r["technique"], *[cell(r, c) for c in shown]] for r in rows]))
     lines.append("")
     return lines
 

@@ -404,9 +404,11 @@ DIAGNOSTICS_NOTE = ("pi_b: the nearest-neighbour behaviour model on the test fol
                     "of its action probabilities, lower is better). ESS: Kish effective sample size of the step-wise "
                     "WIS weights over the windows (a small ESS means V rests on few windows); max weight share: the largest "
                     "window's share of the final weights. Gain: the policy's V minus the behaviour policy's, on the same "
-                    "windows, with its bootstrap CI. Ground truth MC SE: the Monte-Carlo standard error of the simulator's "
-                    "value on its sampled windows (relative SE = SE / |value|); true greedy gain: the greedy policy's true "
-                    "value minus the recorded behaviour's on the same windows, with its SE.")
+                    "windows, mean over folds, with the 95 % CI of that mean (Student-t across folds; one fold: its bootstrap CI). "
+                    "Ground truth MC SE: the Monte-Carlo standard error of the simulator's "
+                    "value on its sampled windows, as the SE of the mean over folds (relative SE = per-fold SE / |value|, "
+                    "mean over folds); true greedy gain: the greedy policy's true "
+                    "value minus the recorded behaviour's on the same windows, with the SE of its mean over folds.")
 
 
 def _diag(results: RunResults, algo: str, names: tuple[str, ...]) -> float:
@@ -417,16 +419,51 @@ def _diag(results: RunResults, algo: str, names: tuple[str, ...]) -> float:
     return float("nan")
 
 
-def diagnostics_table(results: RunResults) -> tuple[Columns, Rows]:
-    """The estimates' diagnostics per row (behaviour first), mean over folds; NaN where absent."""
-    cols = ["technique", "algorithm", *DIAGNOSTICS]
+#: Diagnostics that are standard errors of a per-fold estimate: the table shows the SE of the
+#: across-fold mean (:func:`_pooled_se`), not the mean per-fold SE.
+_DIAGNOSTIC_SES: tuple[str, ...] = ("ground_truth_se", "ground_truth_gain_se")
+
+
+def _diag_values(results: RunResults, algo: str, names: tuple[str, ...]) -> list[float]:
+    for name in names:
+        vals = results.values(algo, name)
+        if vals:
+            return [v for v in vals if v is not None]
+    return []
+
+
+def diagnostics_table(results: RunResults, level: float = 0.95) -> tuple[Columns, Rows]:
+    """The estimates' diagnostics per row (behaviour first), mean over folds; NaN where absent.
+
+    The gain's CI (``gain_ci_low`` / ``gain_ci_high``, ``gain_ci_kind``) is that of the
+    across-fold mean gain, as in Table 2: the Student-t interval of the per-fold gains
+    (:func:`across_fold_ci`) with two or more folds, the fold's own bootstrap interval with
+    one. The SE columns (``ground_truth_se``, ``ground_truth_gain_se``) are the SE of the
+    across-fold mean, ``sqrt(sum se_k^2) / K`` (:func:`_pooled_se`). ``unreliable`` is
+    :func:`ope_reliability`'s flag of the step-wise WIS estimate (False for the behaviour row).
+    """
+    cols = ["technique", "algorithm", *DIAGNOSTICS, "gain_ci_kind", "unreliable"]
     rows: Rows = []
     for algo in [BEHAVIOUR, *results.algorithms()]:
         if not results.of(algo):
             continue
         row: dict[str, Any] = {"technique": display(algo), "algorithm": algo}
         for col, names in DIAGNOSTICS.items():
-            row[col] = _diag(results, algo, names)
+            row[col] = _pooled_se(_diag_values(results, algo, names)) if col in _DIAGNOSTIC_SES else _diag(results, algo, names)
+        gains = [g for g in _diag_values(results, algo, DIAGNOSTICS["gain"]) if math.isfinite(g)]
+        row["gain_ci_kind"] = ""
+        if len(gains) >= 2:
+            row["gain_ci_low"], row["gain_ci_high"] = across_fold_ci(gains, level)
+            row["gain_ci_kind"] = f"t over {len(gains)} folds"
+        elif len(gains) == 1:
+            lo = _diag_values(results, algo, DIAGNOSTICS["gain_ci_low"])
+            hi = _diag_values(results, algo, DIAGNOSTICS["gain_ci_high"])
+            row["gain_ci_low"] = float(lo[0]) if len(lo) == 1 else float("nan")
+            row["gain_ci_high"] = float(hi[0]) if len(hi) == 1 else float("nan")
+            row["gain_ci_kind"] = "bootstrap, 1 fold" if len(lo) == 1 and len(hi) == 1 else ""
+        else:
+            row["gain_ci_low"] = row["gain_ci_high"] = float("nan")
+        row["unreliable"] = bool(algo != BEHAVIOUR and ope_reliability(results, algo)["unreliable"])
         rows.append(row)
     return cols, rows
 
@@ -439,14 +476,21 @@ def _pooled_se(ses: Sequence[float]) -> float:
     return float(math.sqrt(sum(x * x for x in v)) / len(v))
 
 
+#: Magnitudes below this print as 0: they are rounding residue, not measurements.
+ZERO_DISPLAY_TOLERANCE = 1e-9
+
+
 def fmt(x: Any, digits: int = 4) -> str:
-    """Format a cell: floats to ``digits`` significant decimals, NaN as an en dash."""
+    """Format a cell: floats to ``digits`` significant decimals, NaN as an en dash, and
+    ``|x| <`` :data:`ZERO_DISPLAY_TOLERANCE` as 0."""
     if x is None:
         return "–"
     if isinstance(x, (float, np.floating)):
         if not math.isfinite(float(x)):
             return "–"
         ax = abs(float(x))
+        if ax < ZERO_DISPLAY_TOLERANCE:  # float noise of a difference of equal numbers (e.g. -1.4e-15)
+            return f"{0.0:.{digits}f}"
         if ax != 0 and (ax < 10 ** -(digits - 1) or ax >= 10**6):
             return f"{float(x):.{digits - 1}e}"
         return f"{float(x):.{digits}f}" if ax < 1 else f"{float(x):.{max(digits - 2, 2)}f}"
