@@ -120,6 +120,13 @@ class OPEConfig:
         ess_curve_fractions: steps, as fractions of the horizon, at which the per-step ESS
             curve is also filed as flat metrics ``ope.step_wis.ess.step_<t>`` (the whole
             curve is in the result's ``diagnostics["ess"]``).
+        error_flag_z: on simulated corpora, an estimate's error against the full-fold truth
+            flags it (``ope.<est>.error_exceeds_gain``) only when ``|error| - z * SE`` exceeds
+            the smaller of the claimed and the true gain over the behaviour policy, SE being
+            the truth's Monte-Carlo SE (``evaluation.diagnostics.error_exceeds_gain``); with
+            ``z * SE >= |true gain|`` and no flag the test is undetermined (NaN). 2 keeps a
+            perfect estimator from being flagged by the truth's own noise (at z = 0 it was
+            flagged in at least one of 5 folds 82-99 % of the time at default precision).
     """
 
     gamma: float = 0.99
@@ -135,6 +142,7 @@ class OPEConfig:
     ess_curve_fractions: list[float] = field(
         default_factory=lambda: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
     )
+    error_flag_z: float = 2.0
 
 
 @dataclass

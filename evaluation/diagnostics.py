@@ -82,23 +82,46 @@ def reliability(ess_fraction_final: float, min_ess_fraction: float) -> dict[str,
     return {"ess_fraction_final": frac, "min_ess_fraction": float(min_ess_fraction), "low_ess": low, "reasons": reasons}
 
 
-def error_exceeds_gain(error_full: float, estimated_gain: float) -> float:
-    """1.0 when the estimate's error against the full-fold truth is larger than the gain over the
-    behaviour policy, claimed or true; 0.0 otherwise; NaN when either input is unknown.
+def error_exceeds_gain(error_full: float, estimated_gain: float, error_se: float = 0.0, z: float = 0.0) -> float:
+    """1.0 when the estimate's error against the full-fold truth is, beyond the truth's own
+    noise, larger than the gain over the behaviour policy, claimed or true; 0.0 when not; NaN
+    when undetermined or an input is unknown.
 
     ``estimated_gain = V_hat - V_hat_behaviour``; the behaviour's estimate is its exact
     full-fold truth (the mean recorded return), so the true gain is ``estimated_gain -
     error_full``. An error larger than the claimed gain means the estimate cannot rank the
     policy against the behaviour; one larger than the true gain means the claimed gain is
-    mostly error (e.g. +25 claimed where the truth is +1).
+    mostly error (e.g. +25 claimed where the truth is +1). The error is measured to within
+    ``error_se`` (the truth's Monte-Carlo SE): flagged when ``|e| - z * se > min(|g|, |g - e|)``;
+    otherwise, when ``z * se >= |g - e|`` (the true gain is not resolved from 0 by the truth),
+    undetermined (NaN); otherwise 0.
+
+    Args:
+        error_full: all-window estimate minus the full-fold truth.
+        estimated_gain: the estimate minus the behaviour policy's value.
+        error_se: the truth's SE (0: the error is taken as exact).
+        z: how many SEs the error must clear (``OPEConfig.error_flag_z``).
 
     Examples:
         >>> error_exceeds_gain(-8.8, 0.33), error_exceeds_gain(0.5, 2.0)
         (1.0, 0.0)
         >>> error_exceeds_gain(24.4, 25.3)  # claimed +25.3, true +0.9: mostly error
         1.0
+        >>> error_exceeds_gain(0.82, 1.43, 0.96, 2.0)  # within the truth's noise: undetermined
+        nan
+        >>> error_exceeds_gain(14.73, 16.60, 1.18, 2.0)
+        1.0
     """
-    e, g = float(error_full), float(estimated_gain)
+    e, g, se, z_ = float(error_full), float(estimated_gain), float(error_se), float(z)
     if not (math.isfinite(e) and math.isfinite(g)):
         return math.nan
-    return float(abs(e) > min(abs(g), abs(g - e)))
+    if not math.isfinite(se):
+        return math.nan
+    if se < 0 or z_ < 0:
+        raise ValueError(f"error_exceeds_gain: error_se and z must be >= 0, got {se} and {z_}")
+    margin = z_ * se
+    if abs(e) - margin > min(abs(g), abs(g - e)):
+        return 1.0
+    if margin > 0 and margin >= abs(g - e):
+        return math.nan
+    return 0.0

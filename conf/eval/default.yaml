@@ -37,6 +37,7 @@ ope:                       # off-policy evaluation (paper eq. 3)
   num_threads: 1           # torch threads for the OPE kernels (null: leave torch's setting)
   min_ess_fraction: 0.001  # final-step ESS / windows below this: the estimate is flagged unreliable
   ess_curve_fractions: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # ESS curve steps filed as metrics
+  error_flag_z: 2.0        # error vs the simulator's truth flags an estimate only beyond z * the truth's SE
 bootstrap:                 # CIs resampling whole dialogs
   n_resamples: 1000
   level: 0.95

@@ -53,8 +53,10 @@ def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any]
     compare the full-fold estimate with the sampled truth (window sampling included).
     With ``gt["value_full"]`` (the control-variate truth over all windows), every full-fold
     estimate's error against it is ``ope.<estimator>.error_full`` (± ``error_full_se``,
-    :func:`full_fold_errors`), and ``ope.<estimator>.error_exceeds_gain`` is 1 when that error
-    is larger in magnitude than the gain over the behaviour policy, claimed or true
+    :func:`full_fold_errors`), and ``ope.<estimator>.error_exceeds_gain`` is 1 when that error,
+    less ``cfg.ope.error_flag_z`` times the truth's SE (filed as ``ope.error_flag_z``), is
+    larger in magnitude than the smaller of the claimed and the true gain over the behaviour
+    policy, NaN when the truth's noise leaves it undetermined
     (``evaluation.diagnostics.error_exceeds_gain``: the estimate then cannot rank the policy
     against the behaviour, or its claimed gain is mostly error); ``ope.step_wis.unreliable``
     becomes 1 when it is (or when the ESS was already too low).
@@ -83,16 +85,33 @@ def file_ground_truth(fr: FoldResult, gt: dict[str, Any], result: dict[str, Any]
 
     ope = result.get("ope") or {}
     beh = (ope.get("behaviour") or {}).get("value")
+    z = _error_flag_z(cfg)
+    fr.metrics["ope.error_flag_z"] = z
     for est, err in full_fold_errors(gt, result).items():
         for stat, v in err.items():
             fr.metrics[f"ope.{est}.{stat}"] = float(v)
         if est == "behaviour" or not isinstance(beh, (int, float)):
             continue
         claimed = float(ope[est]["value"]) - float(beh)
-        flag = error_exceeds_gain(err["error_full"], claimed)
+        flag = error_exceeds_gain(err["error_full"], claimed, err["error_full_se"], z)
         fr.metrics[f"ope.{est}.error_exceeds_gain"] = flag
         if est == "step_wis" and flag == 1.0:
             fr.metrics["ope.step_wis.unreliable"] = 1.0
+
+
+def _error_flag_z(cfg: Any) -> float:
+    # EvalConfig (or a mapping of it) -> ope.error_flag_z; the dataclass default without one
+    ope = getattr(cfg, "ope", None) if cfg is not None else None
+    if ope is None and isinstance(cfg, dict):
+        ope = cfg.get("ope")
+    z = getattr(ope, "error_flag_z", None) if ope is not None else None
+    if z is None and isinstance(ope, dict):
+        z = ope.get("error_flag_z")
+    if z is None:
+        from evaluation.config import OPEConfig
+
+        z = OPEConfig().error_flag_z
+    return float(z)
 
 
 def full_fold_errors(gt: dict[str, Any], result: dict[str, Any]) -> dict[str, dict[str, float]]:

@@ -61,8 +61,9 @@ def reliability_warnings(results: RunResults, rows: Sequence[dict[str, Any]], un
                        f"{fmt(rel['min_ess_fraction'])} in {rel['low_ess_folds']} of {rel['folds']} {unit} (mean over all "
                        f"{unit}: {fmt(rel['ess_fraction'])})")
         if rel["error_exceeds_gain_folds"]:
-            why.append(f"its error against the simulator's full-fold truth is larger than the gain over the behaviour "
-                       f"policy, estimated or true, in {rel['error_exceeds_gain_folds']} of {rel['truth_folds']} ground-truth "
+            why.append(f"its error against the simulator's full-fold truth, less `eval.ope.error_flag_z` times the truth's "
+                       f"SE, is larger than the smaller of the estimated and the true gain over the behaviour "
+                       f"policy in {rel['error_exceeds_gain_folds']} of {rel['truth_folds']} ground-truth "
                        f"{unit} (means over them: error {fmt(rel['error_full'])}, estimated gain {fmt(rel['gain'])}, true gain "
                        f"{fmt(rel['true_gain'])}): it cannot rank this policy against the behaviour")
         out.append(f"- {UNRELIABLE_MARK} **{r['technique']}: unreliable estimate**: " + "; ".join(why) + ".")
@@ -278,8 +279,8 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
                   "sampled windows only (the folds that have a truth, `ground_truth_folds`): the estimate recomputed there, "
                   "its bias against the truth (mean of the per-fold biases) and its RMSE (the per-fold paired "
                   "bootstrap RMSEs, root mean square over folds); CI: Student-t across folds. "
-                  f"{UNRELIABLE_MARK}: the error against the full-fold truth exceeds the estimated gain over the behaviour policy "
-                  "in some fold. Per-decision and ordinary IS are unnormalised: over long windows their weights "
+                  f"{UNRELIABLE_MARK}: in some fold, the error against the full-fold truth, less `eval.ope.error_flag_z` times "
+                  "the truth's SE, exceeds the smaller of the estimated and the true gain over the behaviour policy. Per-decision and ordinary IS are unnormalised: over long windows their weights "
                   "explode, which is why the paper uses step-wise WIS.", "", markdown_table(
             ["Technique", "estimator", "V, all windows", "95 % CI", "truth folds", "error, all windows ± SE",
              "V on the truth's windows", "bias vs truth", "RMSE vs truth"],

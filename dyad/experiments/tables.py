@@ -112,6 +112,12 @@ def _default_min_ess_fraction() -> float:
     return float(OPEConfig().min_ess_fraction)
 
 
+def _default_error_flag_z() -> float:
+    from evaluation.config import OPEConfig
+
+    return float(OPEConfig().error_flag_z)
+
+
 def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIMATOR) -> dict[str, Any]:
     """Which folds flag an algorithm's OPE estimate as unreliable, and why.
 
@@ -119,18 +125,20 @@ def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIM
     ``ope.min_ess_fraction``; step-wise WIS only) and ``error_exceeds_gain``
     (``evaluation.diagnostics.error_exceeds_gain`` of the fold's ``error_full`` and gain, else
     the stored ``ope.<est>.error_exceeds_gain``:
-    |``error_full``| larger than the estimated or the true gain over the behaviour policy;
-    folds with a full-fold ground truth only).
+    |``error_full``| less ``ope.error_flag_z`` times ``error_full_se`` larger than the smaller
+    of the estimated and the true gain over the behaviour policy; folds with a full-fold
+    ground truth only; a fold where the truth's SE leaves it undetermined counts in
+    ``undetermined_folds``, neither in ``truth_folds`` nor as flagged).
 
     Returns:
-        ``{"folds", "low_ess_folds", "error_exceeds_gain_folds", "truth_folds",
+        ``{"folds", "low_ess_folds", "error_exceeds_gain_folds", "truth_folds", "undetermined_folds",
         "unreliable", "ess_fraction", "low_ess_fractions", "min_ess_fraction", "error_full",
         "gain"}``: counts of folds, ``unreliable`` = any flag raised, the mean ESS fraction
         over all folds and the flagged folds' own fractions, and the means over the
         ground-truth folds of the error and the estimated gain (for the report's warning).
     """
     folds = results.of(algo)
-    low = exceeds = with_truth = 0
+    low = exceeds = with_truth = undetermined = 0
     frac, thr, err, gain, flagged = [], [], [], [], []
     for f in folds:
         m = f.metrics
@@ -154,13 +162,17 @@ def ope_reliability(results: RunResults, algo: str, estimator: str = PAPER_ESTIM
         if math.isfinite(e) and math.isfinite(g):
             from evaluation.diagnostics import error_exceeds_gain
 
-            x = error_exceeds_gain(e, g)
+            # results filed without the truth's SE: the error is taken as exact (se 0)
+            se = m.get(ope_metric(estimator, "error_full_se"), 0.0)
+            x = error_exceeds_gain(e, g, se, m.get("ope.error_flag_z", _default_error_flag_z()))
+            undetermined += int(not math.isfinite(x))
         if x is not None and math.isfinite(x):
             with_truth += 1
             exceeds += int(x == 1.0)
             err.append(e)
             gain.append(g)
     return {"folds": len(folds), "low_ess_folds": low, "error_exceeds_gain_folds": exceeds, "truth_folds": with_truth,
+            "undetermined_folds": undetermined,
             "unreliable": bool(low or exceeds), "ess_fraction": mean_std(frac)[0], "low_ess_fractions": flagged,
             "true_gain": mean_std([g_ - e_ for g_, e_ in zip(gain, err)])[0],
             "min_ess_fraction": mean_std(thr)[0],
