@@ -11,8 +11,8 @@ gives paired intervals for differences (:func:`paired_difference_ci`).
 A fold with fewer than ``min_dialogs`` dialogs cannot support a dialog bootstrap (2 dialogs
 give 3 distinct replicates). :func:`resampling_plan` then switches, per
 ``BootstrapConfig.few_dialogs``, to a block bootstrap of the windows within each dialog
-(blocks of ``block_frames`` window starts per agent sequence, resampled with replacement
-inside their dialog: :func:`stratified_block_counts`), or to no interval at all (NaN, with the
+(blocks of ``block_frames`` window starts of a dialog, both agents' windows of the span
+together, resampled with replacement inside their dialog: :func:`stratified_block_counts`), or to no interval at all (NaN, with the
 reason). The block units simply replace the dialogs as the ``group`` of the windows, so every
 estimator and replicate is computed the same way.
 """
@@ -82,12 +82,20 @@ def stratified_block_counts(block_dialog: Tensor, n_resamples: int, seed: int) -
 
 
 def block_units(windows: Windows, episode: Tensor, frame: Tensor, block_frames: int) -> tuple[Windows, Tensor]:
-    """The windows regrouped into blocks: window starts ``[b L, (b+1) L)`` of one episode.
+    """The windows regrouped into blocks: window starts ``[b L, (b+1) L)`` of one dialog,
+    every agent's together.
+
+    The two agents of a dialog are scored on the same conversation: their rewards at the
+    same frame correlate strongly (0.68-0.88 on the simulated corpus), so a block holds the
+    windows of *both* agents over its span and they are redrawn together; redrawing each
+    agent's blocks independently would treat correlated halves as independent and give
+    intervals too narrow.
 
     Args:
         windows: OPE windows grouped by dialog (``group`` = dense dialog index).
-        episode: ``[N]`` episode of every row (the rows ``windows.order`` sorts).
-        frame: ``[N]`` frame of every row.
+        episode: ``[N]`` episode of every row (the rows ``windows.order`` sorts); kept for
+            the call's shape, the blocks span every episode of the dialog.
+        frame: ``[N]`` frame of every row (the dialog's shared clock).
         block_frames: L, in frames of window start.
 
     Returns:
@@ -98,7 +106,7 @@ def block_units(windows: Windows, episode: Tensor, frame: Tensor, block_frames: 
     if block_frames < 1:
         raise ValueError(f"bootstrap.block_frames must be >= 1, got {block_frames}")
     rows = windows.order[windows.starts]
-    key = torch.stack([windows.group.long(), episode.reshape(-1)[rows].long(),
+    key = torch.stack([windows.group.long(),
                        torch.div(frame.reshape(-1)[rows].long(), block_frames, rounding_mode="floor")], 1)
     uniq, inverse = torch.unique(key, dim=0, return_inverse=True)
     regrouped = replace(windows, group=inverse, group_ids=torch.arange(uniq.shape[0]))

@@ -158,7 +158,8 @@ class BootstrapConfig:
             test fold can hold as few as 2): ``few_dialogs`` says what to do instead.
         few_dialogs: what a fold with fewer than ``min_dialogs`` dialogs gets:
             "block" = a block bootstrap of the windows within each dialog (blocks of
-            ``block_frames`` frames of window starts per agent sequence, resampled with
+            ``block_frames`` frames of window starts of the dialog, both agents' windows
+            of the span in one block, since their rewards correlate; resampled with
             replacement within their dialog, so the dialogs themselves stay fixed: the
             interval covers the within-dialog sampling noise, conditional on the test
             dialogs); "nan" = no interval (NaN, with the reason in the result);

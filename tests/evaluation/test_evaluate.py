@@ -252,8 +252,8 @@ def test_fold_with_few_dialogs_gets_a_block_bootstrap_or_nan():
     blocked = dataclasses.replace(cfg, bootstrap=dataclasses.replace(cfg.bootstrap, block_frames=40, min_blocks=10))
     with pytest.warns(RuntimeWarning, match="block bootstrap"):
         ctx = prepare_fold(train, test, 2, blocked)
-    # 2 dialogs x 2 agents x ceil(381 window starts / 40) = 4 x 10 blocks
-    assert ctx.resampling["unit"] == "block" and ctx.resampling["n_units"] == 40 and ctx.windows.n_groups == 40
+    # 2 dialogs x ceil(381 window starts / 40) = 2 x 10 blocks (each holds both agents' windows)
+    assert ctx.resampling["unit"] == "block" and ctx.resampling["n_units"] == 20 and ctx.windows.n_groups == 20
     res = evaluate_policy(feature0_q, ctx, blocked, action_names=NAMES, hop_s=0.025)[0]
     assert res["windows"]["n_dialogs"] == 2 and res["resampling"]["unit"] == "block"
     e = res["ope"]["step_wis"]
