@@ -99,6 +99,7 @@ engagement:
   noise_std: 0.03
   cue_pre_s: 0.25
   cue_post_s: 1.5
+  min_timed_laugh_s: 0.1
   good_laugh_gain: 0.5
   mistimed_laugh_loss: 0.35
   mistimed_after_turn_s: 1.0

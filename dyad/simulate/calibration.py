@@ -6,7 +6,8 @@ its partner follows the behaviour policy, and sum the discounted rewards of the 
 the platform's reward definition (``dyad.rewards.agent_rewards``: the partner's pace).
 
 Reference policies: :class:`OraclePolicy` (laughs at each of the partner's laughable cues, with
-natural durations), :class:`TurnEndPolicy` (cue-blind: laughs the same way at the end of every
+natural durations; ``duration_frames=1``: for one frame only, the ``one_frame`` reference),
+:class:`TurnEndPolicy` (cue-blind: laughs the same way at the end of every
 partner turn, laughable or not), :class:`ConstantPolicy` (always / never laugh) and
 :data:`BEHAVIOUR` (the recorded behaviour policy; its rollout reproduces the recording).
 Besides the return, each rollout reports the partner's mean latent engagement over the
@@ -81,8 +82,12 @@ class _LaughInWindow:
     policies that laugh at the same frame laugh for the same time (common random numbers).
     """
 
-    def __init__(self, cfg: SimConfig, laugh_action: int = 1, seed: int = 0) -> None:
+    def __init__(self, cfg: SimConfig, laugh_action: int = 1, seed: int = 0, duration_frames: int | None = None) -> None:
         self.durations = LaughDurations(cfg.laugh)
+        if duration_frames is not None and duration_frames < 1:
+            raise ValueError(f"duration_frames must be >= 1 (or None: natural durations), got {duration_frames}")
+        #: a fixed laugh length in frames instead of the natural durations (None: natural)
+        self.duration_frames = duration_frames
         self.hop = cfg.hop_s
         self.pre = int(round(cfg.engagement.cue_pre_s / cfg.hop_s))
         self.post = int(round(cfg.engagement.cue_post_s / cfg.hop_s))
@@ -105,7 +110,8 @@ class _LaughInWindow:
         window = self._window(partner, agent)
         if window is not None and window[0] <= t <= window[1] and self._key != window[2]:
             u = FrameStream(self.seed, partner.dialog_index, agent, Stream.ORACLE, 4).block(t, 1)[0, 0]
-            self._end = t + max(1, int(round(self.durations.seconds(float(u)) / self.hop)))
+            n = self.duration_frames or max(1, int(round(self.durations.seconds(float(u)) / self.hop)))
+            self._end = t + n
             self._key = window[2]
             return self.laugh_action
         return 0
@@ -122,6 +128,9 @@ class OraclePolicy(_LaughInWindow):
         cfg: simulator config (laugh durations).
         laugh_action: the action index of ``"laugh"``.
         seed: seed of the oracle's own duration draws (counter-based, keyed by frame).
+        duration_frames: a fixed laugh length instead of the natural durations
+            (``duration_frames=1``: the one-frame-at-cue reference, which exploits a timed
+            credit given at the laugh's onset; ``engagement.min_timed_laugh_s`` denies it).
     """
 
     def _window(self, partner: Any, agent: int) -> tuple[int, int, int] | None:
@@ -359,6 +368,7 @@ def corpus_figures(
 REFERENCE_POLICIES: dict[str, Callable[[SimConfig, int], Policy]] = {
     "oracle": lambda cfg, seed: OraclePolicy(cfg, seed=seed),
     "turn_end": lambda cfg, seed: TurnEndPolicy(cfg, seed=seed),
+    "one_frame": lambda cfg, seed: OraclePolicy(cfg, seed=seed, duration_frames=1),
     "always": lambda cfg, seed: ConstantPolicy(1),
     "never": lambda cfg, seed: ConstantPolicy(0),
 }
@@ -378,8 +388,8 @@ def policy_margins(
     """Ground-truth returns and latent engagement of the reference policies against the behaviour policy.
 
     On every ``every``-th window of every dialog, with each speaker as the agent, the
-    reference policies (:data:`REFERENCE_POLICIES`: oracle, turn-end, always-laugh,
-    never-laugh) are rolled out (:func:`rollout`, latent-only) with common random numbers:
+    reference policies (:data:`REFERENCE_POLICIES`: oracle, turn-end, one-frame-at-cue,
+    always-laugh, never-laugh) are rolled out (:func:`rollout`, latent-only) with common random numbers:
     all differences are the policies'. The behaviour policy's figures are the recording's
     (logged return, recorded engagement).
 
@@ -487,7 +497,8 @@ def main(argv: Sequence[str] | None = None) -> None:
             m = policy_margins(recs, every=args.every)
             cells["behaviour: return / partner engagement (compared windows)"] = (
                 f"{m['behaviour']:.1f} / {m['behaviour_engagement']:.3f}")
-            for k, label in (("oracle", "oracle"), ("turn_end", "turn-end (cue-blind)"), ("always", "always laugh"),
+            for k, label in (("oracle", "oracle"), ("turn_end", "turn-end (cue-blind)"),
+                             ("one_frame", "one frame at each cue"), ("always", "always laugh"),
                              ("never", "never laugh")):
                 cells[f"{label}: margin on return / on partner engagement"] = (
                     f"{m[k + '_margin']:+.1%} / {m[k + '_engagement_margin']:+.1%}")

@@ -275,6 +275,15 @@ class EngagementConfig:
         noise_std: diffusion of ``e`` per square root of a second.
         cue_pre_s: a partner laugh is *timed* when it starts at most this long before ...
         cue_post_s: ... or at most this long after the end of a laughable turn.
+        min_timed_laugh_s: a laugh that starts inside an unused cue window earns the timed
+            credit (``good_laugh_gain``, the shared-laugh and returned-gaze replies, the
+            window marked used) only once it has lasted this long, and only if the window is
+            still open then (its first ``min_timed_laugh_s`` all lie inside the window); a
+            shorter laugh, or one started less than this before the window closes, is
+            neutral and leaves the window unused. Default: ``laugh.duration_min_s``, the
+            shortest natural laugh (every natural laugh started early enough is credited; a
+            one-frame flick is not). Rounded to whole frames, at least one (0: credit at the
+            onset).
         good_laugh_gain: a timed laugh (the first per cue) moves ``e`` this fraction of the
             way to 1.
         mistimed_laugh_loss: a partner laugh outside every cue window that starts while one
@@ -327,6 +336,7 @@ class EngagementConfig:
     noise_std: float = 0.03
     cue_pre_s: float = 0.25
     cue_post_s: float = 1.5
+    min_timed_laugh_s: float = 0.1
     good_laugh_gain: float = 0.5
     mistimed_laugh_loss: float = 0.35
     mistimed_after_turn_s: float = 1.0
@@ -485,6 +495,9 @@ def validate(cfg: SimConfig) -> SimConfig:
     e = cfg.engagement
     if not (0 <= e.baseline_min <= e.baseline_max <= 1) or not (0 < e.reference <= 1):
         raise ValueError("simulate.engagement: need 0 <= baseline_min <= baseline_max <= 1 and 0 < reference <= 1")
+    if not (0 <= e.min_timed_laugh_s <= e.cue_pre_s + e.cue_post_s):
+        raise ValueError(
+            f"simulate.engagement.min_timed_laugh_s must be in [0, cue_pre_s + cue_post_s], got {e.min_timed_laugh_s}")
     if cfg.turns.quick_gap_min_s < -cfg.turns.plan_lead_s:
         raise ValueError("simulate.turns.quick_gap_min_s must be >= -plan_lead_s (onsets are planned plan_lead_s ahead)")
     return cfg

@@ -308,6 +308,8 @@ class DyadModel:
         e = cfg.engagement
         self._cue_pre, self._cue_post = f(e.cue_pre_s), f(e.cue_post_s)
         self._long = f(e.long_laugh_s)
+        #: a laugh is credited as timed at its ``_min_timed``-th frame (1: at its onset)
+        self._min_timed = max(1, f(e.min_timed_laugh_s))
         self._put_off = max(1, f(e.put_off_s))
         self._stall = f(e.stall_extra_s)
         self._react = f(e.mistimed_after_turn_s)
@@ -563,6 +565,8 @@ class DyadModel:
             elif not active and a_start >= 0:
                 setattr(s, a_name, -1)
                 out.ended.append((i, Event(BACKCHANNEL_TYPES[k], frame_time(a_start, hop), frame_time(t, hop), "simulator", 0.0)))
+            if k == LAUGH and s.a_start0 >= 0 and t - s.a_start0 == self._min_timed - 1:
+                self._credit_timed(t, s, p, uu[1 - i])
         # an overlong laugh wears the partner's engagement down and puts it off while it lasts
         if s.a_start0 >= 0 and t - s.a_start0 >= self._long:
             p.e = max(0.0, p.e - self.cfg.engagement.long_laugh_loss_per_s * hop)
@@ -585,21 +589,9 @@ class DyadModel:
                 # no reaction to the partner and draws no look
                 s.pending_gaze = t
                 s.pending_glance = 1
-            # the older open cue is credited first: it has happened, the newer one may not have yet
-            timed = False
-            if in_prev and not p.prev_cue_used:
-                p.prev_cue_used = timed = 1
-            elif in_cur and not p.cue_used:
-                p.cue_used = timed = 1
-            if timed:
-                p.e = p.e + e.good_laugh_gain * (1.0 - p.e)
-                rate = self._rate(p)
-                # shared laughter and a returned gaze: the partner's immediate reply to a timed laugh
-                if up[U["shared_laugh"]] < min(1.0, e.p_shared_laugh * rate) and p.b_end0 < t and p.pending_laugh < 0:
-                    p.pending_laugh = t + 1 + int(up[U["shared_delay"]] * self._shared_delay)
-                if up[U["return_gaze"]] < min(1.0, e.p_return_gaze * rate) and p.g_start < 0 and p.pending_gaze < 0:
-                    p.pending_gaze = t + 1 + int(up[U["return_delay"]] * self._return_delay)
-            elif not (in_prev or in_cur):
+            # a laugh that starts inside a cue window is neutral at its onset: it earns the
+            # timed credit only once it has lasted min_timed_laugh_s (``_credit_timed``)
+            if not (in_prev or in_cur):
                 # a laugh outside every cue window: it joins the partner's laugh (laughing
                 # along, e.g. the reply to one's own timed laugh: shared laughter), or, if it
                 # comes while the partner speaks or just after its turn, it reads as a reaction
@@ -609,6 +601,33 @@ class DyadModel:
                 self._untimed_laughs.append((i, reacting))
         elif k in (NOD, SMILE) and p.in_turn:
             p.e = p.e + e.backchannel_gain * (1.0 - p.e)
+
+    def _credit_timed(self, t: int, s: SpeakerState, p: SpeakerState, up: list[float]) -> None:
+        """The timed-laugh credit of a laugh of ``s`` that has lasted ``min_timed_laugh_s`` at frame ``t``.
+
+        The laugh earns it when its first ``min_timed_laugh_s`` all lie inside one of the
+        partner's unused cue windows: it started inside the window and the window is still
+        open at ``t`` (a laugh started in a window's last frames, or a shorter one, earns
+        nothing and leaves the window unused; if it closes unused, the cue was missed). The
+        window's state and the laugh's onset (``a_start0``) are in the state vector, so this
+        needs no state of its own. ``up`` is the partner's row of uniforms for frame ``t``.
+        """
+        e = self.cfg.engagement
+        t0 = s.a_start0
+        # the older open cue is credited first: it has happened, the newer one may not have yet
+        if not p.prev_cue_used and p.prev_cue_frame - self._cue_pre <= t0 and t <= p.prev_cue_frame + self._cue_post:
+            p.prev_cue_used = 1
+        elif not p.cue_used and p.cue_frame - self._cue_pre <= t0 and t <= p.cue_frame + self._cue_post:
+            p.cue_used = 1
+        else:
+            return
+        p.e = p.e + e.good_laugh_gain * (1.0 - p.e)
+        rate = self._rate(p)
+        # shared laughter and a returned gaze: the partner's immediate reply to a timed laugh
+        if up[U["shared_laugh"]] < min(1.0, e.p_shared_laugh * rate) and p.b_end0 < t and p.pending_laugh < 0:
+            p.pending_laugh = t + 1 + int(up[U["shared_delay"]] * self._shared_delay)
+        if up[U["return_gaze"]] < min(1.0, e.p_return_gaze * rate) and p.g_start < 0 and p.pending_gaze < 0:
+            p.pending_gaze = t + 1 + int(up[U["return_delay"]] * self._return_delay)
 
     # ------------------------------------------------------------------- gaze
     def _gaze(self, i: int, t: int, u: list[float], own_turn_ended: bool, out: FrameOutput) -> None:

@@ -92,12 +92,15 @@ def _clean_cue(cfg: SimConfig, n_dialogs: int = 20):
 
 # ------------------------------------------------------------------ timed laugh
 def test_timed_laugh_closes_good_laugh_gain_of_the_gap_and_is_answered() -> None:
-    """A laugh at the start of the partner's cue window moves the partner's engagement
-    ``good_laugh_gain`` of the way to 1 (at most half of the gap by default); with the reply
+    """A laugh at the start of the partner's cue window, once it has lasted
+    ``min_timed_laugh_s``, moves the partner's engagement ``good_laugh_gain`` of the way to 1
+    (at most half of the gap by default); before that it is neutral. With the reply
     probabilities at 1 the partner laughs along and looks back within the laugher's glance,
     a mutual-gaze moment."""
     e = CFG.engagement
     assert e.good_laugh_gain <= 0.5
+    m = frames(e.min_timed_laugh_s)
+    assert m == frames(CFG.laugh.duration_min_s) >= 2  # the default: the shortest natural laugh
     cfg = _with(CFG, p_shared_laugh=100.0, p_return_gaze=100.0)  # replies always (capped at 1)
     for rec, pi, c in _clean_cue(cfg):
         agent = 1 - pi
@@ -106,20 +109,60 @@ def test_timed_laugh_closes_good_laugh_gain_of_the_gap_and_is_answered() -> None
         if _busy(gz, t0 - 2, t0 + 40) or _busy(_events(rec, pi, GAZE), t0 - 2, t0 + 40):
             continue  # nobody looks already: the mutual gaze is the laugh's
         p = _partner(cfg, rec)
-        p.restore(t0)
-        x = p.engagement()[pi]  # before the frame
-        quiet, _ = _drive(p, t0, agent, [0], 3)
+        quiet, _ = _drive(p, t0, agent, [0], m + 2)
         laugh, steps = _drive(p, t0, agent, [1] * 40, 40)
+        np.testing.assert_array_equal(laugh[: m - 1], quiet[: m - 1])  # neutral until it has lasted
+        x = quiet[m - 2]  # before the frame the laugh reaches min_timed_laugh_s
         decay = 1 - HOP / e.tau_s  # the jump, then the frame's mean reversion (same noise)
-        assert laugh[0] - quiet[0] == pytest.approx(e.good_laugh_gain * (1 - x) * decay, rel=1e-9)
+        assert laugh[m - 1] - quiet[m - 1] == pytest.approx(e.good_laugh_gain * (1 - x) * decay, rel=1e-9)
+        assert p.cue_window(pi)[2] or p.cue_windows(pi)[-1][2]  # the window is used
         started = [(k, i, ev.type) for k, s in enumerate(steps) for i, ev in s.started]
         glance = next(k for k, i, ty in started if i == agent and ty == "gaze_at_partner")
         back = next(k for k, i, ty in started if i == pi and ty == "gaze_at_partner")
         reply = next(k for k, i, ty in started if i == pi and ty == "laugh")
-        assert glance == 0 and 0 < back < frames(cfg.gaze.laugh_glance_s)  # looked back inside the glance
-        assert 0 < reply <= 1 + frames(e.shared_laugh_delay_max_s)
+        assert glance == 0 and m - 1 < back < frames(cfg.gaze.laugh_glance_s)  # looked back inside the glance
+        assert m - 1 < reply <= m + frames(e.shared_laugh_delay_max_s)  # replies to the credited laugh
         return
     raise AssertionError("no clean laughable cue with nobody looking found")
+
+
+def test_laugh_shorter_than_min_timed_laugh_s_at_a_cue_is_neutral_and_leaves_the_window_open() -> None:
+    """A one-frame laugh (and one frame short of ``min_timed_laugh_s``) at the start of the
+    partner's cue window: no gain, no reply, the window stays unused, and when it closes the
+    cue is missed (the partner's engagement is the no-laugh run's, frame for frame). A laugh of
+    exactly ``min_timed_laugh_s`` gets the gain; a laugh started less than that before the
+    window closes does not. With ``min_timed_laugh_s=0`` the one-frame laugh is credited at
+    its onset (the earlier model)."""
+    e = CFG.engagement
+    m = frames(e.min_timed_laugh_s)
+    pre, post = frames(e.cue_pre_s), frames(e.cue_post_s)
+    n = pre + post + 10  # past the window's close (the missed-cue loss)
+    rec, pi, c = next(_clean_cue(CFG))
+    agent = 1 - pi
+    t0 = c - pre
+    p = _partner(CFG, rec)
+    quiet, _ = _drive(p, t0, agent, [0], n)
+    for length in (1, m - 1):
+        short, steps = _drive(p, t0, agent, [1] * length, n)
+        np.testing.assert_array_equal(short, quiet)  # neutral all along, the miss included
+        assert not any(i == pi and ev.type == "laugh" for s in steps for i, ev in s.started)  # no reply
+        assert short[pre + post + 1] < quiet[pre + post - 1]  # the cue was missed: the loss
+        p.restore(t0)
+        _drive(p, t0, agent, [1] * length, pre + post)
+        assert p.cue_window(pi) == (c - pre, c + post, False)  # still open, unused
+    exact, _ = _drive(p, t0, agent, [1] * m, m)
+    assert exact[m - 1] > quiet[m - 1] and np.array_equal(exact[: m - 1], quiet[: m - 1])
+    assert (c - pre, c + post, True) in p.cue_windows(pi)  # the window is used
+    # the window's last frame is the latest a laugh can reach min_timed_laugh_s in
+    last_in, _ = _drive(p, t0, agent, [0] * (pre + post + 1 - m) + [1] * 40, n)
+    k = pre + post  # index of the frame c + post
+    assert np.array_equal(last_in[:k], quiet[:k]) and last_in[k] > quiet[k]
+    late, _ = _drive(p, t0, agent, [0] * (pre + post + 2 - m) + [1] * 40, n)
+    np.testing.assert_array_equal(late, quiet)  # started too late: neutral, and the cue was missed
+    p0 = _partner(_with(CFG, min_timed_laugh_s=0.0), rec)
+    q0, _ = _drive(p0, t0, agent, [0], 3)
+    one0, _ = _drive(p0, t0, agent, [1], 3)
+    assert one0[0] > q0[0]  # credited at the onset
 
 
 def test_laugh_glance_lasts_laugh_glance_s_whatever_the_laugh_length() -> None:
