@@ -316,8 +316,10 @@ class DyadModel:
         self._glance = max(1, f(cfg.gaze.laugh_glance_s))
         self._shared_delay = e.shared_laugh_delay_max_s / hop
         #: a laugh starting at most this many frames after the partner's laugh onset laughs
-        #: along (the latest frame a shared-laugh reply can start: ``t + 1 + int(u * delay)``)
-        self._along = 1 + int(math.ceil(self._shared_delay))
+        #: along (the latest frame a shared-laugh reply can start: the reply is drawn when the
+        #: laugh is credited, ``min_timed_laugh_s`` after its onset, to start at
+        #: ``credit + 1 + int(u * delay)``)
+        self._along = self._min_timed + int(math.ceil(self._shared_delay))
         self._return_delay = e.return_gaze_delay_max_s / hop
         self._decay = hop / e.tau_s
         self._diff = e.noise_std * math.sqrt(hop)

@@ -133,8 +133,9 @@ def test_oracle_beats_behaviour_always_and_never(seed: int) -> None:
     """On every seed's 1 h corpus: pace and behaviour value in range; the oracle (laughs at
     every cue with natural durations) earns >= 10 % more ground-truth return than the behaviour
     policy; always-laugh earns less than the behaviour policy on the return *and* leaves the
-    partner less engaged; never-laugh earns less than the oracle; the reward ranks the reference
-    policies as the partner's latent engagement does (360 windows, common random numbers)."""
+    partner less engaged; never-laugh earns less than the oracle; the reward ranks the natural reference
+    policies as the partner's latent engagement does; one frame of laugh at each cue earns
+    no timed credit (360 windows, common random numbers)."""
     recs = record_corpus(SimConfig(seed=seed))
     fig = corpus_figures(recs, reward_fn)
     assert PAPER["pace_min"] <= fig["pace_mean"] <= PAPER["pace_max"]
@@ -147,7 +148,15 @@ def test_oracle_beats_behaviour_always_and_never(seed: int) -> None:
     assert m["always"] < m["behaviour"] and m["always_engagement"] < m["behaviour_engagement"]
     assert m["always"] < m["oracle"]
     assert m["never"] < m["oracle"] and m["never_engagement"] < m["oracle_engagement"]
-    assert m["orders_agree"], (m["order_by_return"], m["order_by_engagement"])
+    # the reward ranks the natural policies as the latent engagement does (one_frame aside: below)
+    natural = ["behaviour", "oracle", "turn_end", "always", "never"]
+    assert sorted(natural, key=lambda k: -m[k]) == sorted(natural, key=lambda k: -m[f"{k}_engagement"])
+    # a one-frame laugh at each cue earns no timed credit (engagement.min_timed_laugh_s): the
+    # partner's engagement is never-laugh's exactly (every such laugh is neutral, every cue
+    # missed), and the return keeps only the connection events of its own laughs and glances
+    assert m["one_frame_engagement"] == pytest.approx(m["never_engagement"], rel=1e-12)
+    assert m["one_frame_engagement"] < m["behaviour_engagement"]
+    assert m["one_frame_margin"] < 0.2 * m["oracle_margin"]
     # the cue-blind turn-end policy gets part of the oracle's margin without reading the cue;
     # it stays below the oracle on both measures
     assert m["turn_end"] < m["oracle"] and m["turn_end_engagement"] < m["oracle_engagement"]

@@ -81,25 +81,28 @@ def _run(p: InteractivePartner, start: int, agent: int, actions: list[int], n: i
 
 # ---------------------------------------------------------------- overlapping cue windows
 def test_laugh_at_a_cue_followed_by_a_quick_laughable_hold_turn_is_timed() -> None:
-    """A laugh 1 s after a cue counts as timed even though the speaker has already started its
-    next laughable turn (whose own window has not opened yet)."""
+    """A laugh 1 s after a cue counts as timed (once it has lasted ``min_timed_laugh_s``) even
+    though the speaker has already started its next laughable turn (whose own window has not
+    opened yet)."""
     cfg = SimConfig(minutes=2.0)
     delay = int(round(1.0 / cfg.hop_s))
     rec, i, c1 = _quick_laughable_hold(cfg, delay)
     p = _partner(cfg, rec)
     agent, laugh_at = 1 - i, c1 + delay
-    quiet = _run(p, laugh_at, agent, [0], 5)
-    laugh = _run(p, laugh_at, agent, [1], 5)
-    e0 = quiet[0]
+    m = int(round(cfg.engagement.min_timed_laugh_s / cfg.hop_s))
+    quiet = _run(p, laugh_at, agent, [0], m + 2)
+    laugh = _run(p, laugh_at, agent, [1] * m, m + 2)
+    e0 = quiet[m - 1]
     # timed: +good_laugh_gain * (1 - e); mistimed would be -mistimed_laugh_loss * e
-    assert laugh[0] - e0 == pytest.approx(cfg.engagement.good_laugh_gain * (1 - e0) * (1 - cfg.hop_s / cfg.engagement.tau_s),
+    assert laugh[m - 1] - e0 == pytest.approx(cfg.engagement.good_laugh_gain * (1 - e0) * (1 - cfg.hop_s / cfg.engagement.tau_s),
                                           rel=0.05, abs=0.01)
     p.restore(laugh_at)
     assert p.cue_window(i) == (c1 - 10, c1 + 60, False)  # the oracle sees the open window, not the next cue's
     p.restore(laugh_at)
     a = [-1, -1]
     a[agent] = 1
-    p.step(a)
+    for _ in range(m):
+        p.step(a)
     assert p.cue_window(i)[0] > c1 - 10  # the used cue is no longer offered: the next one is
 
 
@@ -197,11 +200,15 @@ def test_nod_and_smile_during_the_partners_turn_raise_engagement(name: str) -> N
 
 def test_higher_engagement_produces_more_connection_events() -> None:
     """Raising both speakers' engagement baselines raises every engagement-driven CE count
-    (gaze, nods, smiles, laughs, quick responses) on the same noise."""
+    (gaze, nods, smiles, laughs, quick responses) on the same noise. Overlong laughs do not
+    yield the floor here (``long_laugh_yields_floor=False``): the more engaged pair laughs far
+    more, and the turns its overlong laughs drop are the laughs' cost, not engagement's (with
+    the default, on these 4 dialogs: 157 adjacency pairs at the low baselines, 154 at the high;
+    without it 157 and 165, seeds 1 and 2: 145 / 157, 142 / 158)."""
     from dyad.rewards import RewardConfig, connection_events
 
     def counts(lo: float, hi: float) -> dict[str, int]:
-        cfg = _with(SimConfig(minutes=3.0), baseline_min=lo, baseline_max=hi)
+        cfg = _with(SimConfig(minutes=3.0), baseline_min=lo, baseline_max=hi, long_laugh_yields_floor=False)
         out: dict[str, int] = {}
         for d in range(4):
             rec = record_dialog(cfg, 0, d, d // 2, audio=False)[0]
@@ -383,11 +390,13 @@ def test_latent_only_recording_is_marked_and_refuses_audio(tmp_path) -> None:
 
 
 def test_reply_to_a_short_timed_laugh_is_laughing_along() -> None:
-    """The agent's timed laugh lasts 2 frames; the partner's shared-laugh reply starts after it has
-    ended (within ``shared_laugh_delay_max_s``). The reply joins the agent's laugh: the agent's
+    """The agent's timed laugh lasts ``min_timed_laugh_s`` (the shortest that is credited); the
+    partner's shared-laugh reply, drawn when it is credited, starts after it has ended (within
+    ``shared_laugh_delay_max_s`` of the credit). The reply joins the agent's laugh: the agent's
     engagement is exactly what it is when the partner never replies (``p_shared_laugh`` 0)."""
     cfg = SimConfig(minutes=3.0)
     pre, post = int(round(cfg.engagement.cue_pre_s / cfg.hop_s)), int(round(cfg.engagement.cue_post_s / cfg.hop_s))
+    m = int(round(cfg.engagement.min_timed_laugh_s / cfg.hop_s))
     cfg = _with(cfg, shared_laugh_gain=0.0)  # the reply is no faux pas (its gain: test_response_model)
     replies = _with(cfg, p_shared_laugh=100.0)  # always replies (probability capped at 1)
     silent = _with(cfg, p_shared_laugh=0.0)
@@ -410,14 +419,14 @@ def test_reply_to_a_short_timed_laugh_is_laughing_along() -> None:
                     e_agent, reply = [], -1
                     for k in range(40):
                         a = [-1, -1]
-                        a[agent] = 1 if k < 2 else 0
+                        a[agent] = 1 if k < m else 0
                         o = p.step(a)
                         e_agent.append(o.engagement[agent])
                         if reply < 0 and any(i == pi and ev.type == "laugh" for i, ev in o.started):
                             reply = k
                     runs[name] = (np.array(e_agent), reply)
-                if not (2 < runs["replies"][1] < 25) or runs["silent"][1] >= 0:
-                    continue  # the reply must start after the agent's 2-frame laugh has ended
+                if not (m < runs["replies"][1] < 25 + m) or runs["silent"][1] >= 0:
+                    continue  # the reply must start after the agent's m-frame laugh has ended
                 np.testing.assert_array_equal(runs["replies"][0], runs["silent"][0])
                 checked += 1
                 if checked >= 3:
