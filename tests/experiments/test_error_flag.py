@@ -59,3 +59,25 @@ def test_file_ground_truth_files_z_and_uses_the_truths_se():
     fr0 = FoldResult(algorithm="nfq", fold=0)
     file_ground_truth(fr0, gt, result, cfg=cfg)
     assert fr0.metrics["ope.step_wis.error_exceeds_gain"] == 1.0 and fr0.metrics["ope.error_flag_z"] == 0.0
+
+
+def test_error_beyond_the_gain_alone_makes_the_estimate_unreliable(tmp_path, fake_results):
+    """A fold with a healthy ESS (0.5) whose error against the truth exceeds the gain: the
+    error flag alone marks the estimate (reviewer G P2-5: ``bool(low or exceeds)``)."""
+    from dyad.experiments.report import write_report
+    from dyad.experiments.tables import ope_table
+
+    for algo in fake_results.algorithms():
+        for f in fake_results.of(algo):
+            f.metrics.update({"ope.step_wis.ess_fraction": 0.5, "ope.min_ess_fraction": 0.001, "ope.step_wis.low_ess": 0.0})
+    bad = next(f for f in fake_results.of("batch_dqn") if f.fold == 0)
+    bad.metrics.update({"ope.gain_over_behaviour.value": 16.60, ope_metric("step_wis", "error_full"): 14.73,
+                        ope_metric("step_wis", "error_full_se"): 1.18, "ope.error_flag_z": 2.0})
+    rel = ope_reliability(fake_results, "batch_dqn")
+    assert rel["low_ess_folds"] == 0 and rel["error_exceeds_gain_folds"] == 1 and rel["unreliable"]
+    assert next(r for r in ope_table(fake_results)[1] if r["algorithm"] == "batch_dqn")["unreliable"]
+    text = write_report(fake_results, tmp_path).read_text()
+    table2 = text[text.index("Table 2"):text.index("All estimators")]
+    assert "⚠" in next(x for x in table2.splitlines() if x.startswith("| Batch-DQN"))
+    assert "⚠" not in next(x for x in table2.splitlines() if x.startswith("| Neural Fitted"))
+    assert "Batch-DQN: unreliable estimate" in table2 and "error_flag_z" in table2
