@@ -148,6 +148,9 @@ def behaviour_metrics(policy_metrics: dict[str, float], behaviour_report: dict[s
     for key in ("build_seconds",):
         if isinstance(rep.get(key), (int, float)):
             out[f"behaviour_model.{key}"] = float(rep[key])
+    max_ece = (rep.get("config") or {}).get("max_ece")
+    if isinstance(max_ece, (int, float)):  # the threshold of the calibration warning, for the report
+        out["behaviour_model.max_ece"] = float(max_ece)
     cal = rep.get("calibration")
     if isinstance(cal, dict):
         # per action a: ECE of pi_b(a|s) on the test fold; the headline is their mean (with two

@@ -310,6 +310,42 @@ def render_tables(results: RunResults, *, level: int = 2, unit: str = "folds") -
     return lines
 
 
+def behaviour_model_warnings(results: RunResults) -> list[str]:
+    """The behaviour model's warnings of the evaluation log, as report lines: folds whose
+    test-fold log-likelihood gain over the constant rate is <= 0, and folds whose ECE of
+    pi_b(a|s) exceeds ``eval.behaviour.max_ece`` for some action a.
+
+    The behaviour row's folds are read (the behaviour model is per fold, shared by all
+    policies); without a behaviour row, the first algorithm's.
+    """
+    folds = results.of(BEHAVIOUR) or next((results.of(a) for a in results.algorithms()), [])
+    no_gain, miscal = [], []
+    for f in folds:
+        m = f.metrics
+        g = m.get("behaviour_model.loglik.loglik_gain")
+        if isinstance(g, (int, float)) and math.isfinite(g) and g <= 0:
+            no_gain.append((f.fold, g))
+        thr = m.get("behaviour_model.max_ece")
+        eces = {k.rsplit(".", 1)[1]: v for k, v in m.items() if k.startswith("behaviour_model.calibration.ece.")
+                and isinstance(v, (int, float)) and math.isfinite(v)}
+        if isinstance(thr, (int, float)) and eces:
+            a, e = max(eces.items(), key=lambda kv: kv[1])
+            if e > thr:
+                miscal.append((f.fold, a, e, thr))
+    out = []
+    if no_gain:
+        out.append(f"- {UNRELIABLE_MARK} **pi_b predicts no better than the marginal rate** in {len(no_gain)} of {len(folds)} "
+                   "folds (test-fold log-likelihood gain over the constant rate <= 0: "
+                   + ", ".join(f"fold {k}: {fmt(g)} nats/frame" for k, g in no_gain)
+                   + "): the importance weights pi_e / pi_b carry no information about the state there.")
+    if miscal:
+        out.append(f"- {UNRELIABLE_MARK} **pi_b miscalibrated** in {len(miscal)} of {len(folds)} folds (ECE above "
+                   f"`eval.behaviour.max_ece` = {fmt(miscal[0][3])}: "
+                   + ", ".join(f"fold {k}: {fmt(e)} for action {a}" for k, a, e, _ in miscal)
+                   + "): the importance weights divide by miscalibrated probabilities.")
+    return out
+
+
 def render_diagnostics(results: RunResults, *, level: int = 2) -> list[str]:
     """Per-algorithm diagnostics of the estimates (mean over folds): what makes a V trustworthy.
 
@@ -334,6 +370,9 @@ def render_diagnostics(results: RunResults, *, level: int = 2) -> list[str]:
     lines.append(markdown_table(["Technique", *[labels[c] for c in shown]],
                                 [[r["technique"], *[cell(r, c) for c in shown]] for r in rows]))
     lines.append("")
+    warn = behaviour_model_warnings(results)
+    if warn:
+        lines += [*warn, ""]
     return lines
 
 
@@ -446,4 +485,4 @@ def table_numbers(results: RunResults) -> dict[str, list[float]]:
     return out
 
 
-__all__ = ["write_report", "render_markdown", "render_tables", "render_diagnostics", "versions", "write_csv", "table_numbers", "PAPER_ESTIMATOR"]
+__all__ = ["write_report", "render_markdown", "render_tables", "render_diagnostics", "behaviour_model_warnings", "versions", "write_csv", "table_numbers", "PAPER_ESTIMATOR"]

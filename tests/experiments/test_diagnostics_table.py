@@ -67,3 +67,24 @@ def test_unreliable_gain_is_marked_in_the_diagnostics():
 def test_float_noise_prints_as_zero():
     assert fmt(-1.421e-15) == "0.0000" and fmt(0.0) == "0.0000"
     assert fmt(2e-6) == "2.000e-06"  # a real small number keeps its digits
+
+
+def test_behaviour_model_warnings_reach_the_report():
+    from dyad.experiments.evaluate import behaviour_metrics
+    from dyad.experiments.results import BEHAVIOUR
+
+    r = _results()
+    before = "\n".join(render_diagnostics(r))
+    assert "marginal rate" not in before and "miscalibrated" not in before
+    reports = [{"loglik": {"loglik_gain": -0.002}, "calibration": {"laugh": {"ece": 0.03}}, "config": {"max_ece": 0.1}},
+               {"loglik": {"loglik_gain": 0.05}, "calibration": {"laugh": {"ece": 0.25}}, "config": {"max_ece": 0.1}},
+               {"loglik": {"loglik_gain": 0.05}, "calibration": {"laugh": {"ece": 0.02}}, "config": {"max_ece": 0.1}}]
+    for k, rep in enumerate(reports):
+        f = FoldResult(algorithm=BEHAVIOUR, fold=k)
+        f.metrics.update(behaviour_metrics({}, rep))
+        r.add(f)
+    assert r.of(BEHAVIOUR)[1].metrics["behaviour_model.max_ece"] == 0.1
+    text = "\n".join(render_diagnostics(r))
+    assert "no better than the marginal rate** in 1 of 3 folds" in text and "fold 0: -0.0020" in text
+    assert "miscalibrated** in 1 of 3 folds" in text and "fold 1: 0.2500 for action laugh" in text
+    assert "max_ece` = 0.1000" in text
