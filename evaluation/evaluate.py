@@ -290,9 +290,12 @@ def compare_with_truth(gt: Mapping[str, Any], eval_td: TensorDictBase, ctx: Fold
     next to it).
 
     * ``bias = V_hat(sample) - V_true(sample)``;
-    * ``rmse = sqrt(mean_b (V_hat_b - V_true_b)^2)`` over the fold's dialog-bootstrap
-      resamples (``ctx.counts``), where both sides are recomputed on the resampled dialogs'
-      sampled windows (``V_true_b`` = mean per-window truth with the same multiplicities):
+    * ``rmse = sqrt(mean_b (V_hat_b - V_true_b)^2)`` over the fold's bootstrap resamples
+      (``ctx.counts``: of whole dialogs, or of within-dialog blocks when the fold has fewer
+      than ``bootstrap.min_dialogs`` dialogs, as in the default run; see
+      ``evaluation.bootstrap.resampling_plan``), where both sides are recomputed on the
+      resampled units' sampled windows (``V_true_b`` = mean per-window truth with the same
+      multiplicities):
       bias and the estimator's spread together, paired. Resamples without a sampled window
       are left out (``n_rmse_replicates`` counts the rest).
 
