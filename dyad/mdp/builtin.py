@@ -1,6 +1,6 @@
 """The small built-in dialog that ``DyadParallelEnv()`` replays when given no arguments.
 
-A 20 s dialog of the simulated dyad (:mod:`dyad.simulate`, seed 0, dialog 3), played once through the
+A 20 s dialog of the simulated dyad (:mod:`dyad.simulate`, seed 0, dialog 0), played once through the
 interactive partner with the behaviour policy (which reproduces the recording), turned into
 arrays by the real stages: batch features of each microphone channel, pace rewards, labels of
 the default action space. The arrays are cached under ``$DYAD_CACHE/builtin`` (default
@@ -24,8 +24,9 @@ from dyad.mdp.tuples import DialogArrays
 #: Length of the built-in dialog in seconds.
 BUILTIN_DURATION_S = 20.0
 BUILTIN_SEED = 0
-#: Which simulated dialog: index 3 of seed 0 is one where both speakers laugh within 20 s.
-BUILTIN_DIALOG_INDEX = 3
+#: Which simulated dialog: index 0 of seed 0 is one where both speakers laugh within 20 s
+#: (checked by tests/mdp/test_mdp_env.py; it was 3 before the response model was reshaped).
+BUILTIN_DIALOG_INDEX = 0
 #: Bump when the recipe below changes, so stale caches are not reused.
 BUILTIN_VERSION = 1
 

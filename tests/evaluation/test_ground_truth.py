@@ -348,9 +348,8 @@ def test_compare_with_truth_on_the_truth_windows():
 @pytest.mark.slow
 def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
     """On the real simulated partner the truth follows the policy: on 12 windows of 250 steps of
-    the built-in dialog the greedy oracle earns more than never-laughing (which, under common
-    random numbers, replays the recording exactly here: gain 0), and always-laughing gets other
-    truths than never-laughing. Scored with the dataset's reward rule (``gaze_sides`` resolved
+    the built-in dialog the greedy oracle earns more than never-laughing and more than the
+    recorded behaviour, and always-laughing gets other truths than never-laughing. Scored with the dataset's reward rule (``gaze_sides`` resolved
     on the recording, :func:`evaluation.ground_truth.rollout_reward_config`); before that fix
     the oracle's laugh-drawn glance switched its rollouts to two-sided gaze scoring and its
     truth came out below the behaviour's (-0.9 per window on 100-step windows).
@@ -393,7 +392,8 @@ def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
         with pytest.warns(RuntimeWarning, match="n_rollouts"):
             gt[name] = ground_truth_value(q, td, w, make, cfg, gamma=0.99, greedy_prob=0.9, hop_s=0.025)
         assert gt[name]["behaviour_replay_max_abs_error"] < 1e-9  # same reward rule as the dataset
-    # measured (simulator 11b01ce, 2026-12-13): gains oracle +2.83 +- 0.73, always +2.23, never 0.0
+    # measured (built-in dialog 0, simulator 4aa5814, 2026-12-13): gains oracle +2.64 +- 0.96,
+    # always -1.14, never -0.73; oracle - never +3.37 +- 0.95 (10 of 12 windows)
     assert gt["oracle"]["window_positions"] == gt["never"]["window_positions"]
     assert gt["oracle"]["behaviour_value"] == gt["always"]["behaviour_value"] == gt["never"]["behaviour_value"]
     diff = np.asarray(gt["oracle"]["window_greedy"]) - np.asarray(gt["never"]["window_greedy"])
