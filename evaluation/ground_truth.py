@@ -200,9 +200,9 @@ def rollout_reward_config(partner: Any, reward_cfg: Any) -> Any:
     """
     if getattr(reward_cfg, "gaze_sides", None) != "auto":
         return reward_cfg
-    cache = getattr(partner, "_rollout_reward_cfgs", None)
-    if cache is not None and id(reward_cfg) in cache:
-        return cache[id(reward_cfg)][1]
+    cached = getattr(partner, "_rollout_reward_cfg", None)
+    if cached is not None and cached[0] is reward_cfg:
+        return cached[1]
     recorded = getattr(partner, "dialog", None)
     if recorded is None and hasattr(type(partner), "recording"):
         recorded = partner.recording.to_dialog()
@@ -211,11 +211,20 @@ def rollout_reward_config(partner: Any, reward_cfg: Any) -> Any:
     from dyad.rewards import resolve_gaze_sides
 
     resolved = resolve_gaze_sides(recorded, reward_cfg)
-    if cache is None:
-        cache = {}
-        partner._rollout_reward_cfgs = cache
-    cache[id(reward_cfg)] = (reward_cfg, resolved)  # keeps reward_cfg alive, so its id stays unique
+    partner._rollout_reward_cfg = (reward_cfg, resolved)
     return resolved
+
+
+def _window_rewards(partner: Any, agent: int, start: int, horizon: int, reward_cfg: Any, hop_s: float) -> np.ndarray:
+    """The agent's rewards at frames ``start + 1 .. start + horizon`` of the rollout so far
+    (open events included), scored with :func:`rollout_reward_config`."""
+    from dyad.rewards import agent_rewards
+
+    dialog = partner.dialog_so_far(include_open=True)
+    r = np.asarray(agent_rewards(dialog, rollout_reward_config(partner, reward_cfg), hop_s=hop_s), dtype=np.float64)[agent]
+    if r.shape[0] < start + horizon + 1:
+        raise RuntimeError(f"rewards cover {r.shape[0]} frames, the window needs {start + horizon + 1}")
+    return r[start + 1 : start + horizon + 1]
 
 
 def rollout_rewards(
@@ -251,7 +260,6 @@ def rollout_rewards(
         reward at frame ``start + k + 1``; ``actions[k]`` the action decided on
         ``rows[k]`` = ``s_{start+k}``.
     """
-    from dyad.rewards import agent_rewards
 
     other = 1 - agent
     f0 = max(0, start - warmup_frames) if choose is not None else start
@@ -282,11 +290,8 @@ def rollout_rewards(
             row = out[-1] if len(out) else None
         for _ in range(tail_frames):
             partner.step(acts)
-    dialog = partner.dialog_so_far(include_open=True)
-    r = np.asarray(agent_rewards(dialog, rollout_reward_config(partner, reward_cfg), hop_s=hop_s), dtype=np.float64)[agent]
-    if r.shape[0] < start + horizon + 1:
-        raise RuntimeError(f"rewards cover {r.shape[0]} frames, the window needs {start + horizon + 1}")
-    return r[start + 1 : start + horizon + 1], actions, (np.stack(rows) if rows else np.zeros((0, 0)))
+    r = _window_rewards(partner, agent, start, horizon, reward_cfg, hop_s)
+    return r, actions, (np.stack(rows) if rows else np.zeros((0, 0)))
 
 
 class OwnActionState:
@@ -361,8 +366,6 @@ class _WindowStart:
     def rollout(self, horizon: int, choose: Callable[[np.ndarray, int], int], *, tail_frames: int,
                 reward_cfg: Any, hop_s: float) -> tuple[np.ndarray, np.ndarray]:
         """``(rewards (T,), actions (T,))`` of one policy rollout from this window start."""
-        from dyad.rewards import agent_rewards
-
         partner, agent, start = self.partner, self.agent, self.start
         other = 1 - agent
         partner.restore(start + 1)
@@ -380,11 +383,7 @@ class _WindowStart:
             row = out[-1] if len(out) else None
         for _ in range(tail_frames):
             partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
-        r = np.asarray(agent_rewards(partner.dialog_so_far(include_open=True), rollout_reward_config(partner, reward_cfg),
-                                     hop_s=hop_s), dtype=np.float64)[agent]
-        if r.shape[0] < start + horizon + 1:
-            raise RuntimeError(f"rewards cover {r.shape[0]} frames, the window needs {start + horizon + 1}")
-        return r[start + 1 : start + horizon + 1], actions
+        return _window_rewards(partner, agent, start, horizon, reward_cfg, hop_s), actions
 
 
 def evaluation_policy_draws(uniforms: np.ndarray, greedy: int, n_actions: int, greedy_prob: float) -> int:
@@ -742,8 +741,6 @@ def _lockstep_values(starts: list[_Window], pool: _PartnerPool, extractor: Any, 
     (of any windows) advanced together: each step one push of all their partner channels
     through a :class:`dyad.features.streaming.MultiStreamExtractor`, one Q-function call on
     all their rows, then one ``step`` of each rollout's own simulated partner."""
-    from dyad.rewards import agent_rewards
-
     n, R, B = _n_slots(starts), cfg.n_rollouts, int(cfg.batch_rollouts)
     greedy, ev = np.zeros(n), np.zeros((n, R))
     # window-major: (window, -1 = greedy), (window, 0..R-1); a window's warm-up is reused by all
@@ -794,11 +791,7 @@ def _lockstep_values(starts: list[_Window], pool: _PartnerPool, extractor: Any, 
         for b, ((win, m), p) in enumerate(zip(group, partners)):
             for _ in range(rk["tail_frames"]):
                 p.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
-            r = np.asarray(agent_rewards(p.dialog_so_far(include_open=True), rollout_reward_config(p, rk["reward_cfg"]), hop_s=rk["hop_s"]),
-                           dtype=np.float64)[win.agent]
-            if r.shape[0] < win.start + T + 1:
-                raise RuntimeError(f"rewards cover {r.shape[0]} frames, the window needs {win.start + T + 1}")
-            ret = float(disc @ r[win.start + 1 : win.start + T + 1])
+            ret = float(disc @ _window_rewards(p, win.agent, win.start, T, rk["reward_cfg"], rk["hop_s"]))
             if m < 0:
                 greedy[win.j] = ret
             else:

@@ -16,6 +16,14 @@ from dyad.features.names import feature_names
 from dyad.features.pipeline import FramePipeline, MultiFramePipeline, prepare_samples
 
 
+def _require_causal(descriptors, cfg: FeatureConfig) -> None:  # noqa: ANN001 - FrameDescriptors
+    if not descriptors.causal:
+        raise ValueError(
+            f"pitch backend {cfg.pitch_backend!r} looks ahead (Viterbi smoothing) and cannot stream; "
+            "use 'yin' or 'praat'"
+        )
+
+
 class StreamingExtractor:
     """Stateful causal extractor for the interactive simulator and live listeners.
 
@@ -33,11 +41,7 @@ class StreamingExtractor:
     def __init__(self, cfg: FeatureConfig | None = None) -> None:
         self.cfg = FeatureConfig.coerce(cfg)
         self._pipe = FramePipeline(self.cfg)
-        if not self._pipe.descriptors.causal:
-            raise ValueError(
-                f"pitch backend {self.cfg.pitch_backend!r} looks ahead (Viterbi smoothing) and cannot stream; "
-                "use 'yin' or 'praat'"
-            )
+        _require_causal(self._pipe.descriptors, self.cfg)
         self.n_features = len(feature_names(self.cfg))
         self.reset()
 
@@ -113,11 +117,7 @@ class MultiStreamExtractor:
         if n_streams < 0:
             raise ValueError(f"MultiStreamExtractor: n_streams must be >= 0, got {n_streams}")
         self._pipes = MultiFramePipeline(self.cfg, n_streams)
-        if not self._pipes.descriptors.causal:
-            raise ValueError(
-                f"pitch backend {self.cfg.pitch_backend!r} looks ahead (Viterbi smoothing) and cannot stream; "
-                "use 'yin' or 'praat'"
-            )
+        _require_causal(self._pipes.descriptors, self.cfg)
         self.n_features = len(feature_names(self.cfg))
         self.reset()
 
