@@ -60,6 +60,8 @@ CONTROL_WIDTH = 32
 _NORMAL = NormalDist()
 _BC = {name: k for k, name in enumerate(BACKCHANNEL_TYPES)}
 LAUGH, NOD, SMILE, SHAKE = (_BC[n] for n in ("laugh", "nod", "smile", "shake"))
+#: What a laugh outside every cue window is, decided at its onset (``laugh_untimed``).
+_NEUTRAL, _ALONG, _MISTIMED = 0, 1, 2
 
 #: Latent state of one speaker, in serialisation order (all stored as float64).
 STATE_FIELDS: tuple[str, ...] = (
@@ -70,18 +72,20 @@ STATE_FIELDS: tuple[str, ...] = (
     "a_start0", "a_start1", "a_start2", "a_start3",
     "g_start", "g_end", "pending_gaze", "away_yaw", "yaw", "pitch", "roll", "last_f0", "last_vowel", "n_turns",
     "prev_cue_frame", "prev_cue_used", "n_laughs", "last_laugh_start", "put_off_until", "pending_glance",
+    "laugh_reacts", "laugh_untimed",
 )
 
 #: Fields per speaker of the earlier state formats, each a prefix of ``STATE_FIELDS``: the first
 #: (before the previous cue, the laugh count and the last laugh onset were kept), the second
 #: (before the last laugh onset), the third (before the put-off time and the pending laugh
-#: glance); ``load_state`` reads all of them, the missing fields take :data:`_MISSING` values.
-_OLD_FORMATS = (len(STATE_FIELDS) - 6, len(STATE_FIELDS) - 3, len(STATE_FIELDS) - 2)
+#: glance), the fourth (before a laugh's reaction was deferred to its ``min_timed_laugh_s``);
+#: ``load_state`` reads all of them, the missing fields take :data:`_MISSING` values.
+_OLD_FORMATS = (len(STATE_FIELDS) - 8, len(STATE_FIELDS) - 5, len(STATE_FIELDS) - 4, len(STATE_FIELDS) - 2)
 #: Values of fields an earlier format does not have: no previous cue, no laughs, no recent
-#: laugh, not put off, no pending glance.
+#: laugh, not put off, no pending glance, no laugh awaiting its verdict.
 _MISSING = {
     "prev_cue_frame": -(10**9), "prev_cue_used": 1, "n_laughs": 0, "last_laugh_start": -(10**9),
-    "put_off_until": -(10**9), "pending_glance": 0,
+    "put_off_until": -(10**9), "pending_glance": 0, "laugh_reacts": 0, "laugh_untimed": 0,
 }
 
 
@@ -154,6 +158,7 @@ class SpeakerState:
         self.last_laugh_start = -(10**9)
         self.put_off_until = -(10**9)
         self.pending_glance = 0
+        self.laugh_reacts = self.laugh_untimed = 0
 
     def to_list(self) -> list[float]:
         return [float(getattr(self, n)) for n in STATE_FIELDS]
@@ -455,10 +460,16 @@ class DyadModel:
             if p.a_start0 >= 0 or t - p.last_laugh_start <= self._along:
                 # laughing along (the partner laughs, or started within the reply window): no
                 # faux pas, and shared laughter engages the one who laughed first
-                p.e = p.e + cfg.engagement.shared_laugh_gain * (1.0 - p.e)
+                sp[i].laugh_untimed = _ALONG
             elif reacting:
-                p.e = p.e - cfg.engagement.mistimed_laugh_loss * p.e
-                self._put_off_now(p, t, u)
+                sp[i].laugh_untimed = _MISTIMED
+        # a laugh's reaction to the partner (the glance, laughing along, the faux pas) takes
+        # effect once it has lasted min_timed_laugh_s, like the timed credit: a shorter flick
+        # is no laugh the partner reacts to
+        for i in (0, 1):
+            s = sp[i]
+            if s.a_start0 >= 0 and t - s.a_start0 == self._min_timed - 1:
+                self._laugh_verdict(i, t, s, sp[1 - i], u)
 
         # 4. plan who speaks next, plan_lead before a turn ends
         for i in (0, 1):
@@ -585,12 +596,11 @@ class DyadModel:
             in_cur = p.cue_frame - self._cue_pre <= t <= p.cue_frame + self._cue_post
             # a listener's laugh while the partner speaks or just after its turn reacts to it
             reacting = (not s.in_turn) and (bool(p.in_turn) or t < p.last_turn_end + self._react)
-            if (in_prev or in_cur or reacting) and s.g_start < 0 and s.pending_gaze < 0:
-                # one glances at the person whose words one laughs at, at the laugh's onset
-                # (not for its whole length); a laugh in a silence or at one's own words is
-                # no reaction to the partner and draws no look
-                s.pending_gaze = t
-                s.pending_glance = 1
+            # one glances at the person whose words one laughs at (not for the laugh's whole
+            # length); a laugh in a silence or at one's own words is no reaction to the partner
+            # and draws no look. The glance waits for the laugh's verdict (``_laugh_verdict``).
+            s.laugh_reacts = int(in_prev or in_cur or reacting)
+            s.laugh_untimed = _NEUTRAL
             # a laugh that starts inside a cue window is neutral at its onset: it earns the
             # timed credit only once it has lasted min_timed_laugh_s (``_credit_timed``)
             if not (in_prev or in_cur):
@@ -603,6 +613,23 @@ class DyadModel:
                 self._untimed_laughs.append((i, reacting))
         elif k in (NOD, SMILE) and p.in_turn:
             p.e = p.e + e.backchannel_gain * (1.0 - p.e)
+
+    def _laugh_verdict(self, i: int, t: int, s: SpeakerState, p: SpeakerState, u: tuple[list[float], list[float]]) -> None:
+        """The partner's reaction to a laugh of ``s`` that has lasted ``min_timed_laugh_s`` at ``t``.
+
+        What the laugh is was decided at its onset (``laugh_reacts``, ``laugh_untimed``, set
+        by ``_respond`` and ``step``); a laugh that ends sooner has none of these effects.
+        """
+        e = self.cfg.engagement
+        if s.laugh_reacts and s.g_start < 0 and s.pending_gaze < 0:
+            s.pending_gaze = t
+            s.pending_glance = 1
+        if s.laugh_untimed == _ALONG:
+            p.e = p.e + e.shared_laugh_gain * (1.0 - p.e)
+        elif s.laugh_untimed == _MISTIMED:
+            p.e = p.e - e.mistimed_laugh_loss * p.e
+            self._put_off_now(p, t, u)
+        s.laugh_reacts = s.laugh_untimed = 0
 
     def _credit_timed(self, t: int, s: SpeakerState, p: SpeakerState, up: list[float]) -> None:
         """The timed-laugh credit of a laugh of ``s`` that has lasted ``min_timed_laugh_s`` at frame ``t``.

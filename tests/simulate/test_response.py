@@ -141,16 +141,43 @@ def test_common_random_numbers_one_laugh_changes_engagement_deterministically() 
     p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
     t0 = _quiet_frame(p, reacting=True)
     noise = [FrameStream(p.seed, p.dialog_index, i, Stream.CONTROL, 32).block(t0, 60) for i in (0, 1)]
+    m = int(round(cfg.engagement.min_timed_laugh_s / cfg.hop_s))  # the faux pas counts once the laugh lasted m frames
+    assert m > 1
     quiet = _run(p, t0, 0, [0], 60)
-    laugh = _run(p, t0, 0, [1], 60)
+    laugh = _run(p, t0, 0, [1] * m, 60)
     d = quiet - laugh
-    assert d[0] > 0.02  # the mistimed laugh's loss
-    k = np.arange(len(d))
+    np.testing.assert_array_equal(d[: m - 1], 0.0)  # no reaction before the laugh has lasted
+    assert d[m - 1] > 0.02  # the mistimed laugh's loss
+    k = np.arange(len(d) - (m - 1))
     # clipping at 0/1 never happens at this engagement, so the decay is exact to rounding
-    np.testing.assert_allclose(d, d[0] * (1.0 - cfg.hop_s / cfg.engagement.tau_s) ** k, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(d[m - 1 :], d[m - 1] * (1.0 - cfg.hop_s / cfg.engagement.tau_s) ** k, rtol=1e-9, atol=1e-12)
     # the noise of those frames is a function of (seed, dialog, speaker, frame) alone
     for i in (0, 1):
         np.testing.assert_array_equal(np.stack([p.model.noise[i].frame(t0 + j) for j in range(60)]), noise[i])
+
+
+def test_a_mistimed_flick_shorter_than_min_timed_laugh_s_is_neutral() -> None:
+    """A laugh that ends before ``min_timed_laugh_s`` while the partner speaks is no faux pas:
+    the partner's engagement, events and turns are exactly those of no laugh at all (put-off
+    and stall on), while the same laugh held for ``min_timed_laugh_s`` does change them."""
+    cfg = SimConfig(minutes=2.0)
+    p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
+    t0 = _quiet_frame(p, reacting=True)
+    m = int(round(cfg.engagement.min_timed_laugh_s / cfg.hop_s))
+
+    def run(actions: list[int]) -> tuple[np.ndarray, list]:
+        e = _run(p, t0, 0, actions, 200)
+        # the partner's events and turns after t0 (the agent's own laugh events differ, of course)
+        sp = p.dialog_so_far().speakers[1]
+        return e, [(x.type, x.start, x.end) for x in sp.events if x.start >= t0 * cfg.hop_s] + [
+            (tr.start, tr.end) for tr in sp.turns if tr.start >= t0 * cfg.hop_s]
+
+    quiet_e, quiet_ev = run([0])
+    flick_e, flick_ev = run([1] * (m - 1))
+    held_e, _ = run([1] * m)
+    np.testing.assert_array_equal(flick_e, quiet_e)
+    assert flick_ev == quiet_ev
+    assert held_e[m - 1] < quiet_e[m - 1] - 0.02
 
 
 # --------------------------------------------------------------------- losses and gains
