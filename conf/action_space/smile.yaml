@@ -29,3 +29,6 @@ detector:
   nod_axis: ${reward.detector.nod_axis}
   shake_axis: ${reward.detector.shake_axis}
   source: ${reward.detector.source}
+# an event starting inside the speaker's own turn (a speech-laugh, a nod while talking):
+# keep = label it (the paper: every laugh); drop = no label, only backchannels made while listening
+while_speaking: keep

@@ -12,6 +12,8 @@ from dyad.actions.spaces import (
     get_action_space,
     register_action_space,
     registered_action_spaces,
+    starts_in_turns,
+    while_speaking_counts,
 )
 
 __all__ = [
@@ -22,4 +24,6 @@ __all__ = [
     "get_action_space",
     "register_action_space",
     "registered_action_spaces",
+    "starts_in_turns",
+    "while_speaking_counts",
 ]

@@ -30,6 +30,16 @@ class ActionSpaceConfig:
             detector on head motion). The YAML files interpolate ``${reward.head_gestures}``
             so labels and rewards use the same gestures.
         detector: nod/shake detector settings (YAML: ``${reward.detector}``).
+        while_speaking: what to do with a backchannel event that starts while its producer
+            holds the floor, i.e. inside one of the same speaker's own turns
+            (``turn.start <= event.start < turn.end``, turns from ``Dialog.speakers[i].turns``):
+            ``"keep"`` (default, the paper: every laugh of the speaker is labelled, speech-laughs
+            included) or ``"drop"`` (such an event produces no label, so only backchannels made
+            while *listening* are actions). Applies to every action of the space (a nod made
+            while speaking is not a backchannel either). An event starting exactly at a turn's
+            end is a listening one; one starting exactly at a turn's start a speaking one.
+            Use ``"drop"`` on the simulated corpus, whose response model credits only listener
+            laughs; keep the default to reproduce the paper on IEMOCAP.
     """
 
     name: str = "laugh"
@@ -38,7 +48,23 @@ class ActionSpaceConfig:
     event_types: dict[str, list[str]] = field(default_factory=dict)
     head_gestures: str = "auto"
     detector: HeadGestureConfig = field(default_factory=HeadGestureConfig)
+    while_speaking: str = "keep"
 
     def __post_init__(self) -> None:
         if self.head_gestures not in ("auto", "annotations", "detector"):
             raise ValueError(f"action_space.head_gestures={self.head_gestures!r}: expected auto, annotations or detector")
+        check_while_speaking(self.while_speaking)
+
+
+#: The values of ``ActionSpaceConfig.while_speaking``.
+WHILE_SPEAKING_MODES: tuple[str, ...] = ("keep", "drop")
+
+
+def check_while_speaking(value: object) -> str:
+    """``value`` if it is a valid ``action_space.while_speaking``, else a ``ValueError`` naming the field."""
+    if value not in WHILE_SPEAKING_MODES:
+        raise ValueError(
+            f"action_space.while_speaking={value!r}: expected one of {', '.join(WHILE_SPEAKING_MODES)} "
+            "(keep: label every event; drop: no label for an event starting inside the speaker's own turn)"
+        )
+    return str(value)

@@ -20,6 +20,12 @@ salient acts; letting the longer, lower-salience state win would erase most nods
 from the labels, so the briefer, rarer, more salient backchannel wins. A smile that
 surrounds a laugh therefore resumes after the laugh (the run is split).
 
+**While speaking** (``ActionSpaceConfig.while_speaking``): ``"keep"`` (default, the paper)
+labels every event; ``"drop"`` labels only events made while listening: an event whose start
+lies in one of the same speaker's own turns (``turn.start <= event.start < turn.end``) gives no
+label, e.g. a speech-laugh. :meth:`ActionSpace.events_while_speaking` lists those events and
+:func:`while_speaking_counts` counts them over a corpus.
+
 Example:
     >>> from dyad.corpus.model import Dialog, Event, Speaker
     >>> sp = Speaker("a", "F", events=[Event("smile", 0.0, 0.2), Event("laugh", 0.05, 0.1)])
@@ -36,8 +42,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from dyad.actions.config import ActionSpaceConfig
-from dyad.corpus.model import Dialog, Event
+from dyad.actions.config import ActionSpaceConfig, check_while_speaking
+from dyad.corpus.model import Dialog, Event, Turn
 from dyad.rewards.config import HeadGestureConfig
 from dyad.rewards.head_gestures import GESTURE_TYPES, speaker_gestures
 from dyad.timebase import DEFAULT_HOP_S, interval_mask, n_frames
@@ -116,6 +122,42 @@ def _check(name: str, actions: Sequence[str], precedence: Sequence[str], event_t
         raise ValueError(f"action space {name!r}: no event types for {missing}")
 
 
+def starts_in_turns(events: Sequence[Event], turns: Sequence[Turn]) -> np.ndarray:
+    """Which events start inside one of the turns: ``turn.start <= event.start < turn.end``.
+
+    Turns are half-open, like frames: an event starting exactly when a turn ends starts
+    outside it, one starting exactly when a turn starts inside it; a zero-length turn holds
+    nothing. Overlapping or unsorted turns are fine (their union is used).
+
+    Args:
+        events: the events.
+        turns: one speaker's turns.
+
+    Returns:
+        bool (len(events),).
+
+    Example:
+        >>> starts_in_turns([Event("laugh", 1.0, 1.5), Event("laugh", 2.0, 2.5), Event("laugh", 3.0, 3.2)],
+        ...                 [Turn(0.5, 2.0), Turn(3.0, 4.0)]).tolist()
+        [True, False, True]
+    """
+    x = np.fromiter((e.start for e in events), dtype=np.float64, count=len(events))
+    spans = sorted((t.start, t.end) for t in turns if t.end > t.start)
+    if not spans or not x.size:
+        return np.zeros(x.shape, dtype=bool)
+    # union of the half-open turns as disjoint [start, end) runs, then one searchsorted
+    starts, ends = [spans[0][0]], [spans[0][1]]
+    for a, b in spans[1:]:
+        if a <= ends[-1]:
+            ends[-1] = max(ends[-1], b)
+        else:
+            starts.append(a)
+            ends.append(b)
+    s, e = np.asarray(starts), np.asarray(ends)
+    k = np.searchsorted(s, x, side="right") - 1
+    return (k >= 0) & (x < e[np.maximum(k, 0)])
+
+
 register_action_space("laugh", ["laugh"], description="binary laugh / no laugh (the paper)")
 register_action_space("nod", ["nod"], description="binary nod / no nod (annotated or detected from head motion)")
 register_action_space("smile", ["smile"], description="binary smile / no smile")
@@ -138,6 +180,9 @@ class ActionSpace:
         event_types: per action, the event types that produce it.
         head_gestures: nod/shake source (``auto`` | ``annotations`` | ``detector``).
         detector: nod/shake detector settings.
+        while_speaking: ``"keep"`` labels every event; ``"drop"`` gives no label to an event
+            that starts inside one of the same speaker's own turns
+            (``ActionSpaceConfig.while_speaking``).
     """
 
     name: str
@@ -146,6 +191,10 @@ class ActionSpace:
     event_types: Mapping[str, tuple[str, ...]]
     head_gestures: str = "auto"
     detector: HeadGestureConfig = field(default_factory=HeadGestureConfig)
+    while_speaking: str = "keep"
+
+    def __post_init__(self) -> None:
+        check_while_speaking(self.while_speaking)
 
     @property
     def n(self) -> int:
@@ -171,18 +220,45 @@ class ActionSpace:
         return Discrete(self.n)
 
     def events(self, dialog: Dialog, speaker_index: int) -> dict[str, list[Event]]:
-        """Per backchannel action, the speaker's events that produce it.
+        """Per backchannel action, the speaker's events that produce it (that :meth:`labels` marks).
 
         Nods and shakes come from :func:`dyad.rewards.head_gestures.speaker_gestures` (the same
         choice between annotations and detector as the connection events); every other
-        event type from the speaker's annotated events.
+        event type from the speaker's annotated events. With ``while_speaking="drop"`` the
+        events starting inside the speaker's own turns are left out
+        (:meth:`events_while_speaking` lists them).
+
+        Example:
+            >>> from dyad.corpus.model import Speaker, Turn
+            >>> sp = Speaker("a", "F", turns=[Turn(0.0, 1.0)], events=[Event("laugh", 0.5, 0.8), Event("laugh", 1.0, 1.2)])
+            >>> d = Dialog("d", "s", (sp, Speaker("b", "M")), 2.0)
+            >>> [e.start for e in get_action_space({"name": "laugh", "while_speaking": "drop"}).events(d, 0)["laugh"]]
+            [1.0]
         """
+        kept, _ = self._split_events(dialog, speaker_index)
+        return kept
+
+    def events_while_speaking(self, dialog: Dialog, speaker_index: int) -> dict[str, list[Event]]:
+        """Per backchannel action, the speaker's events of it that start inside one of its own
+        turns (``turn.start <= event.start < turn.end``), whatever ``while_speaking`` says:
+        with ``"drop"`` these are the events :meth:`labels` leaves out, with ``"keep"`` the
+        speech-laughs (and nods, smiles ...) it labels."""
+        _, speaking = self._split_events(dialog, speaker_index)
+        return speaking
+
+    def _split_events(self, dialog: Dialog, speaker_index: int) -> tuple[dict[str, list[Event]], dict[str, list[Event]]]:
+        """(labelled, started while speaking) per backchannel action; one event extraction for both."""
         sp = dialog.speakers[speaker_index]
         wanted = {t for a in self.backchannels for t in self.event_types[a]}
         gestures = tuple(t for t in GESTURE_TYPES if t in wanted)
         detected, _ = speaker_gestures(sp, self.head_gestures, self.detector, gestures) if gestures else ([], {})
         pool = [e for e in sp.events if e.type in wanted and e.type not in gestures] + detected
-        return {a: [e for e in pool if e.type in self.event_types[a]] for a in self.backchannels}
+        speaking = starts_in_turns(pool, sp.turns)
+        drop = self.while_speaking == "drop"
+        kept = {a: [e for e, s in zip(pool, speaking) if e.type in self.event_types[a] and not (drop and s)]
+                for a in self.backchannels}
+        during = {a: [e for e, s in zip(pool, speaking) if e.type in self.event_types[a] and s] for a in self.backchannels}
+        return kept, during
 
     def label_sources(self, dialog: Dialog, speaker_index: int) -> dict[str, str]:
         """Per backchannel action, where its labels come from: ``annotations``, ``detector`` or ``none``."""
@@ -292,7 +368,34 @@ class ActionSpace:
             "precedence": list(self.precedence),
             "event_types": {a: list(t) for a, t in self.event_types.items()},
             "head_gestures": self.head_gestures,
+            "while_speaking": self.while_speaking,
         }
+
+
+def while_speaking_counts(dialogs: Sequence[Dialog], space: ActionSpace) -> dict[str, dict[str, int]]:
+    """Per backchannel action, over every speaker of ``dialogs``: how many events it has
+    (``events``), how many of them start inside the producer's own turns (``while_speaking``)
+    and how many the space labels (``labelled``: all of them with ``while_speaking="keep"``,
+    the listening ones with ``"drop"``).
+
+    Example:
+        >>> from dyad.corpus.model import Speaker, Turn
+        >>> sp = Speaker("a", "F", turns=[Turn(0.0, 1.0)], events=[Event("laugh", 0.5, 0.8), Event("laugh", 1.0, 1.2)])
+        >>> d = Dialog("d", "s", (sp, Speaker("b", "M")), 2.0)
+        >>> while_speaking_counts([d], get_action_space({"name": "laugh", "while_speaking": "drop"}))
+        {'laugh': {'events': 2, 'while_speaking': 1, 'labelled': 1}}
+    """
+    out = {a: {"events": 0, "while_speaking": 0, "labelled": 0} for a in space.backchannels}
+    for d in dialogs:
+        for i in range(len(d.speakers)):
+            kept, during = space._split_events(d, i)
+            for a in space.backchannels:
+                n_during = len(during[a])
+                n_kept = len(kept[a])
+                out[a]["while_speaking"] += n_during
+                out[a]["labelled"] += n_kept
+                out[a]["events"] += n_kept + (n_during if space.while_speaking == "drop" else 0)
+    return out
 
 
 def _as_config(cfg: Any) -> ActionSpaceConfig:
@@ -340,4 +443,5 @@ def get_action_space(cfg: ActionSpaceConfig | str | Mapping[str, Any] | None = N
     precedence = tuple(c.precedence) if c.precedence else (spec.precedence if not c.actions else actions)
     event_types = {a: tuple(c.event_types.get(a, spec.event_types.get(a, (a,)))) for a in actions}
     _check(c.name, actions, precedence, event_types)
-    return ActionSpace(c.name, (NONE, *actions), precedence, event_types, c.head_gestures, c.detector)
+    return ActionSpace(c.name, (NONE, *actions), precedence, event_types, c.head_gestures, c.detector,
+                       while_speaking=c.while_speaking)

@@ -269,6 +269,14 @@ def build_dataset(
     provenance = {"corpus": corpus.name, **plain(dict(corpus.provenance)),
                   "skipped": [str(s) for s in corpus.skipped], "agents_without_events": silent,
                   "agents_without_actions": outside}
+    if getattr(space, "while_speaking", "keep") == "drop":
+        # a counted skip: the events that got no label because they start in the agent's own turn
+        from dyad.actions import while_speaking_counts
+
+        counts = while_speaking_counts(corpus.dialogs, space)
+        provenance["dropped_while_speaking"] = {a: c["while_speaking"] for a, c in counts.items()}
+        log.info("action_space.while_speaking=drop: no label for %s (events starting in the agent's own turn)",
+                 ", ".join(f"{c['while_speaking']} of {c['events']} {a}" for a, c in counts.items()))
     return build_dataset_from_arrays(
         headers=headers, load=load, feature_names=feature_names(features), action_names=space.action_names,
         mdp=mdp, cache_dir=root, config=config, provenance=provenance, force=force,
