@@ -250,33 +250,49 @@ def test_higher_engagement_produces_more_connection_events() -> None:
         assert high.get(key, 0) > low.get(key, 0), key
 
 
-@pytest.mark.parametrize("dropped", [6, 3, 2])
+#: The trailing state fields per speaker that earlier formats lack, newest last, with the values
+#: they must load as: no previous cue, no laughs, no recent laugh, not put off, no pending
+#: glance, no laugh awaiting its verdict. The values written before loading differ from these,
+#: so a field that is read from the vector (or left over from an earlier state) shows.
+_LATE_FIELDS = {
+    "prev_cue_frame": (250, -(10**9)), "prev_cue_used": (0, 1), "n_laughs": (3, 0),
+    "last_laugh_start": (280, -(10**9)), "put_off_until": (320, -(10**9)), "pending_glance": (1, 0),
+    "laugh_reacts": (1, 0), "laugh_untimed": (2, 0),
+}
+
+
+@pytest.mark.parametrize("dropped", [8, 5, 4, 2])
 def test_state_vectors_of_earlier_formats_still_load(dropped: int) -> None:
     """State files of the first format (no previous cue, laugh count, last laugh onset, put-off
-    time, pending glance: 6 fields fewer per speaker), of the second (no last laugh onset: 3
-    fewer) and of the third (no put-off time and pending glance: 2 fewer) still restore; the
-    missing fields start as 'no previous cue, no laughs, no recent laugh, not put off'."""
+    time, pending glance, laugh verdict: 8 fields fewer per speaker), of the second (no last
+    laugh onset: 5 fewer), of the third (no put-off time and pending glance: 4 fewer) and of the
+    fourth (no ``laugh_reacts``, ``laugh_untimed``: 2 fewer) still restore; the missing fields
+    start as 'no previous cue, no laughs, no recent laugh, not put off, no laugh awaiting its
+    verdict' (0 for the two verdict fields), the others are the vector's."""
     from dyad.simulate.model import STATE_FIELDS, DyadModel
 
+    assert STATE_FIELDS[-len(_LATE_FIELDS):] == tuple(_LATE_FIELDS)
     cfg = SimConfig(minutes=0.5)
     m = DyadModel(cfg, 0, 0, 0)
     for _ in range(300):
         m.step((-1, -1))
+    for s in m.sp:
+        for name, (value, _) in _LATE_FIELDS.items():
+            setattr(s, name, value)
     v = m.state_vector()
     n = len(STATE_FIELDS)
     old = np.concatenate([v[:1], v[1 : 1 + n - dropped], v[1 + n : 1 + 2 * n - dropped]])
     m2 = DyadModel(cfg, 0, 0, 0)
-    m2.load_state(old)
+    m2.load_state(v)  # the current format: every field round-trips
+    assert [m2.sp[i].to_list() for i in (0, 1)] == [m.sp[i].to_list() for i in (0, 1)]
+    m2.load_state(old)  # over the full state: a missing field must be set, not left over
     assert m2.frame == 300 and m2.sp[1].e == m.sp[1].e
-    assert m2.sp[0].put_off_until == -(10**9) and m2.sp[0].pending_glance == 0
-    if dropped >= 3:
-        assert m2.sp[0].last_laugh_start == -(10**9)
-    else:
-        assert m2.sp[0].last_laugh_start == m.sp[0].last_laugh_start
-    if dropped == 6:
-        assert m2.sp[0].prev_cue_used == 1 and m2.sp[0].n_laughs == 0
-    else:
-        assert m2.sp[0].n_laughs == m.sp[0].n_laughs
+    missing = tuple(_LATE_FIELDS)[len(_LATE_FIELDS) - dropped :]
+    for i in (0, 1):
+        for name, (value, default) in _LATE_FIELDS.items():
+            assert getattr(m2.sp[i], name) == (default if name in missing else value), (i, name)
+        kept = STATE_FIELDS[: n - dropped]
+        assert m2.sp[i].to_list()[: len(kept)] == m.sp[i].to_list()[: len(kept)]
     with pytest.raises(ValueError, match="state vector has"):
         m2.load_state(v[:-3])
 
@@ -287,30 +303,38 @@ def test_laughing_along_is_not_mistimed_but_a_lone_laugh_is() -> None:
     partner's engagement exactly as no laugh would (with ``shared_laugh_gain`` 0; the shared
     laugh's gain is tested in ``test_response_model``); once the partner's laugh has ended and
     its reply window has passed the same laugh, reacting to the partner's speech, is mistimed
-    (common random numbers: the only difference is the action)."""
+    (common random numbers: the only difference is the action). Each laugh is held for
+    ``min_timed_laugh_s`` (``m`` frames): its reaction takes effect in its ``m``-th frame, and
+    until then the lone laugh is neutral too."""
     cfg = _with(SimConfig(minutes=3.0), shared_laugh_gain=0.0)
     e = cfg.engagement
     pre, post = int(round(e.cue_pre_s / cfg.hop_s)), int(round(e.cue_post_s / cfg.hop_s))
+    m = max(1, int(round(e.min_timed_laugh_s / cfg.hop_s)))
+    # a laugh starting later than this after the partner's laugh onset no longer laughs along
+    along = m + int(np.ceil(e.shared_laugh_delay_max_s / cfg.hop_s))
     for d in range(20):
         rec = record_dialog(cfg, cfg.seed, d, d // cfg.dialogs_per_session, audio=False)[0]
         for pi in (0, 1):
             cues = rec.laughable_cues(pi)
             outside = lambda t: bool(np.all((t < cues - pre - 2) | (t > cues + post + 2)))  # noqa: E731
             for _, _, a, b in rec.events[(rec.events[:, 0] == pi) & (rec.events[:, 1] == LAUGH)].tolist():
-                if b - a < 4 or a < 400 or b + 2 >= rec.n_frames or not (outside(a + 2) and outside(b + 1)):
+                if b - a < 4 or a < 400 or b + m + 2 >= rec.n_frames or not (outside(a + 2) and outside(b + 1)):
                     continue
-                if _laughs_near(rec, 1 - pi, a - 2, b + 3):
+                if _laughs_near(rec, 1 - pi, a - 2, b + m + 3):
                     continue
                 p = _partner(cfg, rec)
                 agent = 1 - pi
-                along = _run(p, a + 2, agent, [1], 1)[0] - _run(p, a + 2, agent, [0], 1)[0]
-                # past the partner's laugh and its reply window (``shared_laugh_delay_max_s``)
-                late = max(b, a + 1 + int(np.ceil(e.shared_laugh_delay_max_s / cfg.hop_s))) + 1
-                if not outside(late) or _laughs_near(rec, 1 - pi, a - 2, late + 3) or not _reacting(rec, agent, late):
+                along_d = _run(p, a + 2, agent, [1] * m, m) - _run(p, a + 2, agent, [0], m)
+                # past the partner's laugh and its reply window (``shared_laugh_delay_max_s``
+                # after the credit, ``min_timed_laugh_s`` after its onset)
+                late = max(b, a + along) + 1
+                if not outside(late) or _laughs_near(rec, 1 - pi, a - 2, late + m + 3) or not _reacting(rec, agent, late):
                     continue
-                lone = _run(p, late, agent, [1], 1)[0] - _run(p, late, agent, [0], 1)[0]
-                assert along == 0.0
-                assert lone < -0.5 * e.mistimed_laugh_loss * _run(p, late, agent, [0], 1)[0]
+                quiet = _run(p, late, agent, [0], m)
+                lone = _run(p, late, agent, [1] * m, m) - quiet
+                np.testing.assert_array_equal(along_d, 0.0)
+                np.testing.assert_array_equal(lone[: m - 1], 0.0)  # no reaction before it has lasted
+                assert lone[m - 1] < -0.5 * e.mistimed_laugh_loss * quiet[m - 1]
                 return
     raise AssertionError("no partner laugh outside every cue window found in 20 dialogs")
 
@@ -463,12 +487,15 @@ def test_reply_to_a_short_timed_laugh_is_laughing_along() -> None:
 
 def test_two_laughs_starting_in_the_same_frame_are_treated_alike() -> None:
     """Both speakers (both agent-controlled) start a laugh in the same frame, outside every cue
-    window, while one of them speaks: they laugh together (no faux pas: each gains
-    ``shared_laugh_gain``), whatever the order the model processes the speakers in; the listener's lone laugh costs the speaker ``mistimed_laugh_loss``. Checked
+    window, while one of them speaks, and hold it for ``min_timed_laugh_s`` (``m`` frames):
+    they laugh together (no faux pas: each gains ``shared_laugh_gain`` in the laughs' ``m``-th
+    frame), whatever the order the model processes the speakers in; the listener's lone laugh
+    costs the speaker ``mistimed_laugh_loss`` in that frame. Before it nothing differs. Checked
     with speaker 1 speaking (speaker 0 is processed first and must see speaker 1's laugh) and
     with speaker 0 speaking."""
     cfg = _with(_no_put_off(SimConfig(minutes=2.0)), shared_laugh_gain=0.3)  # default 0: switched on here
     e = cfg.engagement
+    m = max(1, int(round(e.min_timed_laugh_s / cfg.hop_s)))
     p = InteractivePartner(cfg, seed=0, dialog_index=3, audio=False)
     rec = p.recording
     pre, post = int(round(e.cue_pre_s / cfg.hop_s)), int(round(e.cue_post_s / cfg.hop_s))
@@ -476,20 +503,24 @@ def test_two_laughs_starting_in_the_same_frame_are_treated_alike() -> None:
 
     def quiet(t: int) -> bool:
         return all(np.all((t < c - pre - 40) | (t > c + post + 40)) for c in cues) and not (
-            _laughs_near(rec, 0, t - 30, t + 2) or _laughs_near(rec, 1, t - 30, t + 2))
+            _laughs_near(rec, 0, t - 30, t + m + 2) or _laughs_near(rec, 1, t - 30, t + m + 2))
 
-    def after(t: int, actions) -> np.ndarray:
+    def held(t: int, actions) -> np.ndarray:
+        """Both speakers' engagement after each of the m frames with ``actions`` held from ``t``."""
         p.restore(t)
-        return p.step(list(actions)).engagement
+        return np.stack([p.step(list(actions)).engagement for _ in range(m)])
 
     checked = set()
-    for t in range(400, rec.n_frames - 10):
+    for t in range(400, rec.n_frames - 10 - m):
         for listener in (0, 1):
             if listener in checked or not quiet(t) or not _reacting(rec, listener, t, 0):
                 continue
             speaker = 1 - listener
-            both, none = after(t, (1, 1)), after(t, (0, 0))
-            lone = after(t, tuple(1 if i == listener else 0 for i in (0, 1)))
+            both, none = held(t, (1, 1)), held(t, (0, 0))
+            lone = held(t, tuple(1 if i == listener else 0 for i in (0, 1)))
+            np.testing.assert_array_equal(both[: m - 1], none[: m - 1])  # no reaction before the laughs have lasted
+            np.testing.assert_array_equal(lone[: m - 1], none[: m - 1])
+            both, none, lone = both[m - 1], none[m - 1], lone[m - 1]
             decay = 1 - cfg.hop_s / e.tau_s
             # laughing together: each is joined by the other, nobody is offended
             for i in (0, 1):
