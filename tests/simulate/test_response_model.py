@@ -94,9 +94,9 @@ def _clean_cue(cfg: SimConfig, n_dialogs: int = 20):
 def test_timed_laugh_closes_good_laugh_gain_of_the_gap_and_is_answered() -> None:
     """A laugh at the start of the partner's cue window, once it has lasted
     ``min_timed_laugh_s``, moves the partner's engagement ``good_laugh_gain`` of the way to 1
-    (at most half of the gap by default); before that it is neutral. With the reply
-    probabilities at 1 the partner laughs along and looks back within the laugher's glance,
-    a mutual-gaze moment."""
+    (at most half of the gap by default); before that it is neutral. In that same frame the
+    laugher glances at the partner (``gaze.laugh_glance_s``); with the reply probabilities at 1
+    the partner laughs along and looks back within the laugher's glance, a mutual-gaze moment."""
     e = CFG.engagement
     assert e.good_laugh_gain <= 0.5
     m = frames(e.min_timed_laugh_s)
@@ -120,7 +120,8 @@ def test_timed_laugh_closes_good_laugh_gain_of_the_gap_and_is_answered() -> None
         glance = next(k for k, i, ty in started if i == agent and ty == "gaze_at_partner")
         back = next(k for k, i, ty in started if i == pi and ty == "gaze_at_partner")
         reply = next(k for k, i, ty in started if i == pi and ty == "laugh")
-        assert glance == 0 and m - 1 < back < frames(cfg.gaze.laugh_glance_s)  # looked back inside the glance
+        assert glance == m - 1  # the glance waits for the laugh's verdict, its m-th frame
+        assert glance < back < glance + frames(cfg.gaze.laugh_glance_s)  # looked back inside the glance
         assert m - 1 < reply <= m + frames(e.shared_laugh_delay_max_s)  # replies to the credited laugh
         return
     raise AssertionError("no clean laughable cue with nobody looking found")
@@ -128,8 +129,9 @@ def test_timed_laugh_closes_good_laugh_gain_of_the_gap_and_is_answered() -> None
 
 def test_laugh_shorter_than_min_timed_laugh_s_at_a_cue_is_neutral_and_leaves_the_window_open() -> None:
     """A one-frame laugh (and one frame short of ``min_timed_laugh_s``) at the start of the
-    partner's cue window: no gain, no reply, the window stays unused, and when it closes the
-    cue is missed (the partner's engagement is the no-laugh run's, frame for frame). A laugh of
+    partner's cue window: no gain, no reply, no glance, the window stays unused, and when it
+    closes the cue is missed (the partner's engagement and the laugher's looks are the no-laugh
+    run's, frame for frame). A laugh of
     exactly ``min_timed_laugh_s`` gets the gain; a laugh started less than that before the
     window closes does not. With ``min_timed_laugh_s=0`` the one-frame laugh is credited at
     its onset (the earlier model)."""
@@ -141,17 +143,23 @@ def test_laugh_shorter_than_min_timed_laugh_s_at_a_cue_is_neutral_and_leaves_the
     agent = 1 - pi
     t0 = c - pre
     p = _partner(CFG, rec)
-    quiet, _ = _drive(p, t0, agent, [0], n)
+    quiet, q_steps = _drive(p, t0, agent, [0], n)
+
+    def looks(steps) -> list[tuple[int, float]]:
+        return [(k, ev.start) for k, s in enumerate(steps) for i, ev in s.started if i == agent and ev.type == "gaze_at_partner"]
+
     for length in (1, m - 1):
         short, steps = _drive(p, t0, agent, [1] * length, n)
         np.testing.assert_array_equal(short, quiet)  # neutral all along, the miss included
         assert not any(i == pi and ev.type == "laugh" for s in steps for i, ev in s.started)  # no reply
+        assert looks(steps) == looks(q_steps)  # no glance
         assert short[pre + post + 1] < quiet[pre + post - 1]  # the cue was missed: the loss
         p.restore(t0)
         _drive(p, t0, agent, [1] * length, pre + post)
         assert p.cue_window(pi) == (c - pre, c + post, False)  # still open, unused
-    exact, _ = _drive(p, t0, agent, [1] * m, m)
+    exact, steps = _drive(p, t0, agent, [1] * m, m)
     assert exact[m - 1] > quiet[m - 1] and np.array_equal(exact[: m - 1], quiet[: m - 1])
+    assert looks(q_steps[:m]) == [] and [k for k, _ in looks(steps)] == [m - 1]  # the laugh that has lasted glances
     assert (c - pre, c + post, True) in p.cue_windows(pi)  # the window is used
     # the window's last frame is the latest a laugh can reach min_timed_laugh_s in
     last_in, _ = _drive(p, t0, agent, [0] * (pre + post + 1 - m) + [1] * 40, n)
@@ -165,27 +173,59 @@ def test_laugh_shorter_than_min_timed_laugh_s_at_a_cue_is_neutral_and_leaves_the
     assert one0[0] > q0[0]  # credited at the onset
 
 
-def test_laugh_glance_lasts_laugh_glance_s_whatever_the_laugh_length() -> None:
-    """The laugher looks at the partner at the laugh's onset for ``gaze.laugh_glance_s``, not
-    for the whole laugh: a 6 s laugh and a 1 s laugh give the same glance (here a reaction to
-    the partner's speech); a laugh that reacts to nothing (in a silence) draws no look."""
-    rec = record_dialog(CFG, 0, 3, 1, audio=False)[0]
+def _reacting_unwatched_frame(rec) -> int:
+    """A frame at which a laugh of speaker 0 reacts to speaker 1's speech, far from speaker 1's
+    cues, with speaker 0 not looking at speaker 1 from 2 frames before to 300 after."""
     gz = _events(rec, 0, GAZE)
-    t0 = next(t for t in range(400, rec.n_frames - 300)
-              if not _busy(gz, t - 2, t + 300) and _far_from_cues(rec, 1, t, 50) and _reacting(rec, 0, t))
+    return next(t for t in range(400, rec.n_frames - 300)
+                if not _busy(gz, t - 2, t + 300) and _far_from_cues(rec, 1, t, 50) and _reacting(rec, 0, t))
+
+
+def test_laugh_glance_lasts_laugh_glance_s_whatever_the_laugh_length() -> None:
+    """The laugher looks at the partner for ``gaze.laugh_glance_s`` from the laugh's ``m``-th
+    frame (once it has lasted ``min_timed_laugh_s``), not for the whole laugh: a 6 s laugh and
+    a 1 s laugh give the same glance (here a reaction to the partner's speech); a laugh that
+    reacts to nothing (in a silence) draws no look."""
+    rec = record_dialog(CFG, 0, 3, 1, audio=False)[0]
+    m = frames(CFG.engagement.min_timed_laugh_s)
+    gz = _events(rec, 0, GAZE)
+    t0 = _reacting_unwatched_frame(rec)
     p = _partner(CFG, rec)
     lengths = []
     for n in (40, 240):
         _, steps = _drive(p, t0, 0, [1] * n, n + 5)
         looks = [ev for s in steps for i, ev in s.ended if i == 0 and ev.type == "gaze_at_partner"]
-        assert looks and looks[0].start == pytest.approx(t0 * HOP)
+        assert looks and looks[0].start == pytest.approx((t0 + m - 1) * HOP)
         lengths.append(round((looks[0].end - looks[0].start) / HOP))
     assert lengths == [frames(CFG.gaze.laugh_glance_s)] * 2
     both = rec.turns
+    react = frames(CFG.engagement.mistimed_after_turn_s)
     silent = next(t for t in range(400, rec.n_frames - 60) if not _busy(gz, t - 2, t + 60) and not np.any(
-        (both[:, 1] <= t + 1) & (t - 45 < both[:, 2])) and _far_from_cues(rec, 1, t, 50))
-    _, steps = _drive(p, silent, 0, [1] * 20, 3)
+        (both[:, 1] <= t + 1) & (t - react - 5 < both[:, 2])) and _far_from_cues(rec, 1, t, 50))
+    _, steps = _drive(p, silent, 0, [1] * 20, m + 20)  # past the laugh's verdict and its end
     assert not [ev for s in steps for i, ev in s.started if i == 0 and ev.type == "gaze_at_partner"]
+
+
+def test_a_reacting_laugh_shorter_than_min_timed_laugh_s_draws_no_glance() -> None:
+    """A laugh at the partner's speech that ends one frame before it has lasted
+    ``min_timed_laugh_s`` draws no glance (nor does a one-frame laugh): the laugher's looks are
+    the no-laugh run's, while the same laugh held ``m`` frames glances in its ``m``-th frame.
+    With ``min_timed_laugh_s=0`` a one-frame laugh glances at its onset (the earlier model)."""
+    rec = record_dialog(CFG, 0, 3, 1, audio=False)[0]
+    m = frames(CFG.engagement.min_timed_laugh_s)
+    assert m >= 2
+    t0 = _reacting_unwatched_frame(rec)
+    n = m + frames(CFG.gaze.laugh_glance_s) + 20
+
+    def looks(cfg: SimConfig, length: int) -> list[tuple[int, str]]:
+        _, steps = _drive(_partner(cfg, rec), t0, 0, [1] * length, n)
+        return [(k, ev.type) for k, s in enumerate(steps) for i, ev in s.started if i == 0 and ev.type == "gaze_at_partner"]
+
+    assert looks(CFG, 0) == []  # nobody looks in the no-laugh run
+    for length in (1, m - 1):
+        assert looks(CFG, length) == [], length
+    assert looks(CFG, m) == [(m - 1, "gaze_at_partner")]
+    assert looks(_with(CFG, min_timed_laugh_s=0.0), 1) == [(0, "gaze_at_partner")]
 
 
 # ------------------------------------------------------------------ mistimed laugh: put off
@@ -204,28 +244,35 @@ def _gazing_partner_frame(rec, pi: int) -> int:
 
 
 def test_mistimed_laugh_costs_engagement_and_puts_the_partner_off() -> None:
-    """A laugh outside every cue window: the partner loses ``mistimed_laugh_loss`` of its
-    engagement, looks away at once (its gaze ends in that frame) and is put off for
-    ``put_off_s``: with ``put_off_factor`` 0 it starts no look and no backchannel meanwhile."""
+    """A laugh outside every cue window, once it has lasted ``min_timed_laugh_s`` (its ``m``-th
+    frame; neutral before): the partner loses ``mistimed_laugh_loss`` of its engagement, looks
+    away at once (its gaze ends in that frame) and is put off for ``put_off_s`` from that frame:
+    with ``put_off_factor`` 0 it starts no look and no backchannel meanwhile."""
     e = CFG.engagement
     assert e.mistimed_laugh_loss > 0 and 0 < e.put_off_factor < 1
+    m = frames(e.min_timed_laugh_s)
+    assert m >= 2
     rec = record_dialog(CFG, 0, 3, 1, audio=False)[0]
     pi, agent = 1, 0
     t0 = _gazing_partner_frame(rec, pi)
     p = _partner(CFG, rec)
-    p.restore(t0)
-    x = p.engagement()[pi]  # before the frame
-    quiet, q_steps = _drive(p, t0, agent, [0], 3)
-    laugh, l_steps = _drive(p, t0, agent, [1, 1, 1], 3)
-    assert laugh[0] - quiet[0] == pytest.approx(-e.mistimed_laugh_loss * x * (1 - HOP / e.tau_s), rel=1e-9)
-    ended = [ev for i, ev in l_steps[0].ended if i == pi and ev.type == "gaze_at_partner"]
-    assert ended and ended[0].end == pytest.approx(t0 * HOP)  # looked away at the laugh's onset
-    assert not [ev for i, ev in q_steps[0].ended if i == pi and ev.type == "gaze_at_partner"]
-    assert p.model.sp[pi].put_off_until == t0 + frames(e.put_off_s)
+    quiet, q_steps = _drive(p, t0, agent, [0], m + 2)
+    laugh, l_steps = _drive(p, t0, agent, [1] * (m + 2), m + 2)
+    np.testing.assert_array_equal(laugh[: m - 1], quiet[: m - 1])  # neutral until it has lasted
+    x = quiet[m - 2]  # before the frame the laugh reaches min_timed_laugh_s
+    assert laugh[m - 1] - quiet[m - 1] == pytest.approx(-e.mistimed_laugh_loss * x * (1 - HOP / e.tau_s), rel=1e-9)
+
+    def gaze_ends(steps) -> list[tuple[int, float]]:
+        return [(k, ev.end) for k, s in enumerate(steps) for i, ev in s.ended if i == pi and ev.type == "gaze_at_partner"]
+
+    ended = gaze_ends(l_steps)
+    assert ended and ended[0][0] == m - 1 and ended[0][1] == pytest.approx((t0 + m - 1) * HOP)  # looked away at the verdict
+    assert not gaze_ends(q_steps)
+    assert p.model.sp[pi].put_off_until == t0 + m - 1 + frames(e.put_off_s)
     # fully put off: no look at the laugher and no backchannel of the partner for put_off_s
     off = _with(CFG, put_off_factor=0.0)
-    _, steps = _drive(_partner(off, rec), t0, agent, [1] * 20, frames(e.put_off_s))
-    assert not [ev for s in steps[1:] for i, ev in s.started if i == pi]
+    _, steps = _drive(_partner(off, rec), t0, agent, [1] * 20, m - 1 + frames(e.put_off_s))
+    assert not [ev for s in steps[m:] for i, ev in s.started if i == pi]
 
 
 def test_put_off_speaker_answers_slower() -> None:
@@ -268,9 +315,10 @@ def test_overlong_laugh_puts_the_partner_off_from_long_laugh_s_on() -> None:
     t0 = next(t for t in range(400, rec.n_frames - 400) if _far_from_cues(rec, 1, t, 300) and _reacting(rec, 0, t))
     p = _partner(CFG, rec)
     n_long = frames(e.long_laugh_s)
+    m = frames(e.min_timed_laugh_s)
     _drive(p, t0, 0, [1] * (n_long + 40), n_long - 1)
     before = p.model.sp[1].put_off_until
-    assert before <= t0 + frames(e.put_off_s)  # at most from the onset (if it was mistimed)
+    assert before <= t0 + m - 1 + frames(e.put_off_s)  # at most from its verdict (if it was mistimed)
     _drive(p, t0, 0, [1] * (n_long + 40), n_long + 20)
     assert p.model.sp[1].put_off_until == t0 + n_long + 19 + frames(e.put_off_s)
 
