@@ -300,9 +300,10 @@ def test_state_vectors_of_earlier_formats_still_load(dropped: int) -> None:
 # ---------------------------------------------------------------- laughing along
 def test_laughing_along_is_not_mistimed_but_a_lone_laugh_is() -> None:
     """A laugh that starts while the partner laughs, outside the partner's cue windows, leaves the
-    partner's engagement exactly as no laugh would (with ``shared_laugh_gain`` 0; the shared
-    laugh's gain is tested in ``test_response_model``); once the partner's laugh has ended and
-    its reply window has passed the same laugh, reacting to the partner's speech, is mistimed
+    partner's engagement exactly as no laugh would (with ``shared_laugh_gain`` 0; the gain:
+    ``test_response_model.test_laughing_along_gains_shared_laugh_gain_once_it_has_lasted``);
+    once the partner's laugh has ended and its reply window has passed the same laugh,
+    reacting to the partner's speech, is mistimed
     (common random numbers: the only difference is the action). Each laugh is held for
     ``min_timed_laugh_s`` (``m`` frames): its reaction takes effect in its ``m``-th frame, and
     until then the lone laugh is neutral too."""

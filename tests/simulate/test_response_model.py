@@ -228,6 +228,48 @@ def test_a_reacting_laugh_shorter_than_min_timed_laugh_s_draws_no_glance() -> No
     assert looks(_with(CFG, min_timed_laugh_s=0.0), 1) == [(0, "gaze_at_partner")]
 
 
+# ------------------------------------------------------------------ laughing along
+def _partner_laugh_outside_cues(rec, pi: int, m: int):
+    """Onsets ``a`` of laughs of speaker ``pi`` lasting at least ``m + 3`` frames, far from both
+    speakers' cues, with the other speaker not laughing around them."""
+    for a, b in _events(rec, pi, LAUGH).tolist():
+        if b - a < m + 3 or a < 400 or b + 40 > rec.n_frames:
+            continue
+        if _far_from_cues(rec, pi, a, 40) and _far_from_cues(rec, 1 - pi, a, 40) and not _busy(
+                _events(rec, 1 - pi, LAUGH), a - 40, b + 10):
+            yield a
+
+
+def test_laughing_along_gains_shared_laugh_gain_once_it_has_lasted() -> None:
+    """A laugh that joins the partner's laugh (outside every cue window) moves the partner's
+    engagement ``shared_laugh_gain`` of the way to 1 in the laugh's ``m``-th frame (once it has
+    lasted ``min_timed_laugh_s``) and is neutral before; one frame shorter, it never gains.
+    ``shared_laugh_gain`` is 0 by default: switched on here."""
+    cfg = _with(CFG, shared_laugh_gain=0.3)
+    e = cfg.engagement
+    m = frames(e.min_timed_laugh_s)
+    assert m >= 2
+    decay = 1 - HOP / e.tau_s
+    checked = 0
+    for d in range(10):
+        rec = record_dialog(cfg, cfg.seed, d, d // cfg.dialogs_per_session, audio=False)[0]
+        for pi in (0, 1):
+            for a in _partner_laugh_outside_cues(rec, pi, m):
+                agent = 1 - pi
+                p = _partner(cfg, rec)
+                quiet, _ = _drive(p, a + 1, agent, [0], m + 5)
+                along, _ = _drive(p, a + 1, agent, [1] * (m + 5), m + 5)
+                short, _ = _drive(p, a + 1, agent, [1] * (m - 1), m + 5)
+                np.testing.assert_array_equal(along[: m - 1], quiet[: m - 1])  # neutral until it has lasted
+                x = quiet[m - 2]
+                assert along[m - 1] - quiet[m - 1] == pytest.approx(e.shared_laugh_gain * (1 - x) * decay, rel=1e-9)
+                np.testing.assert_array_equal(short, quiet)
+                checked += 1
+                if checked >= 2:
+                    return
+    raise AssertionError(f"only {checked} partner laughs far from every cue found in 10 dialogs")
+
+
 # ------------------------------------------------------------------ mistimed laugh: put off
 def _gazing_partner_frame(rec, pi: int) -> int:
     """A frame inside a long look of speaker ``pi`` at its partner, far from every cue, with
