@@ -33,7 +33,7 @@ from dyad.simulate.rng import FrameStream, Stream
 __all__ = [
     "Policy", "OraclePolicy", "TurnEndPolicy", "ConstantPolicy", "BEHAVIOUR", "rollout", "rollout_return",
     "policy_values", "policy_rollouts", "default_reward_fn", "REFERENCE_POLICIES",
-    "PAPER_FIGURES", "window_starts", "laugh_durations", "switch_gaps", "corpus_figures", "policy_margins",
+    "PAPER_FIGURES", "with_overrides", "window_starts", "laugh_durations", "listening_laugh_share", "switch_gaps", "corpus_figures", "policy_margins",
 ]
 
 RewardFn = Callable[[Dialog], np.ndarray]
@@ -313,6 +313,23 @@ def laugh_durations(recordings: Sequence[Any]) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros(0)
 
 
+def listening_laugh_share(recordings: Sequence[Any]) -> float:
+    """The fraction of all laughs that start while the laugher does not hold the floor
+    (outside its own turns): backchannel laughs, as opposed to speech-laughs."""
+    from dyad.simulate.recording import EVENT_TYPES
+
+    code = EVENT_TYPES.index("laugh")
+    n = listening = 0
+    for r in recordings:
+        for i in (0, 1):
+            own = r.turns[r.turns[:, 0] == i]
+            onsets = r.events[(r.events[:, 0] == i) & (r.events[:, 1] == code)][:, 2]
+            speaking = ((onsets[:, None] >= own[None, :, 1]) & (onsets[:, None] < own[None, :, 2])).any(axis=1)
+            n += len(onsets)
+            listening += int((~speaking).sum())
+    return listening / n if n else float("nan")
+
+
 def switch_gaps(recordings: Sequence[Any]) -> np.ndarray:
     """Gaps (s) between a turn's end and the other speaker's next turn onset (negative: overlap)."""
     gaps = []
@@ -342,6 +359,9 @@ def corpus_figures(
     Returns:
         ``gap_median_s``, ``gap_overlap``, ``gap_under_0_5s``, ``gap_over_1s`` (fractions of
         speaker switches), ``n_laughs``, ``laugh_mean_s``, ``laugh_std_s``, ``laugh_max_s``,
+        ``listening_laugh_share`` (:func:`listening_laugh_share`), ``quick_switch_share`` (the
+        fraction of speaker switches with a quick gap, ``<= turns.quick_gap_max_s``),
+        ``engagement_mean`` (the latent engagement over all frames and speakers),
         ``pace_mean`` (CE/s, both speakers' pace over all frames) and ``behaviour_value`` (the
         mean logged discounted return over all windows, both speakers as agent: the
         paper's WIS-style value of the behaviour policy).
@@ -358,7 +378,10 @@ def corpus_figures(
         "gap_median_s": float(np.median(g)), "gap_overlap": float(np.mean(g < 0)),
         "gap_under_0_5s": float(np.mean(g < 0.5)), "gap_over_1s": float(np.mean(g > 1.0)),
         "n_laughs": int(len(dur)), "laugh_mean_s": float(dur.mean()), "laugh_std_s": float(dur.std()),
-        "laugh_max_s": float(dur.max()), "pace_mean": float(np.mean([rw.mean() for rw in rewards])),
+        "quick_switch_share": float(np.mean(g <= recordings[0].cfg.turns.quick_gap_max_s)),
+        "engagement_mean": float(np.mean([r.engagement.mean() for r in recordings])),
+        "laugh_max_s": float(dur.max()), "listening_laugh_share": listening_laugh_share(recordings),
+        "pace_mean": float(np.mean([rw.mean() for rw in rewards])),
         "behaviour_value": float(values.mean()),
     }
 
@@ -458,6 +481,42 @@ def policy_margins(
     return out
 
 
+def with_overrides(cfg: SimConfig, overrides: Sequence[str]) -> SimConfig:
+    """``cfg`` with ``GROUP.FIELD=VALUE`` (or top-level ``FIELD=VALUE``) overrides applied.
+
+    Values are parsed as the field's current type (bool accepts true/false). Raises
+    ``ValueError`` naming the override when the field does not exist or the value does not parse.
+
+    Example:
+        >>> with_overrides(SimConfig(), ["engagement.good_laugh_gain=0.6"]).engagement.good_laugh_gain
+        0.6
+    """
+    import dataclasses
+
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        path = key.strip().split(".")
+        if not sep or len(path) not in (1, 2):
+            raise ValueError(f"override {item!r}: expected GROUP.FIELD=VALUE or FIELD=VALUE")
+        owner = getattr(cfg, path[0]) if len(path) == 2 else cfg
+        name = path[-1]
+        if not dataclasses.is_dataclass(owner) or name not in {f.name for f in dataclasses.fields(owner)}:
+            raise ValueError(f"override {item!r}: {key} is not a simulator config field")
+        old = getattr(owner, name)
+        try:
+            if isinstance(old, bool):
+                if raw.strip().lower() not in ("true", "false"):
+                    raise ValueError(raw)
+                value: Any = raw.strip().lower() == "true"
+            else:
+                value = type(old)(raw)
+        except (TypeError, ValueError):
+            raise ValueError(f"override {item!r}: {raw!r} is not a {type(old).__name__}") from None
+        new_owner = dataclasses.replace(owner, **{name: value})
+        cfg = new_owner if len(path) == 1 else dataclasses.replace(cfg, **{path[0]: new_owner})
+    return cfg
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m dyad.simulate.calibration [--seeds 0 1 2 3 4] [--every 3] [--paper-scale]``.
 
@@ -475,26 +534,32 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--every", type=int, default=3, help="policy comparison on every n-th window")
     ap.add_argument("--no-policies", action="store_true", help="skip the rollouts (corpus figures only)")
     ap.add_argument("--paper-scale", action="store_true", help="also the laugh figures of the 10 h corpus")
+    ap.add_argument("--horizon", type=int, default=250, help="window length in frames (the paper: 250; 100 is its shorter horizon)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="GROUP.FIELD=VALUE",
+                    help="override a simulator default, e.g. --set engagement.good_laugh_gain=0.6 (repeatable)")
     args = ap.parse_args(argv)
     rows: dict[str, list[str]] = {}
+    base = with_overrides(SimConfig(), args.overrides)
     for seed in args.seeds:
-        cfg = SimConfig(seed=seed)
+        cfg = dataclasses.replace(base, seed=seed)
         recs = record_corpus(cfg)
-        fig = corpus_figures(recs)
+        fig = corpus_figures(recs, horizon=args.horizon)
         cells = {
             "switch gaps: median / overlaps / < 0.5 s / > 1 s": f"{fig['gap_median_s']:.2f} s / {fig['gap_overlap']:.0%} / "
             f"{fig['gap_under_0_5s']:.0%} / {fig['gap_over_1s']:.0%}",
             "laughs, 1 h: mean / std / max (n)": f"{fig['laugh_mean_s']:.2f} / {fig['laugh_std_s']:.2f} / "
             f"{fig['laugh_max_s']:.2f} s ({fig['n_laughs']})",
+            "laughs starting outside the laugher's own turns (listening)": f"{fig['listening_laugh_share']:.0%}",
+            "quick switches (gap <= quick_gap_max_s) / mean latent engagement": f"{fig['quick_switch_share']:.0%} / {fig['engagement_mean']:.3f}",
             "mean pace (CE/s)": f"{fig['pace_mean']:.3f}",
-            "behaviour value, 250 steps, gamma 0.99": f"{fig['behaviour_value']:.1f}",
+            f"behaviour value, {args.horizon} steps, gamma 0.99": f"{fig['behaviour_value']:.1f}",
         }
         if args.paper_scale:
             big = record_corpus(dataclasses.replace(cfg, dialogs_per_session=24, minutes=5.0))
             d = laugh_durations(big)
             cells["laughs, 10 h: mean / std / max (n)"] = f"{d.mean():.2f} / {d.std():.2f} / {d.max():.2f} s ({len(d)})"
         if not args.no_policies:
-            m = policy_margins(recs, every=args.every)
+            m = policy_margins(recs, every=args.every, horizon=args.horizon)
             cells["behaviour: return / partner engagement (compared windows)"] = (
                 f"{m['behaviour']:.1f} / {m['behaviour_engagement']:.3f}")
             for k, label in (("oracle", "oracle"), ("turn_end", "turn-end (cue-blind)"),

@@ -160,3 +160,34 @@ def test_oracle_beats_behaviour_always_and_never(seed: int) -> None:
     # the cue-blind turn-end policy gets part of the oracle's margin without reading the cue;
     # it stays below the oracle on both measures
     assert m["turn_end"] < m["oracle"] and m["turn_end_engagement"] < m["oracle_engagement"]
+
+
+def test_listening_laugh_share_counts_laughs_that_start_outside_the_laughers_own_turns(hour) -> None:
+    """The share of backchannel laughs, recomputed from the dialogs' turns and events (the
+    reader's view), equals ``listening_laugh_share``; both kinds of laugh occur."""
+    from dyad.simulate.calibration import listening_laugh_share
+
+    _, recs, fig = hour
+    n = listening = 0
+    for r in recs:
+        for sp in r.to_dialog().speakers:
+            for ev in sp.events_of("laugh"):
+                n += 1
+                listening += not any(t.start <= ev.start < t.end for t in sp.turns)
+    assert 0 < listening < n
+    assert fig["listening_laugh_share"] == pytest.approx(listening / n, abs=1e-12)
+    assert listening_laugh_share(recs) == fig["listening_laugh_share"]
+
+
+def test_with_overrides_replaces_one_field_and_rejects_unknown_ones() -> None:
+    from dyad.simulate.calibration import with_overrides
+
+    cfg = with_overrides(SimConfig(), ["turns.p_laughable=0.3", "minutes=2", "engagement.stratified_baselines=false"])
+    assert cfg.turns.p_laughable == 0.3 and cfg.minutes == 2.0 and cfg.engagement.stratified_baselines is False
+    assert cfg.turns.median_s == SimConfig().turns.median_s  # the rest untouched
+    with pytest.raises(ValueError, match="turns.no_such_field"):
+        with_overrides(SimConfig(), ["turns.no_such_field=1"])
+    with pytest.raises(ValueError, match="is not a float"):
+        with_overrides(SimConfig(), ["turns.p_laughable=abc"])
+    with pytest.raises(ValueError, match="GROUP.FIELD=VALUE"):
+        with_overrides(SimConfig(), ["turns.p_laughable"])
