@@ -60,8 +60,9 @@ CONTROL_WIDTH = 32
 _NORMAL = NormalDist()
 _BC = {name: k for k, name in enumerate(BACKCHANNEL_TYPES)}
 LAUGH, NOD, SMILE, SHAKE = (_BC[n] for n in ("laugh", "nod", "smile", "shake"))
-#: What a laugh outside every cue window is, decided at its onset (``laugh_untimed``).
-_NEUTRAL, _ALONG, _MISTIMED = 0, 1, 2
+#: Where a laugh started (``laugh_untimed``, set at its onset): inside a cue window (the timed
+#: credit decides), outside every window reacting to nothing, or outside reacting to the partner.
+_IN_WINDOW, _UNTIMED, _UNTIMED_REACTING = 0, 1, 2
 
 #: Latent state of one speaker, in serialisation order (all stored as float64).
 STATE_FIELDS: tuple[str, ...] = (
@@ -448,24 +449,12 @@ class DyadModel:
                     self._start_turn(i, t, u[i], out)
 
         # 3. backchannels: behaviour proposals, the agent's override, engagement response.
-        # Whether a laugh outside every cue window joins the partner's laugh or is mistimed is
-        # decided after both speakers' backchannels, so two laughs starting in the same frame
-        # are treated alike (speaker 0 is processed first and would otherwise not see speaker
-        # 1's laugh).
-        self._untimed_laughs: list[tuple[int, bool]] = []
         for i in (0, 1):
             self._backchannels(i, t, u, int(actions[i]), ended_turn[1 - i], out)
-        for i, reacting in self._untimed_laughs:
-            p = sp[1 - i]
-            if p.a_start0 >= 0 or t - p.last_laugh_start <= self._along:
-                # laughing along (the partner laughs, or started within the reply window): no
-                # faux pas, and shared laughter engages the one who laughed first
-                sp[i].laugh_untimed = _ALONG
-            elif reacting:
-                sp[i].laugh_untimed = _MISTIMED
         # a laugh's reaction to the partner (the glance, laughing along, the faux pas) takes
         # effect once it has lasted min_timed_laugh_s, like the timed credit: a shorter flick
-        # is no laugh the partner reacts to
+        # is no laugh the partner reacts to. After both speakers' backchannels, so that two
+        # laughs starting in the same frame are treated alike.
         for i in (0, 1):
             s = sp[i]
             if s.a_start0 >= 0 and t - s.a_start0 == self._min_timed - 1:
@@ -571,8 +560,6 @@ class DyadModel:
             a_start = getattr(s, a_name)
             if active and a_start < 0:
                 setattr(s, a_name, t)
-                if k == LAUGH:
-                    s.last_laugh_start = t
                 out.started.append((i, Event(BACKCHANNEL_TYPES[k], frame_time(t, hop), frame_time(t, hop), "simulator", 0.0)))
                 self._respond(i, k, t, s, p, uu[1 - i])
             elif not active and a_start >= 0:
@@ -600,35 +587,40 @@ class DyadModel:
             # length); a laugh in a silence or at one's own words is no reaction to the partner
             # and draws no look. The glance waits for the laugh's verdict (``_laugh_verdict``).
             s.laugh_reacts = int(in_prev or in_cur or reacting)
-            s.laugh_untimed = _NEUTRAL
-            # a laugh that starts inside a cue window is neutral at its onset: it earns the
-            # timed credit only once it has lasted min_timed_laugh_s (``_credit_timed``)
-            if not (in_prev or in_cur):
-                # a laugh outside every cue window: it joins the partner's laugh (laughing
-                # along, e.g. the reply to one's own timed laugh: shared laughter), or, if it
-                # comes while the partner speaks or just after its turn, it reads as a reaction
-                # to what the partner said: mistimed. Decided in ``step`` once both speakers'
-                # laughs of the frame are known. A lone laugh in a silence or during one's own
-                # turn is no reaction: neutral.
-                self._untimed_laughs.append((i, reacting))
+            # a laugh that starts inside a cue window earns the timed credit once it has
+            # lasted min_timed_laugh_s (``_credit_timed``); one outside every window laughs
+            # along or is mistimed (``_laugh_verdict``)
+            s.laugh_untimed = _IN_WINDOW if (in_prev or in_cur) else (_UNTIMED_REACTING if reacting else _UNTIMED)
         elif k in (NOD, SMILE) and p.in_turn:
             p.e = p.e + e.backchannel_gain * (1.0 - p.e)
 
     def _laugh_verdict(self, i: int, t: int, s: SpeakerState, p: SpeakerState, u: tuple[list[float], list[float]]) -> None:
         """The partner's reaction to a laugh of ``s`` that has lasted ``min_timed_laugh_s`` at ``t``.
 
-        What the laugh is was decided at its onset (``laugh_reacts``, ``laugh_untimed``, set
-        by ``_respond`` and ``step``); a laugh that ends sooner has none of these effects.
+        Where the laugh started was recorded at its onset (``laugh_reacts``, ``laugh_untimed``,
+        by ``_respond``); a laugh that ends sooner has none of these effects and is no laugh
+        for the partner's laughing along either (``last_laugh_start`` is set here).
+
+        A laugh outside every cue window *laughs along* when the partner's laugh it joins
+        counts: the partner is laughing now with a laugh that started no later (so it has
+        lasted ``min_timed_laugh_s`` too; two laughs starting in the same frame laugh along
+        with each other), or the partner's last such laugh started at most ``_along`` frames
+        before this one (the reply window of a timed laugh). Otherwise, if it reacts to the
+        partner, it is mistimed.
         """
         e = self.cfg.engagement
+        t0 = s.a_start0
         if s.laugh_reacts and s.g_start < 0 and s.pending_gaze < 0:
             s.pending_gaze = t
             s.pending_glance = 1
-        if s.laugh_untimed == _ALONG:
-            p.e = p.e + e.shared_laugh_gain * (1.0 - p.e)
-        elif s.laugh_untimed == _MISTIMED:
-            p.e = p.e - e.mistimed_laugh_loss * p.e
-            self._put_off_now(p, t, u)
+        if s.laugh_untimed != _IN_WINDOW:
+            if (0 <= p.a_start0 <= t0) or t0 - p.last_laugh_start <= self._along:
+                # no faux pas, and shared laughter engages the one who laughed first
+                p.e = p.e + e.shared_laugh_gain * (1.0 - p.e)
+            elif s.laugh_untimed == _UNTIMED_REACTING:
+                p.e = p.e - e.mistimed_laugh_loss * p.e
+                self._put_off_now(p, t, u)
+        s.last_laugh_start = t0
         s.laugh_reacts = s.laugh_untimed = 0
 
     def _credit_timed(self, t: int, s: SpeakerState, p: SpeakerState, up: list[float]) -> None:
