@@ -23,12 +23,12 @@ action_names:
 - none
 - laugh
 turns:
-  median_s: 1.6
+  median_s: 1.4
   sigma: 0.6
   min_s: 0.6
   max_s: 10.0
   p_switch: 0.7
-  p_laughable: 0.5
+  p_laughable: 0.34
   p_question: 0.3
   plan_lead_s: 0.5
   quick_gap_min_s: -0.25
@@ -79,10 +79,10 @@ laugh:
   breathiness: 0.5
   duration_sampling: frame
 backchannels:
-  p_laugh_at_cue: 0.03
+  p_laugh_at_cue: 0.1
   laugh_delay_max_s: 0.8
   random_laugh_rate_hz: 0.005
-  speaking_laugh_rate_hz: 0.2
+  speaking_laugh_rate_hz: 0.3
   nod_rate_hz: 0.18
   nod_min_s: 0.5
   nod_max_s: 1.1
@@ -104,15 +104,15 @@ gaze:
   laugh_glance_s: 0.6
 engagement:
   reference: 0.5
-  baseline_min: 0.22
-  baseline_max: 0.42
+  baseline_min: 0.2
+  baseline_max: 0.34
   stratified_baselines: true
   tau_s: 12.0
   noise_std: 0.03
   cue_pre_s: 0.25
   cue_post_s: 1.5
   min_timed_laugh_s: 0.1
-  good_laugh_gain: 0.5
+  good_laugh_gain: 0.85
   mistimed_laugh_loss: 0.35
   mistimed_after_turn_s: 1.0
   missed_cue_loss: 0.15
@@ -122,14 +122,14 @@ engagement:
   put_off_s: 5.0
   put_off_factor: 0.05
   put_off_stalls_exchange: true
-  stall_extra_s: 0.4
+  stall_extra_s: 1.5
   backchannel_gain: 0.03
   shared_laugh_gain: 0.0
   p_shared_laugh: 0.8
   shared_laugh_delay_max_s: 0.5
   p_return_gaze: 1.0
   return_gaze_delay_max_s: 0.5
-  rate_exponent: 3.0
+  rate_exponent: 4.0
   max_rate_factor: 4.0
 head:
   rate_hz: 120.0

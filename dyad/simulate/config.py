@@ -3,7 +3,7 @@
 Every rate, window, gain and default of the generative model is a field here; the equations
 that use them are in ``docs/simulator.md``. Rates named ``*_rate_hz`` are hazards in events
 per second at the reference engagement ``engagement.reference``; they are multiplied by the
-speaker's engagement factor ``min(max_rate_factor, (e / reference) ** rate_exponent)`` (cubic
+speaker's engagement factor ``min(max_rate_factor, (e / reference) ** rate_exponent)`` (quartic
 and capped at 4 by default; see :class:`EngagementConfig`), not scaled linearly.
 
 Examples:
@@ -68,12 +68,12 @@ class TurnConfig:
         pause_max_s: longest pause inside a turn (uniform from one frame).
     """
 
-    median_s: float = 1.6
+    median_s: float = 1.4
     sigma: float = 0.6
     min_s: float = 0.6
     max_s: float = 10.0
     p_switch: float = 0.7
-    p_laughable: float = 0.5
+    p_laughable: float = 0.34
     p_question: float = 0.3
     plan_lead_s: float = 0.5
     quick_gap_min_s: float = -0.25
@@ -208,10 +208,10 @@ class BackchannelConfig:
             this long after the partner's turn.
     """
 
-    p_laugh_at_cue: float = 0.03
+    p_laugh_at_cue: float = 0.1
     laugh_delay_max_s: float = 0.8
     random_laugh_rate_hz: float = 0.005
-    speaking_laugh_rate_hz: float = 0.2
+    speaking_laugh_rate_hz: float = 0.3
     nod_rate_hz: float = 0.18
     nod_min_s: float = 0.5
     nod_max_s: float = 1.1
@@ -329,15 +329,15 @@ class EngagementConfig:
     """
 
     reference: float = 0.5
-    baseline_min: float = 0.22
-    baseline_max: float = 0.42
+    baseline_min: float = 0.2
+    baseline_max: float = 0.34
     stratified_baselines: bool = True
     tau_s: float = 12.0
     noise_std: float = 0.03
     cue_pre_s: float = 0.25
     cue_post_s: float = 1.5
     min_timed_laugh_s: float = 0.1
-    good_laugh_gain: float = 0.5
+    good_laugh_gain: float = 0.85
     mistimed_laugh_loss: float = 0.35
     mistimed_after_turn_s: float = 1.0
     missed_cue_loss: float = 0.15
@@ -347,14 +347,14 @@ class EngagementConfig:
     put_off_s: float = 5.0
     put_off_factor: float = 0.05
     put_off_stalls_exchange: bool = True
-    stall_extra_s: float = 0.4
+    stall_extra_s: float = 1.5
     backchannel_gain: float = 0.03
     shared_laugh_gain: float = 0.0
     p_shared_laugh: float = 0.8
     shared_laugh_delay_max_s: float = 0.5
     p_return_gaze: float = 1.0
     return_gaze_delay_max_s: float = 0.5
-    rate_exponent: float = 3.0
+    rate_exponent: float = 4.0
     max_rate_factor: float = 4.0
 
 

@@ -53,7 +53,7 @@ def test_corpus_laughs_follow_the_calibrated_distribution(hour) -> None:
 
     cfg, recs, fig = hour
     dur = laugh_durations(recs)
-    assert fig["n_laughs"] == len(dur) > 150
+    assert fig["n_laughs"] == len(dur) > 100
     d = LaughDurations(cfg.laugh)
     lo, hi = cfg.laugh.duration_min_s, cfg.laugh.duration_max_s
 
@@ -77,7 +77,7 @@ def test_stratified_laughs_meet_mean_and_std_at_one_hour() -> None:
     cfg = SimConfig()
     cfg = dataclasses.replace(cfg, laugh=dataclasses.replace(cfg.laugh, duration_sampling="stratified"))
     dur = laugh_durations(record_corpus(cfg))
-    assert len(dur) > 150
+    assert len(dur) > 100
     assert dur.mean() == pytest.approx(PAPER["laugh_mean_s"], rel=0.15)
     assert dur.std() == pytest.approx(PAPER["laugh_std_s"], rel=0.15)
 
@@ -89,7 +89,7 @@ def test_corpus_laughs_at_paper_scale_have_human_mean_std_and_max() -> None:
     model and the behaviour policy, not of the audio)."""
     cfg = SimConfig(dialogs_per_session=24, minutes=5.0)
     dur = laugh_durations(record_corpus(cfg))
-    assert len(dur) > 1500  # about 1900 laughs
+    assert len(dur) > 1000  # about 1300 laughs since the 2026-12-13 (session 4) recalibration
     assert dur.mean() == pytest.approx(PAPER["laugh_mean_s"], rel=0.15)
     assert dur.std() == pytest.approx(PAPER["laugh_std_s"], rel=0.15)
     assert dur.max() == pytest.approx(PAPER["laugh_max_s"], rel=0.15)
@@ -148,18 +148,43 @@ def test_oracle_beats_behaviour_always_and_never(seed: int) -> None:
     assert m["always"] < m["behaviour"] and m["always_engagement"] < m["behaviour_engagement"]
     assert m["always"] < m["oracle"]
     assert m["never"] < m["oracle"] and m["never_engagement"] < m["oracle_engagement"]
-    # the reward ranks the natural policies as the latent engagement does (one_frame aside: below)
+    # the reward ranks the natural policies as the latent engagement does, wherever their returns
+    # differ by more than 0.5 % of the behaviour's (never-laugh and the behaviour policy, which
+    # laughs at about 1 % of cues, are within +-0.3 % of each other on the return: no ranking)
     natural = ["behaviour", "oracle", "turn_end", "always", "never"]
-    assert sorted(natural, key=lambda k: -m[k]) == sorted(natural, key=lambda k: -m[f"{k}_engagement"])
-    # a one-frame laugh at each cue earns no timed credit (engagement.min_timed_laugh_s): the
-    # partner's engagement is never-laugh's exactly (every such laugh is neutral, every cue
-    # missed), and the return keeps only the connection events of its own laughs and glances
-    assert m["one_frame_engagement"] == pytest.approx(m["never_engagement"], rel=1e-12)
+    for a in natural:
+        for b in natural:
+            if m[a] - m[b] > 0.005 * m["behaviour"]:
+                assert m[f"{a}_engagement"] > m[f"{b}_engagement"], (a, b)
+    # a laugh shorter than engagement.min_timed_laugh_s is no laugh for the partner: one frame
+    # at each cue leaves the latent dynamics as never-laugh's (every cue missed). Not to the
+    # last bit: a window that starts while the agent's recorded laugh is going on sees that
+    # laugh prolonged by one frame (seed 4: rel. 2e-5), which can reach its verdict frame
+    assert m["one_frame_engagement"] == pytest.approx(m["never_engagement"], rel=1e-4)
+    assert m["one_frame"] == pytest.approx(m["never"], rel=2e-3)
     assert m["one_frame_engagement"] < m["behaviour_engagement"]
-    assert m["one_frame_margin"] < 0.2 * m["oracle_margin"]
     # the cue-blind turn-end policy gets part of the oracle's margin without reading the cue;
-    # it stays below the oracle on both measures
+    # it stays below the oracle on both measures, at well under the oracle's margin on every
+    # seed (pooled over the seeds: test_turn_end_policy_earns_about_half_the_oracles_margin)
     assert m["turn_end"] < m["oracle"] and m["turn_end_engagement"] < m["oracle_engagement"]
+    assert m["turn_end_margin"] < 0.65 * m["oracle_margin"]
+    _MARGINS[seed] = m
+
+
+#: policy_margins of each seed, filled by the per-seed test (pooled below)
+_MARGINS: dict[int, dict] = {}
+
+
+@pytest.mark.slow
+def test_turn_end_policy_earns_about_half_the_oracles_margin() -> None:
+    """Pooled over the five seeds, the cue-blind turn-end policy earns at most 0.55 of the
+    oracle's margin over the behaviour policy (measured 0.51; 0.64 before the 2026-12-13
+    session-4 recalibration): reading the cue is worth about half the oracle's gain."""
+    for seed in SEEDS:
+        if seed not in _MARGINS:  # run alone: compute what the per-seed tests would have
+            _MARGINS[seed] = policy_margins(record_corpus(SimConfig(seed=seed)), reward_fn, every=3)
+    ratio = sum(_MARGINS[s]["turn_end_margin"] for s in SEEDS) / sum(_MARGINS[s]["oracle_margin"] for s in SEEDS)
+    assert 0.0 < ratio <= 0.55
 
 
 def test_listening_laugh_share_counts_laughs_that_start_outside_the_laughers_own_turns(hour) -> None:

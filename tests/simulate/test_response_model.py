@@ -94,11 +94,11 @@ def _clean_cue(cfg: SimConfig, n_dialogs: int = 20):
 def test_timed_laugh_closes_good_laugh_gain_of_the_gap_and_is_answered() -> None:
     """A laugh at the start of the partner's cue window, once it has lasted
     ``min_timed_laugh_s``, moves the partner's engagement ``good_laugh_gain`` of the way to 1
-    (at most half of the gap by default); before that it is neutral. In that same frame the
+    (0.85 of the gap by default); before that it is neutral. In that same frame the
     laugher glances at the partner (``gaze.laugh_glance_s``); with the reply probabilities at 1
     the partner laughs along and looks back within the laugher's glance, a mutual-gaze moment."""
     e = CFG.engagement
-    assert e.good_laugh_gain <= 0.5
+    assert 0 < e.good_laugh_gain < 1
     m = frames(e.min_timed_laugh_s)
     assert m == frames(CFG.laugh.duration_min_s) >= 2  # the default: the shortest natural laugh
     cfg = _with(CFG, p_shared_laugh=100.0, p_return_gaze=100.0)  # replies always (capped at 1)
@@ -323,13 +323,14 @@ def test_put_off_speaker_answers_slower() -> None:
     far fewer of its answers are quick (a quick gap is at most ``quick_gap_max_s``, a slow one
     at least ``slow_gap_min_s``)."""
     tc = CFG.turns
+    cfg = SimConfig(minutes=10.0)  # enough answers (about 80) that the 5 % floor is not lost in the draw
 
     def quick_share(put_off: bool) -> float:
-        m = DyadModel(CFG, 0, 2, 1, controls=False)
+        m = DyadModel(cfg, 0, 2, 1, controls=False)
         if put_off:
             m.sp[1].put_off_until = 10**9
         starts, ends = {0: [], 1: []}, {0: [], 1: []}
-        for _ in range(CFG.frames_per_dialog):
+        for _ in range(cfg.frames_per_dialog):
             out = m.step((-1, -1))
             for i, tu in out.turn_started:
                 starts[i].append(round(tu.start / HOP))
@@ -341,7 +342,7 @@ def test_put_off_speaker_answers_slower() -> None:
             if prev and not [e for e in ends[1] if prev[-1] <= e <= s]:
                 gaps.append((s - prev[-1]) * HOP)
         g = np.array(gaps)
-        assert len(g) > 10 and np.all((g <= tc.quick_gap_max_s + 1e-9) | (g >= tc.slow_gap_min_s - 1e-9))
+        assert len(g) > 50 and np.all((g <= tc.quick_gap_max_s + 1e-9) | (g >= tc.slow_gap_min_s - 1e-9))
         return float(np.mean(g <= tc.quick_gap_max_s + 1e-9))
 
     normal, off = quick_share(False), quick_share(True)

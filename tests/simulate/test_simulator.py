@@ -176,11 +176,14 @@ def test_actions_change_the_future_with_common_random_numbers() -> None:
     p.restore(cue)
     timed = [p.step([1, -1]).engagement[1] for _ in range(10)][-1]
     assert timed > base + 0.1
-    # a mistimed laugh (far from any cue of the partner, while the partner speaks) lowers it
+    # a mistimed laugh (far from any cue of the partner, while the partner speaks and does not
+    # laugh: joining its speech-laugh would be laughing along; the agent not laughing already, or
+    # the action would only prolong that laugh) lowers it
     turns = p.recording.turns
     speaking = lambda i, t: bool(np.any((turns[:, 0] == i) & (turns[:, 1] <= t) & (t < turns[:, 2])))  # noqa: E731
     quiet = int(next(t for t in range(400, p.n_frames - 100)
-                     if np.all(np.abs(cues - t) > 160) and labels[0, t] == 0 and p.recording.engagement[t, 1] > 0.3
+                     if np.all(np.abs(cues - t) > 160) and labels[0, t - 2 : t + 1].max() == 0 and labels[1, t - 40 : t + 10].max() == 0
+                     and p.recording.engagement[t, 1] > 0.3
                      and speaking(1, t) and not speaking(0, t)))
     p.restore(quiet)
     base = [p.step([0, -1]).engagement[1] for _ in range(5)][-1]
