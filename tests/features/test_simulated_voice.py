@@ -56,7 +56,9 @@ def test_state_carries_the_laughable_turn_cue():
     # which replace the voice, so each turn end has speech and a body before it)
     sim = config_mod.SimConfig(turns={"p_laughable": 0.4, "p_question": 0.2, "median_s": 3.0},
                                backchannels={"speaking_laugh_rate_hz": 0.0})
-    rec, audio, _ = recording_mod.record_dialog(sim, 0, 0, 0, n_frames=40 * 300)
+    # 8 min: on the simulator of 2026-12-13 (3b371db) 5 min gave speaker 0 only 8 laughable
+    # turns of 34 (a low draw at p 0.4); 8 min gives 14 laughable and 33 plain ones.
+    rec, audio, _ = recording_mod.record_dialog(sim, 0, 0, 0, n_frames=40 * 480)
     names = feature_names()
     margins = {"d_pitch_st__q3": 0.1, "pitch_st__q3": 1.5, "intensity_db__q3": 1.0, "d_intensity_db__mean": 0.05}
     for spk in (0, 1):
