@@ -1,6 +1,6 @@
 """The small built-in dialog that ``DyadParallelEnv()`` replays when given no arguments.
 
-A 20 s dialog of the simulated dyad (:mod:`dyad.simulate`, seed 0, dialog 0), played once through the
+A 20 s dialog of the simulated dyad (:mod:`dyad.simulate`, seed 0, dialog 15), played once through the
 interactive partner with the behaviour policy (which reproduces the recording), turned into
 arrays by the real stages: batch features of each microphone channel, pace rewards, labels of
 the default action space. The arrays are cached under ``$DYAD_CACHE/builtin`` (default
@@ -24,9 +24,14 @@ from dyad.mdp.tuples import DialogArrays
 #: Length of the built-in dialog in seconds.
 BUILTIN_DURATION_S = 20.0
 BUILTIN_SEED = 0
-#: Which simulated dialog: index 0 of seed 0 is one where both speakers laugh within 20 s
-#: (checked by tests/mdp/test_mdp_env.py; it was 3 before the response model was reshaped).
-BUILTIN_DIALOG_INDEX = 0
+#: Which simulated dialog, by a fixed rule: the **lowest** dialog index of seed ``BUILTIN_SEED``
+#: in which both speakers laugh within ``BUILTIN_DURATION_S`` under the behaviour policy (a
+#: replay with something to see on both sides). The rule, not a search for passing tests,
+#: picks it: tests/mdp/test_mdp_env.py checks that this index meets it and that no lower index
+#: does. The index follows the simulator's defaults: 3 before the response model was reshaped,
+#: 0 until the recalibration of 2026-12-13 (3b371db), 15 since (indices 0-14 each have at most
+#: one laughing speaker in 20 s; laughs are rarer with engagement baselines 0.20-0.34).
+BUILTIN_DIALOG_INDEX = 15
 #: Bump when the recipe below changes, so stale caches are not reused.
 BUILTIN_VERSION = 1
 

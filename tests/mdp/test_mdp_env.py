@@ -77,6 +77,25 @@ def test_no_argument_env_runs():
     assert steps == env.n_frames - 1
 
 
+def test_builtin_dialog_index_follows_its_rule():
+    """BUILTIN_DIALOG_INDEX is the lowest dialog index of the built-in seed in which both
+    speakers laugh within the built-in duration under the behaviour policy (dyad/mdp/builtin.py):
+    it meets the rule and no lower index does, so a simulator change that moves it fails here
+    rather than leaving a one-sided built-in replay."""
+    from dyad.mdp.builtin import BUILTIN_DIALOG_INDEX
+    from dyad.mdp.simulated import FOLLOW_BEHAVIOUR, builtin_partner
+
+    def laughing_speakers(index: int) -> int:
+        partner = builtin_partner(index, audio=False)  # the behaviour does not depend on the audio
+        for _ in range(partner.n_frames):
+            partner.step([FOLLOW_BEHAVIOUR, FOLLOW_BEHAVIOUR])
+        speakers = partner.dialog_so_far(dialog_id="builtin", session="builtin").speakers
+        return sum(any(e.type == "laugh" for e in s.events) for s in speakers)
+
+    assert laughing_speakers(BUILTIN_DIALOG_INDEX) == 2
+    assert all(laughing_speakers(i) < 2 for i in range(BUILTIN_DIALOG_INDEX))
+
+
 def test_replay_semantics_and_role_swap(dialogs):
     env = _env(dialogs)
     d = dialogs[1]
