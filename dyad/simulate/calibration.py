@@ -226,11 +226,12 @@ def rollout(
         actions[agent] = policy(partner, agent)
         e_sum += float(partner.step(actions).engagement[1 - agent])
     # Turns and gaze still open at the window end can complete CEs dated inside the window
-    # (an adjacency pair dates from the response onset): run on until they are complete. At
-    # least one frame: a backchannel whose last frame is the window's last is closed (and its
-    # CE, dated at the window end, known) only in the next step.
+    # (an adjacency pair dates from the response onset): run on until they are complete,
+    # including those starting in frame ``end``, whose onset time is the window's last stamp.
+    # At least one frame: a backchannel whose last frame is the window's last is closed (and
+    # its CE, dated at the window end, known) only in the next step.
     for k in range(max_lookahead):
-        if k > 0 and not partner.open_before(end):
+        if k > 0 and not partner.open_before(end + 1):
             break
         actions[agent] = policy(partner, agent)
         partner.step(actions)

@@ -89,7 +89,7 @@ def test_corpus_laughs_at_paper_scale_have_human_mean_std_and_max() -> None:
     model and the behaviour policy, not of the audio)."""
     cfg = SimConfig(dialogs_per_session=24, minutes=5.0)
     dur = laugh_durations(record_corpus(cfg))
-    assert len(dur) > 1000  # about 1300 laughs since the 2026-12-13 (session 4) recalibration
+    assert len(dur) > 1000  # 1376 laughs on seed 0 since the 2026-12-13 (session 4) recalibration
     assert dur.mean() == pytest.approx(PAPER["laugh_mean_s"], rel=0.15)
     assert dur.std() == pytest.approx(PAPER["laugh_std_s"], rel=0.15)
     assert dur.max() == pytest.approx(PAPER["laugh_max_s"], rel=0.15)
