@@ -3,6 +3,7 @@ and the true values are reproducible Monte-Carlo estimates with standard errors.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -347,7 +348,7 @@ def test_compare_with_truth_on_the_truth_windows():
 
 @pytest.mark.slow
 def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
-    """On the real simulated partner the truth follows the policy: on 12 windows of 250 steps of
+    """On the real simulated partner the truth follows the policy: on 24 windows of 250 steps of
     the built-in dialog the greedy oracle earns more than never-laughing and more than the
     recorded behaviour, and always-laughing gets other truths than never-laughing. Scored with the dataset's reward rule (``gaze_sides`` resolved
     on the recording, :func:`evaluation.ground_truth.rollout_reward_config`); before that fix
@@ -385,15 +386,21 @@ def test_ground_truth_on_simulator_follows_the_policy_oracle_always_never():
 
     always = lambda t: torch.tensor([[0.0, 1.0]]).expand(t.batch_size[0], 2)  # noqa: E731
     never = lambda t: torch.tensor([[1.0, 0.0]]).expand(t.batch_size[0], 2)  # noqa: E731
-    # batch_rollouts=1: the oracle reads "the live partner", so rollouts must run one at a time
-    cfg = GroundTruthConfig(n_windows=12, n_rollouts=1, seed=0, replay_check_windows=2, batch_rollouts=1)
+    # 24 windows, not 12: on the recalibrated simulator (3b371db: fewer laughable turns, p 0.34)
+    # most 250-step windows of a 20 s dialog hold no cue the oracle can use, so its difference
+    # to never-laughing is 0 there; 12 windows gave oracle - never +1.92 +- 1.05 (4 of 12
+    # windows non-zero) and gain +0.74 +- 0.42, below the 2 SE the test asks (which is kept).
+    # batch_rollouts=1 for the oracle: it reads "the live partner", so its rollouts run one at a
+    # time; the state-blind policies run in lockstep (the same values, tested above, and faster)
+    cfg = GroundTruthConfig(n_windows=24, n_rollouts=1, seed=0, replay_check_windows=2, batch_rollouts=1)
+    lockstep = dataclasses.replace(cfg, batch_rollouts=32)
     gt = {}
-    for name, q in (("oracle", OracleQ()), ("always", always), ("never", never)):
+    for name, q, c in (("oracle", OracleQ(), cfg), ("always", always, lockstep), ("never", never, lockstep)):
         with pytest.warns(RuntimeWarning, match="n_rollouts"):
-            gt[name] = ground_truth_value(q, td, w, make, cfg, gamma=0.99, greedy_prob=0.9, hop_s=0.025)
+            gt[name] = ground_truth_value(q, td, w, make, c, gamma=0.99, greedy_prob=0.9, hop_s=0.025)
         assert gt[name]["behaviour_replay_max_abs_error"] < 1e-9  # same reward rule as the dataset
-    # measured (built-in dialog 0, simulator 4aa5814, 2026-12-13): gains oracle +2.64 +- 0.96,
-    # always -1.14, never -0.73; oracle - never +3.37 +- 0.95 (10 of 12 windows)
+    # measured (built-in dialog 15, simulator 3b371db, 2026-12-13): gains oracle +1.04 +- 0.38,
+    # always -2.30, never -0.50; oracle - never +1.53 +- 0.63 (9 of 24 windows non-zero)
     assert gt["oracle"]["window_positions"] == gt["never"]["window_positions"]
     assert gt["oracle"]["behaviour_value"] == gt["always"]["behaviour_value"] == gt["never"]["behaviour_value"]
     diff = np.asarray(gt["oracle"]["window_greedy"]) - np.asarray(gt["never"]["window_greedy"])
