@@ -44,9 +44,9 @@ def test_laugh_duration_distribution_matches_the_paper() -> None:
 
 def test_corpus_laughs_follow_the_calibrated_distribution(hour) -> None:
     # Default (``laugh.duration_sampling="frame"``): each behaviour laugh's duration is the onset
-    # frame's own draw (common random numbers). At 1 h (~200 laughs) these are independent
-    # draws: the std's sampling error is ~13 %, so the moments are not pinned within 15 % here
-    # (seed 0: mean 1.04 s, std 1.13 s); the 10 h slow test checks them within 15 %. Here: the
+    # frame's own draw (common random numbers). At 1 h (94-156 laughs on seeds 0-4) these are
+    # independent draws: the std's sampling error is ~15 %, so the moments are not pinned within
+    # 15 % here (seed 0: mean 0.95 s, std 0.94 s); the 10 h slow test checks them within 15 %. Here: the
     # durations are drawn from the calibrated clipped log-normal (Kolmogorov-Smirnov), the mean
     # is within 15 % and the std within 30 % (about 2.3 standard errors).
     from scipy import stats
@@ -70,7 +70,7 @@ def test_corpus_laughs_follow_the_calibrated_distribution(hour) -> None:
 
 def test_stratified_laughs_meet_mean_and_std_at_one_hour() -> None:
     # ``duration_sampling="stratified"``: the k-th laugh of a speaker takes the k-th point of a
-    # corpus-wide golden-ratio sequence, so even ~200 laughs meet the paper's mean and std
+    # corpus-wide golden-ratio sequence, so even ~130 laughs meet the paper's mean and std
     # within 15 % (at the price of common random numbers for durations).
     import dataclasses
 
