@@ -21,6 +21,7 @@ Examples:
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
@@ -506,6 +507,10 @@ def with_overrides(cfg: SimConfig, overrides: Sequence[str]) -> SimConfig:
         if not dataclasses.is_dataclass(owner) or name not in {f.name for f in dataclasses.fields(owner)}:
             raise ValueError(f"override {item!r}: {key} is not a simulator config field")
         old = getattr(owner, name)
+        if dataclasses.is_dataclass(old) or isinstance(old, (list, dict, tuple)):
+            raise ValueError(f"override {item!r}: {key} is a {type(old).__name__}; only scalar fields can be set")
+        if len(path) == 1 and name == "seed":
+            raise ValueError(f"override {item!r}: set the seed with --seeds")
         try:
             if isinstance(old, bool):
                 if raw.strip().lower() not in ("true", "false"):
@@ -515,6 +520,8 @@ def with_overrides(cfg: SimConfig, overrides: Sequence[str]) -> SimConfig:
                 value = type(old)(raw)
         except (TypeError, ValueError):
             raise ValueError(f"override {item!r}: {raw!r} is not a {type(old).__name__}") from None
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"override {item!r}: {raw!r} is not a finite number")
         new_owner = dataclasses.replace(owner, **{name: value})
         cfg = new_owner if len(path) == 1 else dataclasses.replace(cfg, **{path[0]: new_owner})
     return cfg
@@ -542,7 +549,10 @@ def main(argv: Sequence[str] | None = None) -> None:
                     help="override a simulator default, e.g. --set engagement.good_laugh_gain=0.6 (repeatable)")
     args = ap.parse_args(argv)
     rows: dict[str, list[str]] = {}
-    base = with_overrides(SimConfig(), args.overrides)
+    try:
+        base = with_overrides(SimConfig(), args.overrides)
+    except ValueError as err:  # an unknown field, a value that does not parse or fails validation
+        ap.error(str(err))
     for seed in args.seeds:
         cfg = dataclasses.replace(base, seed=seed)
         recs = record_corpus(cfg)
@@ -577,6 +587,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         for k, c in cells.items():
             rows.setdefault(k, []).append(c)
         print(f"seed {seed} done", flush=True)
+    if args.overrides:  # a sweep's output names its configuration
+        print("overrides: " + " ".join(args.overrides))
     print("| figure | " + " | ".join(f"seed {s}" for s in args.seeds) + " |")
     print("|---|" + "---|" * len(args.seeds))
     for k, cells_ in rows.items():

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any, Mapping
 
@@ -500,7 +501,22 @@ def validate(cfg: SimConfig) -> SimConfig:
             f"simulate.engagement.min_timed_laugh_s must be in [0, cue_pre_s + cue_post_s], got {e.min_timed_laugh_s}")
     if cfg.turns.quick_gap_min_s < -cfg.turns.plan_lead_s:
         raise ValueError("simulate.turns.quick_gap_min_s must be >= -plan_lead_s (onsets are planned plan_lead_s ahead)")
+    for group in _NESTED:
+        for f in fields(getattr(cfg, group)):
+            v = getattr(getattr(cfg, group), f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"simulate.{group}.{f.name} must be a finite number, got {v}")
+    # plain probabilities (the p_* that are multiplied by the engagement factor are rates at the
+    # reference engagement and capped at 1 where they are used, so they may exceed 1)
+    for name in _PROBABILITIES:
+        v = getattr(cfg.turns, name)
+        if not 0.0 <= v <= 1.0:
+            raise ValueError(f"simulate.turns.{name} must be a probability in [0, 1], got {v}")
     return cfg
+
+
+_PROBABILITIES = ("p_switch", "p_laughable", "p_question", "p_quick", "p_quick_holder_weight", "p_quick_min",
+                  "p_quick_max", "p_unvoiced_onset", "p_accent", "p_pause")
 
 
 _NESTED = {

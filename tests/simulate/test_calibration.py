@@ -216,3 +216,28 @@ def test_with_overrides_replaces_one_field_and_rejects_unknown_ones() -> None:
         with_overrides(SimConfig(), ["turns.p_laughable=abc"])
     with pytest.raises(ValueError, match="GROUP.FIELD=VALUE"):
         with_overrides(SimConfig(), ["turns.p_laughable"])
+
+
+def test_with_overrides_rejects_lists_seed_and_non_finite_values() -> None:
+    from dyad.simulate.calibration import with_overrides
+
+    with pytest.raises(ValueError, match="only scalar fields"):
+        with_overrides(SimConfig(), ["action_names=none,laugh,nod"])
+    with pytest.raises(ValueError, match="--seeds"):
+        with_overrides(SimConfig(), ["seed=7"])
+    with pytest.raises(ValueError, match="finite"):
+        with_overrides(SimConfig(), ["turns.median_s=nan"])
+    with pytest.raises(ValueError, match="p_laughable"):  # SimConfig's own validation still runs
+        with_overrides(SimConfig(), ["turns.p_laughable=1.5"])
+
+
+def test_calibration_cli_names_its_overrides_and_rejects_bad_ones(capsys: pytest.CaptureFixture) -> None:
+    from dyad.simulate.calibration import main
+
+    main(["--seeds", "0", "--no-policies", "--set", "turns.p_laughable=0.3"])
+    out = capsys.readouterr().out
+    assert "overrides: turns.p_laughable=0.3" in out and "| figure | seed 0 |" in out
+    assert "laughs starting outside the laugher's own turns" in out
+    with pytest.raises(SystemExit) as exc:
+        main(["--seeds", "0", "--set", "turns.nope=1"])
+    assert exc.value.code == 2 and "turns.nope" in capsys.readouterr().err
