@@ -38,8 +38,9 @@ class ActionSpaceConfig:
             while *listening* are actions). Applies to every action of the space (a nod made
             while speaking is not a backchannel either). An event starting exactly at a turn's
             end is a listening one; one starting exactly at a turn's start a speaking one.
-            Use ``"drop"`` on the simulated corpus, whose response model credits only listener
-            laughs; keep the default to reproduce the paper on IEMOCAP.
+            ``"drop"`` matches the simulated partner, whose response model credits only
+            listener laughs, but leaves few laugh actions on the default 1 h corpus (26 of 156
+            laughs on seed 0; docs/rewards.md); keep the default to reproduce the paper.
     """
 
     name: str = "laugh"
