@@ -17,7 +17,11 @@ def corpus(tmp_path_factory):
     from dyad.corpus.registry import read_corpus
     from dyad.simulate import SimConfig, simulate_corpus
 
-    root = simulate_corpus(SimConfig(sessions=3, dialogs_per_session=1, minutes=3.0, seed=11),
+    # 6 min per dialog: on the recalibrated simulator (3b371db: engagement baselines 0.20-0.34,
+    # rate exponent 4) a speaker nods 0.3-1.3 times a minute, so 3 min left one speaker without
+    # any nod (auto labels then fall back to the detector) and 6 gestures in all; 6 min gives
+    # every speaker 2-8 annotated nods and 38 nods and shakes in all.
+    root = simulate_corpus(SimConfig(sessions=3, dialogs_per_session=1, minutes=6.0, seed=11),
                            tmp_path_factory.mktemp("sim") / "c", progress=False)
     return read_corpus("simulated", root=root)
 
