@@ -133,11 +133,19 @@ def adjacency_pairs(dialog: Dialog, cfg: RewardConfig, *, include_failed: bool =
         if len(resp):
             by_end = np.argsort(init[:, 1], kind="stable")
             ends = init[by_end, 1]
-            # the initiator turn that ended last before the response start (+ allowed overlap)
+            # the initiator turn that ended last before the response start (+ allowed overlap),
+            # among those that started before the response: a short initiator turn that starts
+            # after the response and ends within the overlap allowance (an interjection, or the
+            # initiator's open turn cut at "now" online) must not hide the turn it answers
             j = np.searchsorted(ends, resp[:, 0] + overlap, side="right") - 1
             for k in np.flatnonzero(j >= 0):
-                ji = by_end[j[k]]
                 s, e = resp[k]
+                jj = int(j[k])
+                while jj >= 0 and init[by_end[jj], 0] >= s:
+                    jj -= 1
+                if jj < 0:
+                    continue
+                ji = by_end[jj]
                 i_start, i_end = init[ji]
                 if answered[ji] or not (i_start < s and s >= i_end - overlap and s <= i_end + gap and e > i_end):
                     continue

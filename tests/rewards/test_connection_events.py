@@ -128,6 +128,11 @@ def test_adjacency_pair_rules():
     # B speaking through A's short turn: no transition
     assert ap([Turn(2, 3)], [Turn(0, 10)]) == []
     assert ap([Turn(0, 2)], [Turn(2.5, 4)], adjacency_max_gap_s=0.3) == [(2.3, 1, False)]
+    # a short A turn that starts after B's answer and ends within the overlap allowance (A's
+    # open turn cut at "now" online looks like this) does not hide the turn B answers (before
+    # the fix it did: no pair at all); the short turn itself goes unanswered (a failure, which
+    # never enters the pace)
+    assert ap([Turn(0, 2), Turn(2.8, 2.9)], [Turn(2.5, 4)]) == [(2.5, 1, True), (3.9, 1, False)]
 
 
 def test_backchannel_context():
