@@ -51,7 +51,10 @@ class BehaviourConfig:
         low_memory: pynndescent ``low_memory`` build mode.
         n_jobs: pynndescent build threads (-1 = all of numba's threads).
         parallel_batch_queries: run pynndescent's search in parallel over the queries of a
-            batch (numba threads); pynndescent's own default is a serial loop.
+            batch (numba threads). Off by default: the parallel search is not deterministic
+            (the same index and queries gave different neighbours, hence different pi_b, in
+            four processes out of four; serial: three of three identical), which breaks "same
+            config and seed, same numbers"; on, queries are about 1.6x faster in wall time.
         query_batch_size: query rows per search call (bounds the re-ranking buffers:
             ``query_batch_size * rerank_candidates * n_features`` floats).
         seed: random state of the index build, the projection's sign convention and the
@@ -85,7 +88,7 @@ class BehaviourConfig:
     diversify_prob: float = 1.0
     low_memory: bool = True
     n_jobs: int = -1
-    parallel_batch_queries: bool = True
+    parallel_batch_queries: bool = False
     query_batch_size: int = 8192
     seed: int = 0
     recall_sample: int = 1000

@@ -18,7 +18,7 @@ behaviour:                 # nearest-neighbour behaviour policy pi_b (paper Sec.
   diversify_prob: 1.0
   low_memory: true
   n_jobs: -1               # build threads (-1: all numba threads)
-  parallel_batch_queries: true  # numba-parallel search over a batch of queries
+  parallel_batch_queries: false # numba-parallel search: 1.6x faster queries, but not deterministic
   query_batch_size: 8192   # query rows per search call (bounds the re-ranking buffers)
   seed: 0
   recall_sample: 1000      # queries checked against exact search for recall@k

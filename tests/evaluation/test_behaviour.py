@@ -275,7 +275,7 @@ def test_cache_key_changes_with_every_index_parameter():
     changed = {
         "standardise": False, "std_floor": 1e-3, "train_stride": 2, "projection_dims": 8, "n_neighbors": 12,
         "n_trees": 4, "n_iters": 3, "max_candidates": 7, "diversify_prob": 0.5, "low_memory": False,
-        "parallel_batch_queries": False, "seed": 1,
+        "parallel_batch_queries": not BehaviourConfig().parallel_batch_queries, "seed": 1,
     }
     assert set(changed) == set(NearestNeighbourBehaviour.INDEX_FIELDS)
     keys = {f: key(**{f: v}) for f, v in changed.items()}
