@@ -204,31 +204,28 @@ def test_listening_laugh_share_counts_laughs_that_start_outside_the_laughers_own
     assert listening_laugh_share(recs) == fig["listening_laugh_share"]
 
 
-def test_with_overrides_replaces_one_field_and_rejects_unknown_ones() -> None:
+def test_with_overrides_replaces_one_field_and_leaves_the_rest() -> None:
     from dyad.simulate.calibration import with_overrides
 
     cfg = with_overrides(SimConfig(), ["turns.p_laughable=0.3", "minutes=2", "engagement.stratified_baselines=false"])
     assert cfg.turns.p_laughable == 0.3 and cfg.minutes == 2.0 and cfg.engagement.stratified_baselines is False
     assert cfg.turns.median_s == SimConfig().turns.median_s  # the rest untouched
-    with pytest.raises(ValueError, match="turns.no_such_field"):
-        with_overrides(SimConfig(), ["turns.no_such_field=1"])
-    with pytest.raises(ValueError, match="is not a float"):
-        with_overrides(SimConfig(), ["turns.p_laughable=abc"])
-    with pytest.raises(ValueError, match="GROUP.FIELD=VALUE"):
-        with_overrides(SimConfig(), ["turns.p_laughable"])
 
 
-def test_with_overrides_rejects_lists_seed_and_non_finite_values() -> None:
+@pytest.mark.parametrize("item, match", [
+    ("turns.no_such_field=1", "turns.no_such_field"),
+    ("turns.p_laughable=abc", "is not a float"),
+    ("turns.p_laughable", "GROUP.FIELD=VALUE"),
+    ("action_names=none,laugh,nod", "only scalar fields"),
+    ("seed=7", "--seeds"),
+    ("turns.median_s=nan", "finite"),
+    ("turns.p_laughable=1.5", "p_laughable"),  # SimConfig's own validation still runs
+])
+def test_with_overrides_rejects_bad_overrides_naming_them(item: str, match: str) -> None:
     from dyad.simulate.calibration import with_overrides
 
-    with pytest.raises(ValueError, match="only scalar fields"):
-        with_overrides(SimConfig(), ["action_names=none,laugh,nod"])
-    with pytest.raises(ValueError, match="--seeds"):
-        with_overrides(SimConfig(), ["seed=7"])
-    with pytest.raises(ValueError, match="finite"):
-        with_overrides(SimConfig(), ["turns.median_s=nan"])
-    with pytest.raises(ValueError, match="p_laughable"):  # SimConfig's own validation still runs
-        with_overrides(SimConfig(), ["turns.p_laughable=1.5"])
+    with pytest.raises(ValueError, match=match):
+        with_overrides(SimConfig(), [item])
 
 
 def test_calibration_cli_names_its_overrides_and_rejects_bad_ones(capsys: pytest.CaptureFixture) -> None:
