@@ -279,8 +279,7 @@ def policy_values(
     reward_fn: RewardFn | None = None,
 ) -> np.ndarray:
     """:func:`rollout_return` for each window start, float64 (len(starts),)."""
-    reward_fn = reward_fn or default_reward_fn()
-    return np.array([rollout_return(partner, agent, policy, s, horizon, gamma, reward_fn) for s in starts])
+    return policy_rollouts(partner, agent, policy, starts, horizon, gamma, reward_fn)[0]
 
 
 # ------------------------------------------------------------------ calibration figures

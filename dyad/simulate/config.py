@@ -238,9 +238,10 @@ class GazeConfig:
         away_min_deg: when not looking at the partner the head is turned away by at least ...
         away_max_deg: ... and at most this many degrees of yaw (random side).
         turn_time_s: time constant of the head turning toward its gaze target.
-        laugh_glance_s: a speaker who starts a laugh while not looking at the partner glances
-            at it for this long (a glance at the laugh's onset, not a look for the whole
-            laugh); the partner's returned gaze after a timed laugh
+        laugh_glance_s: a speaker whose laugh reacts to the partner (or starts in its cue
+            window) and lasts ``engagement.min_timed_laugh_s``, while not looking at the
+            partner, glances at it for this long from that frame (a glance, not a look for the
+            whole laugh); the partner's returned gaze after a timed laugh
             (``engagement.return_gaze_delay_max_s``) falls inside it.
     """
 
@@ -276,22 +277,23 @@ class EngagementConfig:
         noise_std: diffusion of ``e`` per square root of a second.
         cue_pre_s: a partner laugh is *timed* when it starts at most this long before ...
         cue_post_s: ... or at most this long after the end of a laughable turn.
-        min_timed_laugh_s: a laugh that starts inside an unused cue window earns the timed
-            credit (``good_laugh_gain``, the shared-laugh and returned-gaze replies, the
-            window marked used) only once it has lasted this long, and only if the window is
-            still open then (its first ``min_timed_laugh_s`` all lie inside the window); a
-            shorter laugh, or one started less than this before the window closes, is
-            neutral and leaves the window unused. Default: ``laugh.duration_min_s``, the
-            shortest natural laugh (every natural laugh started early enough is credited; a
-            one-frame flick is not). Rounded to whole frames, at least one (0: credit at the
-            onset).
+        min_timed_laugh_s: a laugh affects the partner only once it has lasted this long (its
+            *verdict frame*): the timed credit (``good_laugh_gain``, the shared-laugh and
+            returned-gaze replies, the window marked used; only if the laugh started inside an
+            unused cue window that is still open then), the laugher's glance, laughing along
+            and the faux pas (``mistimed_laugh_loss``, the put-off). A shorter laugh is neutral
+            in every respect and leaves a cue window unused. Default: ``laugh.duration_min_s``,
+            the shortest natural laugh (every natural laugh started early enough is credited;
+            a one-frame flick is not). Rounded to whole frames, at least one (0: every effect
+            at the onset).
         good_laugh_gain: a timed laugh (the first per cue) moves ``e`` this fraction of the
             way to 1.
         mistimed_laugh_loss: a partner laugh outside every cue window that starts while one
             speaks or within ``mistimed_after_turn_s`` after one's turn (it reads as a reaction
             to what one said) moves ``e`` this fraction of the way to 0 and puts one off
-            (``put_off_s``); not when it starts while one is laughing (laughing along). A laugh
-            during the laugher's own turn or in a silence is neutral.
+            (``put_off_s``), once it has lasted ``min_timed_laugh_s``; not when it joins a laugh
+            of one's own that lasted (laughing along). A laugh during the laugher's own turn or
+            in a silence is neutral.
         mistimed_after_turn_s: see ``mistimed_laugh_loss``.
         missed_cue_loss: a laughable cue whose window closes without a partner laugh (the
             joke fell flat) moves the speaker's ``e`` this fraction of the way to 0.
@@ -508,15 +510,15 @@ def validate(cfg: SimConfig) -> SimConfig:
                 raise ValueError(f"simulate.{group}.{f.name} must be a finite number, got {v}")
     # plain probabilities (the p_* that are multiplied by the engagement factor are rates at the
     # reference engagement and capped at 1 where they are used, so they may exceed 1)
-    for name in _PROBABILITIES:
+    for name in _TURN_PROBABILITIES:
         v = getattr(cfg.turns, name)
         if not 0.0 <= v <= 1.0:
             raise ValueError(f"simulate.turns.{name} must be a probability in [0, 1], got {v}")
     return cfg
 
 
-_PROBABILITIES = ("p_switch", "p_laughable", "p_question", "p_quick", "p_quick_holder_weight", "p_quick_min",
-                  "p_quick_max", "p_unvoiced_onset", "p_accent", "p_pause")
+_TURN_PROBABILITIES = ("p_switch", "p_laughable", "p_question", "p_quick", "p_quick_holder_weight", "p_quick_min",
+                         "p_quick_max", "p_unvoiced_onset", "p_accent", "p_pause")
 
 
 _NESTED = {
